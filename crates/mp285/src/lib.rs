@@ -1,0 +1,1 @@
+//! mp285 (being written).

@@ -1,0 +1,2 @@
+//! Seeded synthetic microscope scenes (placeholder; see crate description).
+#![warn(missing_docs)]

@@ -1,0 +1,21 @@
+//! Image algorithms for the microinjection rig, on borrowed 8-bit views.
+//!
+//! This crate does no I/O, starts no threads and reads no clock: the same
+//! bytes in give the same numbers out on every machine. Every algorithm
+//! takes an [`ImageView`], a strided borrow of a camera frame; a region of
+//! interest is a sub-view made with [`ImageView::sub`], without a copy.
+//!
+//! ```
+//! use vision::ImageView;
+//! let pixels = vec![0u8; 64 * 48];
+//! let frame = ImageView::new(&pixels, 64, 48, 64).expect("buffer fits");
+//! let roi = frame.sub(8, 8, 16, 16).expect("inside the frame");
+//! assert_eq!((roi.width(), roi.height()), (16, 16));
+//! ```
+#![warn(missing_docs)]
+
+mod error;
+mod view;
+
+pub use error::VisionError;
+pub use view::{ImageView, Rect};
