@@ -7,6 +7,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+#[allow(dead_code)] // TODO(coordinator): remove once detect/tip/run draw with it.
+mod annotate;
 mod cmd;
 
 /// Runs a robotic zebrafish-embryo microinjection rig (simulated by default).

@@ -103,6 +103,19 @@ pub trait Manipulator {
     }
 }
 
+/// The dish stage, moving the sample under the objective (x, y in um).
+///
+/// A field of view holds one or two chorionated embryos at 2 um/px, so the
+/// next embryos are brought into view by moving the dish.
+pub trait Stage {
+    /// This backend's error.
+    type Error: Error;
+    /// The current stage position (x, y) in um.
+    fn position_um(&mut self) -> Result<[f64; 2], Self::Error>;
+    /// Moves to (x, y) um and returns when the move has finished.
+    fn move_to_um(&mut self, target: [f64; 2]) -> Result<(), Self::Error>;
+}
+
 /// The pressure injector.
 pub trait Injector {
     /// This backend's error.
