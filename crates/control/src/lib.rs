@@ -1,1 +1,7 @@
-//! control (being written).
+//! The deterministic injection sequence for a microinjection rig.
+#![warn(missing_docs)]
+
+pub mod autofocus;
+mod error;
+
+pub use error::ControlError;
