@@ -2,6 +2,7 @@
 #![warn(missing_docs)]
 
 pub mod autofocus;
+pub mod calibrate;
 mod error;
 
 pub use error::ControlError;
