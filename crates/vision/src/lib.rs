@@ -14,8 +14,16 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod contour;
+pub mod detect;
+pub mod ellipse;
 mod error;
+pub mod threshold;
 mod view;
 
+pub use contour::{trace_outer_contours, Contour, ContourTracer};
+pub use detect::{detect_embryos, DetectConfig, Detector, Embryo};
+pub use ellipse::{fit_ellipse, Ellipse};
 pub use error::VisionError;
+pub use threshold::{adaptive_threshold, adaptive_threshold_into, BoxSums, Thresholder};
 pub use view::{ImageView, Rect};
