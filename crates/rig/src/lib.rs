@@ -8,6 +8,7 @@
 
 mod frame;
 pub mod imagefile;
+pub mod zstack;
 
 pub use clock::{Clock, Nanos, SimClock, SystemClock};
 pub use frame::Frame;
