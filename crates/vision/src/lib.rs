@@ -18,6 +18,7 @@ pub mod contour;
 pub mod detect;
 pub mod ellipse;
 mod error;
+pub mod focus;
 pub mod threshold;
 mod view;
 
@@ -25,5 +26,6 @@ pub use contour::{trace_outer_contours, Contour, ContourTracer};
 pub use detect::{detect_embryos, DetectConfig, Detector, Embryo};
 pub use ellipse::{fit_ellipse, Ellipse};
 pub use error::VisionError;
+pub use focus::{brenner, focus_score, laplacian_variance, normalized_variance, tenengrad, FocusMetric};
 pub use threshold::{adaptive_threshold, adaptive_threshold_into, BoxSums, Thresholder};
 pub use view::{ImageView, Rect};
