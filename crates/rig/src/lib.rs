@@ -10,6 +10,7 @@ mod frame;
 pub mod imagefile;
 pub mod zstack;
 pub mod injector_serial;
+pub mod sequence;
 
 pub use clock::{Clock, Nanos, SimClock, SystemClock};
 pub use frame::Frame;
