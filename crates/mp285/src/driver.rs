@@ -1,0 +1,656 @@
+//! The blocking driver: one controller over any `Read + Write` port, time
+//! through a [`clock::Clock`].
+//!
+//! Safety rules it enforces, in this order, on every move:
+//! 1. the target is checked against the per-axis envelope before any byte is
+//!    sent ([`Error::OutOfEnvelope`]);
+//! 2. a latched e-stop refuses the move ([`Error::Interrupted`]);
+//! 3. the move's timeout comes from the distance and velocity plus a margin;
+//! 4. a timeout, a garbled reply or a controller error is never answered by
+//!    sending the move again: the driver sends an interrupt, drains the line,
+//!    reads the position and reports target and position found.
+//!
+//! Only read-only commands (`c`, `s`, `n`) are retried.
+//!
+//! The port's own read timeout is the driver's polling slice: keep it short
+//! (10 ms on a serial port) because the e-stop flag is checked between reads.
+
+use std::collections::VecDeque;
+use std::io::{self, Read, Write};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use clock::Clock;
+
+use crate::codec::{Command, DecodeError, Decoder, Reply};
+use crate::error::{is_disconnect, Error, Exchange, Resync, Um};
+use crate::status::Status;
+use crate::units::{Scale, Velocity};
+
+/// Positions further out than this are garbage, whatever STEP_DIV says.
+const PLAUSIBLE_UM: f64 = 50_000.0;
+
+/// Settings of a [`Driver`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config {
+    /// Allowed travel per axis, (min, max) um in controller coordinates.
+    pub envelope_um: [(f64, f64); 3],
+    /// Minimum time between the end of one exchange and the next command.
+    pub command_gap_ns: u64,
+    /// Wait after opening the port before the first byte.
+    pub open_settle_ns: u64,
+    /// Timeout for replies to commands other than moves.
+    pub reply_timeout_ns: u64,
+    /// Factor applied to distance / velocity for a move's timeout.
+    pub move_slack: f64,
+    /// Added to every move's timeout.
+    pub move_margin_ns: u64,
+    /// Extra attempts for read-only commands.
+    pub read_retries: u32,
+    /// Read the position after each move and compare it with the target.
+    pub verify_moves: bool,
+    /// Largest accepted difference between target and position after a move, um.
+    pub position_tolerance_um: f64,
+    /// The line counts as drained after this much silence.
+    pub drain_quiet_ns: u64,
+    /// Draining gives up (protocol error) after this long.
+    pub drain_max_ns: u64,
+    /// Wire records kept until [`Driver::drain_wire`]; older ones are dropped.
+    pub wire_capacity: usize,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            envelope_um: [(-12_500.0, 12_500.0); 3],
+            command_gap_ns: 2_000_000,
+            open_settle_ns: 200_000_000,
+            reply_timeout_ns: 500_000_000,
+            move_slack: 1.5,
+            move_margin_ns: 1_000_000_000,
+            read_retries: 2,
+            verify_moves: true,
+            position_tolerance_um: 1.0,
+            drain_quiet_ns: 30_000_000,
+            drain_max_ns: 1_000_000_000,
+            wire_capacity: 4096,
+        }
+    }
+}
+
+/// One command or reply on the wire, for the log.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WireEvent {
+    /// When, from the driver's clock.
+    pub t_ns: u64,
+    /// Sent by the driver (true) or received (false).
+    pub sent: bool,
+    /// The raw bytes.
+    pub bytes: Vec<u8>,
+    /// A human reading of them.
+    pub note: String,
+}
+
+/// An e-stop that interrupts a move from any thread.
+///
+/// Triggering it while a move is in flight makes the driver send 0x03 within
+/// one read slice; triggering it while idle latches it, and the next move is
+/// refused. Either way the move call returns [`Error::Interrupted`] once.
+#[derive(Debug, Clone, Default)]
+pub struct Interrupt(Arc<AtomicBool>);
+
+impl Interrupt {
+    /// Requests the stop.
+    pub fn trigger(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+    /// True while a stop is pending.
+    pub fn is_triggered(&self) -> bool {
+        self.0.load(Ordering::SeqCst)
+    }
+    fn take(&self) -> bool {
+        self.0.swap(false, Ordering::SeqCst)
+    }
+}
+
+/// How waiting for a reply ended.
+enum Wait {
+    Reply(Reply),
+    Garbled(DecodeError),
+    TimedOut { waited_ns: u64 },
+    Stopped,
+    Port(io::Error),
+}
+
+/// A driver for one MP-285 on port `T`, waiting through clock `C`.
+#[derive(Debug)]
+pub struct Driver<T, C> {
+    port: T,
+    clock: C,
+    cfg: Config,
+    scale: Scale,
+    status: Option<Status>,
+    velocity: Option<Velocity>,
+    last_position: Option<[i32; 3]>,
+    stop: Interrupt,
+    decoder: Decoder,
+    last_io_ns: Option<u64>,
+    received: Vec<u8>,
+    wire: VecDeque<WireEvent>,
+}
+
+impl<T: Read + Write, C: Clock> Driver<T, C> {
+    /// Opens the controller: waits, drains the line, reads the status block
+    /// (STEP_DIV, velocity) and sets absolute mode.
+    pub fn open(port: T, clock: C, cfg: Config) -> Result<Self, Error> {
+        let mut d = Driver::new_unopened(port, clock, cfg);
+        d.clock.sleep_ns(d.cfg.open_settle_ns);
+        d.drain(Command::Status)?;
+        d.status()?;
+        d.set_absolute()?;
+        Ok(d)
+    }
+
+    /// A driver that has sent nothing yet (STEP_DIV 25 until [`Driver::status`]).
+    pub fn new_unopened(port: T, clock: C, cfg: Config) -> Self {
+        Driver {
+            port,
+            clock,
+            cfg,
+            scale: Scale::default(),
+            status: None,
+            velocity: None,
+            last_position: None,
+            stop: Interrupt::default(),
+            decoder: Decoder::new(),
+            last_io_ns: None,
+            received: Vec::new(),
+            wire: VecDeque::new(),
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+    /// The travel envelope, (min, max) um per axis.
+    pub fn envelope_um(&self) -> [(f64, f64); 3] {
+        self.cfg.envelope_um
+    }
+    /// The um/microstep scale in use.
+    pub fn scale(&self) -> Scale {
+        self.scale
+    }
+    /// The last status block read.
+    pub fn last_status(&self) -> Option<&Status> {
+        self.status.as_ref()
+    }
+    /// The velocity the controller holds, as last set or read.
+    pub fn velocity(&self) -> Option<Velocity> {
+        self.velocity
+    }
+    /// A handle that stops moves from another thread.
+    pub fn interrupt_handle(&self) -> Interrupt {
+        self.stop.clone()
+    }
+    /// The clock the driver waits on.
+    pub fn clock(&self) -> &C {
+        &self.clock
+    }
+    /// Gives back the port and the clock.
+    pub fn into_parts(self) -> (T, C) {
+        (self.port, self.clock)
+    }
+
+    /// Moves the wire records since the last call into `out`.
+    pub fn drain_wire(&mut self, out: &mut Vec<WireEvent>) {
+        out.extend(self.wire.drain(..));
+    }
+
+    /// The position in microsteps (retried on failure).
+    pub fn position_steps(&mut self) -> Result<[i32; 3], Error> {
+        match self.exchange(Command::GetPosition, None)? {
+            Reply::Position(p) => Ok(p),
+            other => Err(self.unexpected(Command::GetPosition, &other)),
+        }
+    }
+
+    /// The position in um.
+    pub fn position_um(&mut self) -> Result<[f64; 3], Error> {
+        let p = self.position_steps()?;
+        Ok(self.scale.to_um3(p))
+    }
+
+    /// Reads the status block and adopts its STEP_DIV and velocity.
+    pub fn status(&mut self) -> Result<Status, Error> {
+        let st = match self.exchange(Command::Status, None)? {
+            Reply::Status(s) => s,
+            other => return Err(self.unexpected(Command::Status, &other)),
+        };
+        let Some(scale) = Scale::new(st.step_div) else {
+            return Err(Error::Protocol {
+                exchange: self.exchange_record(Command::Status),
+                reason: "status block has STEP_DIV 0".into(),
+                resync: Resync { target_um: None, found_um: None },
+            });
+        };
+        self.scale = scale;
+        self.velocity = Some(Velocity::from_word(st.xspeed));
+        self.status = Some(st);
+        Ok(st)
+    }
+
+    /// Sets absolute mode (`a`); the driver only ever moves in absolute mode.
+    pub fn set_absolute(&mut self) -> Result<(), Error> {
+        self.exchange(Command::Absolute, None).map(|_| ())
+    }
+
+    /// Refreshes the front-panel display (`n`).
+    pub fn refresh_display(&mut self) -> Result<(), Error> {
+        self.exchange(Command::Refresh, None).map(|_| ())
+    }
+
+    /// Sets the velocity and checks it by reading XSPEED back.
+    pub fn set_velocity(&mut self, v: Velocity) -> Result<(), Error> {
+        let cmd = Command::SetVelocity(v.word());
+        self.exchange(cmd, None)?;
+        self.velocity = Some(v);
+        let st = self.status()?;
+        if st.xspeed != v.word() {
+            return Err(Error::Protocol {
+                exchange: self.exchange_record(Command::Status),
+                reason: format!("XSPEED reads back 0x{:04x} after setting 0x{:04x}", st.xspeed, v.word()),
+                resync: Resync { target_um: None, found_um: None },
+            });
+        }
+        Ok(())
+    }
+
+    /// Sets the velocity in um/s: fine resolution up to its maximum, coarse above.
+    pub fn set_velocity_um_s(&mut self, v: f64) -> Result<(), Error> {
+        let vel = Velocity::from_um_s(v)
+            .ok_or_else(|| Error::InvalidArgument { what: "velocity (um/s)", value: v.to_string() })?;
+        self.set_velocity(vel)
+    }
+
+    /// Checks `target` against the envelope without sending anything.
+    pub fn check_envelope(&self, target: [f64; 3]) -> Result<(), Error> {
+        for (axis, (&t, &(lo, hi))) in target.iter().zip(self.cfg.envelope_um.iter()).enumerate() {
+            if !(t.is_finite() && t >= lo && t <= hi) {
+                return Err(Error::OutOfEnvelope { target_um: target, axis, envelope_um: self.cfg.envelope_um });
+            }
+        }
+        Ok(())
+    }
+
+    /// Moves to `target` um (absolute) and returns when the controller reports it done.
+    pub fn move_to_um(&mut self, target: [f64; 3]) -> Result<(), Error> {
+        self.check_envelope(target)?;
+        let mut steps = [0i32; 3];
+        for (s, &t) in steps.iter_mut().zip(target.iter()) {
+            *s = self.scale.to_steps(t).ok_or(Error::OutOfEnvelope {
+                target_um: target,
+                axis: 0,
+                envelope_um: self.cfg.envelope_um,
+            })?;
+        }
+        if self.stop.take() {
+            let found_um = self.query_position_quietly();
+            return Err(Error::Interrupted { resync: Resync { target_um: Some(target), found_um } });
+        }
+        let from = match self.last_position {
+            Some(p) => p,
+            None => self.position_steps()?,
+        };
+        let timeout = self.move_timeout_ns(from, steps);
+        let cmd = Command::Move(steps);
+        self.last_position = None;
+        self.send(cmd)?;
+        let wait = self.wait_reply(cmd, timeout, true);
+        let res = |found_um| Resync { target_um: Some(target), found_um };
+        match wait {
+            Wait::Reply(Reply::Done) => {
+                self.log_received(cmd, "move done");
+                if self.cfg.verify_moves {
+                    let p = self.position_steps()?;
+                    let found = self.scale.to_um3(p);
+                    let off = (0..3).map(|i| (found[i] - target[i]).abs()).fold(0.0, f64::max);
+                    if off > self.cfg.position_tolerance_um {
+                        return Err(Error::Protocol {
+                            exchange: self.exchange_record(cmd),
+                            reason: format!("move reported done but the position is {off:.2} um off target"),
+                            resync: res(Some(found)),
+                        });
+                    }
+                } else {
+                    self.last_position = Some(steps);
+                }
+                Ok(())
+            }
+            Wait::Reply(Reply::Error(code)) => {
+                self.log_received(cmd, &format!("error {code}"));
+                let exchange = self.exchange_record(cmd);
+                let found = self.resync(true);
+                Err(Error::Controller { code, exchange, resync: res(found) })
+            }
+            Wait::Reply(other) => {
+                self.log_received(cmd, "unexpected reply");
+                let exchange = self.exchange_record(cmd);
+                let found = self.resync(true);
+                Err(Error::Protocol { exchange, reason: format!("unexpected reply {other:?}"), resync: res(found) })
+            }
+            Wait::Garbled(e) => {
+                self.log_received(cmd, &format!("garbled: {}", e.reason));
+                let exchange = self.exchange_record(cmd);
+                let found = self.resync(true);
+                Err(Error::from_decode(e, exchange, res(found)))
+            }
+            Wait::TimedOut { waited_ns } => {
+                self.log_received(cmd, "timeout");
+                let exchange = self.exchange_record(cmd);
+                let found = self.resync(true);
+                Err(Error::Timeout { exchange, waited_ms: waited_ns / 1_000_000, resync: res(found) })
+            }
+            Wait::Stopped => {
+                self.log_received(cmd, "e-stop requested");
+                self.stop.take();
+                let found = self.estop();
+                Err(Error::Interrupted { resync: res(found) })
+            }
+            Wait::Port(e) => Err(self.port_error(cmd, Some(target), e)),
+        }
+    }
+
+    /// Timeout for a move: path length (sum over axes, an upper bound whether
+    /// the axes move together or in turn) over velocity, times the slack, plus the margin.
+    fn move_timeout_ns(&self, from: [i32; 3], to: [i32; 3]) -> u64 {
+        let path_um: f64 = (0..3).map(|i| self.scale.to_um(to[i]) - self.scale.to_um(from[i])).map(f64::abs).sum();
+        let v = self.velocity.map(|v| v.um_s()).unwrap_or(1).max(1);
+        let secs = path_um / f64::from(v) * self.cfg.move_slack;
+        let ns = (secs * 1e9).min(1e15) as u64; // ok: finite, non-negative, capped
+        ns.saturating_add(self.cfg.move_margin_ns)
+    }
+
+    /// Sends `cmd` and waits for its reply, retrying read-only commands.
+    fn exchange(&mut self, cmd: Command, target: Option<[f64; 3]>) -> Result<Reply, Error> {
+        let attempts = if cmd.is_read_only() { 1 + self.cfg.read_retries } else { 1 };
+        let mut last = None;
+        for _ in 0..attempts {
+            match self.exchange_once(cmd, target) {
+                Ok(r) => return Ok(r),
+                Err(e @ (Error::Disconnected { .. } | Error::Io { .. })) => return Err(e),
+                Err(e) => last = Some(e),
+            }
+        }
+        Err(last.unwrap_or(Error::Io { command: cmd, source: io::Error::other("no attempt made") }))
+    }
+
+    fn exchange_once(&mut self, cmd: Command, target: Option<[f64; 3]>) -> Result<Reply, Error> {
+        self.send(cmd)?;
+        let wait = self.wait_reply(cmd, self.cfg.reply_timeout_ns, false);
+        let res = Resync { target_um: target, found_um: None };
+        match wait {
+            Wait::Reply(Reply::Error(code)) => {
+                self.log_received(cmd, &format!("error {code}"));
+                let exchange = self.exchange_record(cmd);
+                self.drain_quietly(cmd);
+                Err(Error::Controller { code, exchange, resync: res })
+            }
+            Wait::Reply(r) => {
+                if let Reply::Position(p) = r {
+                    let um = self.scale.to_um3(p);
+                    if um.iter().any(|v| v.abs() > PLAUSIBLE_UM) {
+                        self.log_received(cmd, "implausible position");
+                        let exchange = self.exchange_record(cmd);
+                        self.drain_quietly(cmd);
+                        return Err(Error::Protocol {
+                            exchange,
+                            reason: format!("implausible position {}", Um(um)),
+                            resync: res,
+                        });
+                    }
+                    self.last_position = Some(p);
+                }
+                let note = describe(&r, self.scale);
+                self.log_received(cmd, &note);
+                Ok(r)
+            }
+            Wait::Garbled(e) => {
+                self.log_received(cmd, &format!("garbled: {}", e.reason));
+                let exchange = self.exchange_record(cmd);
+                self.drain_quietly(cmd);
+                Err(Error::from_decode(e, exchange, res))
+            }
+            Wait::TimedOut { waited_ns } => {
+                self.log_received(cmd, "timeout");
+                let exchange = self.exchange_record(cmd);
+                self.drain_quietly(cmd);
+                Err(Error::Timeout { exchange, waited_ms: waited_ns / 1_000_000, resync: res })
+            }
+            Wait::Stopped => Err(Error::Interrupted { resync: res }),
+            Wait::Port(e) => Err(self.port_error(cmd, target, e)),
+        }
+    }
+
+    /// After a failed move: stop any motion, drain, read the position.
+    fn resync(&mut self, was_move: bool) -> Option<[f64; 3]> {
+        self.last_position = None;
+        if was_move {
+            // Stop whatever may still be moving; '8' CR (or nothing) comes back and is drained.
+            if self.send(Command::Interrupt).is_err() {
+                return None;
+            }
+        }
+        self.drain_quietly(Command::Interrupt);
+        self.query_position_quietly()
+    }
+
+    /// Sends 0x03 during a move, takes its '8' CR, drains, reads the position.
+    fn estop(&mut self) -> Option<[f64; 3]> {
+        self.last_position = None;
+        if self.send(Command::Interrupt).is_err() {
+            return None;
+        }
+        let note = match self.wait_reply(Command::Interrupt, self.cfg.reply_timeout_ns, false) {
+            Wait::Reply(Reply::Error(c)) if c.interrupted() => format!("interrupt acknowledged {c}"),
+            // The move finished just before the interrupt arrived.
+            Wait::Reply(Reply::Done) => "move done before the interrupt".to_string(),
+            Wait::Reply(r) => format!("unexpected reply to interrupt {r:?}"),
+            Wait::Garbled(e) => format!("garbled reply to interrupt: {}", e.reason),
+            Wait::TimedOut { .. } => "no reply to interrupt".to_string(),
+            Wait::Stopped => "stopped".to_string(),
+            Wait::Port(_) => return None,
+        };
+        self.log_received(Command::Interrupt, &note);
+        self.drain_quietly(Command::Interrupt);
+        self.query_position_quietly()
+    }
+
+    fn query_position_quietly(&mut self) -> Option<[f64; 3]> {
+        self.position_um().ok()
+    }
+
+    fn drain_quietly(&mut self, cmd: Command) {
+        let _ = self.drain(cmd);
+    }
+
+    /// Reads until the line has been quiet for `drain_quiet_ns`.
+    fn drain(&mut self, cmd: Command) -> Result<(), Error> {
+        self.decoder.reset();
+        let start = self.clock.now_ns();
+        let mut quiet_since = start;
+        let mut junk = Vec::new();
+        let mut buf = [0u8; 64];
+        let result = loop {
+            let now = self.clock.now_ns();
+            if now.saturating_sub(quiet_since) >= self.cfg.drain_quiet_ns {
+                break Ok(());
+            }
+            if now.saturating_sub(start) >= self.cfg.drain_max_ns {
+                break Err(Error::Protocol {
+                    exchange: Exchange { command: cmd, sent: Vec::new(), received: junk.clone() },
+                    reason: "the line does not go quiet".into(),
+                    resync: Resync { target_um: None, found_um: None },
+                });
+            }
+            match self.port.read(&mut buf) {
+                Ok(0) => break Err(self.port_error(cmd, None, io::ErrorKind::UnexpectedEof.into())),
+                Ok(n) => {
+                    junk.extend_from_slice(&buf[..n]);
+                    quiet_since = self.clock.now_ns();
+                }
+                Err(e) if is_wait(&e) => {}
+                Err(e) => break Err(self.port_error(cmd, None, e)),
+            }
+        };
+        if !junk.is_empty() {
+            let t = self.clock.now_ns();
+            self.record(t, false, junk, "drained".into());
+        }
+        self.last_io_ns = Some(self.clock.now_ns());
+        result
+    }
+
+    /// Writes a command after the inter-command gap.
+    fn send(&mut self, cmd: Command) -> Result<(), Error> {
+        if let Some(last) = self.last_io_ns {
+            let ready = last.saturating_add(self.cfg.command_gap_ns);
+            let now = self.clock.now_ns();
+            if now < ready {
+                self.clock.sleep_ns(ready - now);
+            }
+        }
+        let bytes = cmd.encode();
+        self.received.clear();
+        if let Some(e) = cmd.expects() {
+            self.decoder.expect(e);
+        }
+        let now = self.clock.now_ns();
+        let note = self.describe_command(cmd);
+        self.record(now, true, bytes.clone(), note);
+        let r = self.port.write_all(&bytes).and_then(|_| self.port.flush());
+        self.last_io_ns = Some(self.clock.now_ns());
+        r.map_err(|e| self.port_error(cmd, None, e))
+    }
+
+    /// Waits for the decoder to produce the reply to `cmd`.
+    fn wait_reply(&mut self, _cmd: Command, timeout_ns: u64, watch_stop: bool) -> Wait {
+        let start = self.clock.now_ns();
+        let mut buf = [0u8; 64];
+        loop {
+            if let Some(r) = self.decoder.poll_reply() {
+                self.last_io_ns = Some(self.clock.now_ns());
+                return match r {
+                    Ok(rep) => Wait::Reply(rep),
+                    Err(e) => Wait::Garbled(e),
+                };
+            }
+            if watch_stop && self.stop.is_triggered() {
+                return Wait::Stopped;
+            }
+            let now = self.clock.now_ns();
+            self.decoder.handle_timeout(now);
+            if self.decoder.poll_timeout().is_none() && now.saturating_sub(start) >= timeout_ns {
+                return Wait::TimedOut { waited_ns: now.saturating_sub(start) };
+            }
+            match self.port.read(&mut buf) {
+                Ok(0) => return Wait::Port(io::ErrorKind::UnexpectedEof.into()),
+                Ok(n) => {
+                    let t = self.clock.now_ns();
+                    self.received.extend_from_slice(&buf[..n]);
+                    self.decoder.handle_bytes(t, &buf[..n]);
+                }
+                Err(e) if is_wait(&e) => {}
+                Err(e) => return Wait::Port(e),
+            }
+        }
+    }
+
+    fn port_error(&mut self, command: Command, target_um: Option<[f64; 3]>, source: io::Error) -> Error {
+        self.last_position = None;
+        if is_disconnect(&source) {
+            Error::Disconnected { command, target_um, source }
+        } else {
+            Error::Io { command, source }
+        }
+    }
+
+    fn unexpected(&mut self, cmd: Command, r: &Reply) -> Error {
+        Error::Protocol {
+            exchange: self.exchange_record(cmd),
+            reason: format!("unexpected reply {r:?}"),
+            resync: Resync { target_um: None, found_um: None },
+        }
+    }
+
+    fn exchange_record(&self, cmd: Command) -> Exchange {
+        Exchange { command: cmd, sent: cmd.encode(), received: self.received.clone() }
+    }
+
+    fn log_received(&mut self, _cmd: Command, note: &str) {
+        let t = self.clock.now_ns();
+        let bytes = self.received.clone();
+        self.record(t, false, bytes, note.to_string());
+    }
+
+    fn record(&mut self, t_ns: u64, sent: bool, bytes: Vec<u8>, note: String) {
+        if self.cfg.wire_capacity == 0 {
+            return;
+        }
+        while self.wire.len() >= self.cfg.wire_capacity {
+            self.wire.pop_front();
+        }
+        self.wire.push_back(WireEvent { t_ns, sent, bytes, note });
+    }
+
+    fn describe_command(&self, cmd: Command) -> String {
+        match cmd {
+            Command::Move(s) => format!("move to {}", Um(self.scale.to_um3(s))),
+            Command::SetVelocity(w) => {
+                let v = Velocity::from_word(w);
+                format!("velocity {} um/s {:?}", v.um_s(), v.resolution())
+            }
+            Command::Interrupt => "interrupt".into(),
+            other => other.to_string(),
+        }
+    }
+}
+
+/// True for read results that only mean "nothing yet".
+fn is_wait(e: &io::Error) -> bool {
+    matches!(e.kind(), io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted)
+}
+
+fn describe(r: &Reply, scale: Scale) -> String {
+    match r {
+        Reply::Position(p) => format!("position {}", Um(scale.to_um3(*p))),
+        Reply::Status(s) => {
+            format!("status STEP_DIV {} XSPEED 0x{:04x} v{}", s.step_div, s.xspeed, s.version_string())
+        }
+        Reply::Done => "done".into(),
+        Reply::Error(c) => format!("error {c}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn interrupt_latches_until_taken() {
+        let i = Interrupt::default();
+        let j = i.clone();
+        assert!(!i.is_triggered());
+        j.trigger();
+        assert!(i.is_triggered());
+        assert!(i.take());
+        assert!(!j.is_triggered());
+    }
+
+    #[test]
+    fn default_envelope_is_the_travel_range() {
+        let c = Config::default();
+        assert_eq!(c.envelope_um, [(-12_500.0, 12_500.0); 3]);
+        assert_eq!(c.command_gap_ns, 2_000_000);
+    }
+}
