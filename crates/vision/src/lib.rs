@@ -19,6 +19,8 @@ pub mod detect;
 pub mod ellipse;
 mod error;
 pub mod focus;
+pub mod ncc;
+pub mod pyramid;
 pub mod threshold;
 mod view;
 
@@ -27,5 +29,6 @@ pub use detect::{detect_embryos, DetectConfig, Detector, Embryo};
 pub use ellipse::{fit_ellipse, Ellipse};
 pub use error::VisionError;
 pub use focus::{brenner, focus_score, laplacian_variance, normalized_variance, tenengrad, FocusMetric};
+pub use ncc::{match_map_size, match_template, match_template_into, match_template_zncc_into};
 pub use threshold::{adaptive_threshold, adaptive_threshold_into, BoxSums, Thresholder};
 pub use view::{ImageView, Rect};
