@@ -41,11 +41,15 @@ impl BoxKernel {
     }
 }
 
+/// Rows blurred together in one horizontal strip (one SIMD-friendly lane each).
+const LANES: usize = 8;
+
 /// Reusable buffers for [`gaussian`].
 #[derive(Debug, Default, Clone)]
 pub(crate) struct Scratch {
     tmp: Vec<f32>,
-    pad: Vec<f32>,
+    strip_a: Vec<[f32; LANES]>,
+    strip_b: Vec<[f32; LANES]>,
     acc: Vec<f32>,
 }
 
@@ -60,42 +64,61 @@ pub(crate) fn gaussian(src: &[f32], w: usize, h: usize, sigma: f64, dst: &mut Ve
         return;
     }
     let k = BoxKernel::for_sigma(sigma);
+    horizontal(dst, w, h, k, s);
     s.tmp.resize(n, 0.0);
-    for _ in 0..3 {
-        for y in 0..h {
-            horizontal(
-                &dst[y * w..(y + 1) * w],
-                &mut s.tmp[y * w..(y + 1) * w],
-                k,
-                &mut s.pad,
-            );
-        }
-        std::mem::swap(dst, &mut s.tmp);
-    }
     for _ in 0..3 {
         vertical(dst, &mut s.tmp, w, h, k, &mut s.acc);
         std::mem::swap(dst, &mut s.tmp);
     }
 }
 
-fn horizontal(row: &[f32], out: &mut [f32], k: BoxKernel, pad: &mut Vec<f32>) {
-    let w = row.len();
+/// Three horizontal passes, in place, on strips of [`LANES`] rows stored
+/// interleaved so the running sums of all rows advance together.
+fn horizontal(img: &mut [f32], w: usize, h: usize, k: BoxKernel, s: &mut Scratch) {
     let p = k.r + 1;
-    pad.clear();
-    pad.resize(w + 2 * p, 0.0);
-    let (first, last) = (row[0], row[w - 1]);
-    pad[..p].fill(first);
-    pad[p..p + w].copy_from_slice(row);
-    pad[p + w..].fill(last);
-    let norm = 1.0 / (2.0 * k.r as f64 + 1.0 + 2.0 * f64::from(k.alpha));
-    let alpha = f64::from(k.alpha);
-    // f64 running sum: no drift over a long row.
-    let mut sum: f64 = pad[p - k.r..=p + k.r].iter().map(|&v| f64::from(v)).sum();
-    for (i, o) in out.iter_mut().enumerate() {
-        let c = i + p;
-        let outer = f64::from(pad[c - k.r - 1]) + f64::from(pad[c + k.r + 1]);
-        *o = ((sum + alpha * outer) * norm) as f32;
-        sum += f64::from(pad[c + k.r + 1]) - f64::from(pad[c - k.r]);
+    let len = w + 2 * p;
+    s.strip_a.resize(len, [0.0; LANES]);
+    s.strip_b.resize(len, [0.0; LANES]);
+    let norm = (1.0 / (2.0 * k.r as f64 + 1.0 + 2.0 * f64::from(k.alpha))) as f32;
+    let alpha = k.alpha;
+    for y0 in (0..h).step_by(LANES) {
+        let rows = LANES.min(h - y0);
+        // Gather: lanes past the image's last row repeat it and are not written back.
+        for l in 0..LANES {
+            let y = y0 + l.min(rows - 1);
+            for (x, v) in img[y * w..(y + 1) * w].iter().enumerate() {
+                s.strip_a[p + x][l] = *v;
+            }
+        }
+        for _ in 0..3 {
+            let first = s.strip_a[p];
+            let last = s.strip_a[p + w - 1];
+            s.strip_a[..p].fill(first);
+            s.strip_a[p + w..].fill(last);
+            let (src, dst) = (&s.strip_a, &mut s.strip_b);
+            let mut sum = [0.0f32; LANES];
+            for v in &src[p - k.r..=p + k.r] {
+                for l in 0..LANES {
+                    sum[l] += v[l];
+                }
+            }
+            for x in 0..w {
+                let c = x + p;
+                let (lo, hi, leave) = (src[c - k.r - 1], src[c + k.r + 1], src[c - k.r]);
+                let o = &mut dst[c];
+                for l in 0..LANES {
+                    o[l] = (sum[l] + alpha * (lo[l] + hi[l])) * norm;
+                    sum[l] += hi[l] - leave[l];
+                }
+            }
+            std::mem::swap(&mut s.strip_a, &mut s.strip_b);
+        }
+        for l in 0..rows {
+            let y = y0 + l;
+            for (x, v) in img[y * w..(y + 1) * w].iter_mut().enumerate() {
+                *v = s.strip_a[p + x][l];
+            }
+        }
     }
 }
 

@@ -72,7 +72,19 @@ impl Needle {
         }
         let e1 = (0.25 * rs).max(1.5);
         let e2 = (0.5 * rs).max(2.6);
-        let step = |d: f64| 1.0 / (1.0 + (-1.7 * d / sig).exp());
+        let k = 1.7 / sig;
+        // A logistic edge (close to the Gaussian-blurred step); saturated far from the edge, which
+        // skips the exponential for most pixels.
+        let step = |d: f64| {
+            let z = k * d;
+            if z > 12.0 {
+                1.0
+            } else if z < -12.0 {
+                0.0
+            } else {
+                1.0 / (1.0 + (-z).exp())
+            }
+        };
         const EDGE: f64 = 0.2;
         const WALL: f64 = 0.85;
         const LUMEN: f64 = 0.55;

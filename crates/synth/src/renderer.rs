@@ -11,8 +11,14 @@ use crate::shade::{self, Area, Dent};
 
 /// Defocus is quantised to this many steps per um for the blur cache.
 const DEFOCUS_STEPS_PER_UM: f64 = 4.0;
-/// Standard deviation of the sum of four uniform bytes, for unit noise.
-const SUM4_SIGMA: f32 = 147.80;
+/// Length of the table of unit normal noise values frames are cut from.
+const NOISE_LEN: usize = 1 << 16;
+
+/// Unit normal noise values, fixed by the scene seed.
+fn noise_table(seed: u64) -> Vec<f32> {
+    let mut rng = Rng::stream(seed, 0x4E01_5E7A);
+    (0..NOISE_LEN).map(|_| rng.normal() as f32).collect()
+}
 
 /// A dent as far as the cache cares: quantised so tiny moves reuse the image.
 type DentKey = (usize, i64, i64);
@@ -38,6 +44,7 @@ pub struct Renderer {
     blurred: Vec<f32>,
     blur_key: Option<(i64, Vec<DentKey>)>,
     scratch: Scratch,
+    noise: Vec<f32>,
 }
 
 impl Renderer {
@@ -53,6 +60,7 @@ impl Renderer {
             blurred: Vec::new(),
             blur_key: None,
             scratch: Scratch::default(),
+            noise: Vec::new(),
         };
         r.build_illumination();
         r.build_sharp();
@@ -69,6 +77,9 @@ impl Renderer {
     /// that embryo, anything else reshades the frame.
     pub fn set_scene(&mut self, scene: Scene) {
         let old = std::mem::replace(&mut self.scene, scene);
+        if old.seed != self.scene.seed {
+            self.noise.clear();
+        }
         let size_same = old.width == self.scene.width && old.height == self.scene.height;
         if !size_same || old.illumination != self.scene.illumination {
             self.build_illumination();
@@ -130,7 +141,7 @@ impl Renderer {
         self.composite(optics::contrast(d) as f32, frame, out);
     }
 
-    fn composite(&self, contrast: f32, frame: u64, out: &mut [u8]) {
+    fn composite(&mut self, contrast: f32, frame: u64, out: &mut [u8]) {
         let (w, h) = (self.scene.width, self.scene.height);
         let needle = self
             .scene
@@ -143,32 +154,40 @@ impl Renderer {
             x1: 0,
             y1: 0,
         });
+        let sigma = self.scene.noise_sigma.max(0.0) as f32;
+        if self.noise.is_empty() {
+            self.noise = noise_table(self.scene.seed);
+        }
         let mut rng = Rng::stream(self.scene.seed, 0x4E01_5E00 ^ frame);
-        let scale = (self.scene.noise_sigma.max(0.0) as f32) / SUM4_SIGMA;
-        let mut bits = 0u64;
+        let mut row_buf = vec![0f32; w];
         for y in 0..h {
             let row = y * w..(y + 1) * w;
-            let (il, tb, o) = (
-                &self.illum[row.clone()],
-                &self.blurred[row.clone()],
-                &mut out[row],
-            );
-            for x in 0..w {
-                let mut v = il[x] * (1.0 - contrast * (1.0 - tb[x]));
-                if let Some(n) = needle.as_ref() {
-                    if y >= n_area.y0 && y < n_area.y1 && x >= n_area.x0 && x < n_area.x1 {
-                        v *= n.transmittance(x as f64, y as f64) as f32;
+            let (il, tb) = (&self.illum[row.clone()], &self.blurred[row.clone()]);
+            for ((v, &l), &t) in row_buf.iter_mut().zip(il).zip(tb) {
+                *v = l * (1.0 - contrast * (1.0 - t));
+            }
+            if let Some(n) = needle.as_ref() {
+                if y >= n_area.y0 && y < n_area.y1 {
+                    for (x, v) in row_buf.iter_mut().enumerate().take(n_area.x1).skip(n_area.x0) {
+                        *v *= n.transmittance(x as f64, y as f64) as f32;
                     }
                 }
-                // Two pixels of noise per 64 random bits: a sum of four bytes each.
-                if x % 2 == 0 {
-                    bits = rng.next_u64();
+            }
+            // Each row reads the noise table from a fresh random offset, so
+            // frames differ while the cost stays one add per pixel.
+            let start = rng.below((NOISE_LEN - w.min(NOISE_LEN)) as u64 + 1) as usize;
+            let noise = &self.noise[start..];
+            for ((o, &v), &z) in out[row].iter_mut().zip(&row_buf).zip(noise) {
+                *o = to_u8(v + z * sigma);
+            }
+            if w > NOISE_LEN {
+                // Frames wider than the table: the rest of the row draws fresh numbers.
+                for (o, &v) in out[y * w + NOISE_LEN..(y + 1) * w]
+                    .iter_mut()
+                    .zip(&row_buf[NOISE_LEN..])
+                {
+                    *o = to_u8(v + rng.normal() as f32 * sigma);
                 }
-                let b = bits >> ((x % 2) * 32);
-                let sum = (b & 0xFF) + ((b >> 8) & 0xFF) + ((b >> 16) & 0xFF) + ((b >> 24) & 0xFF);
-                v += (sum as f32 - 510.0) * scale;
-                // `as u8` saturates, so out-of-range and NaN values are safe.
-                o[x] = (v + 0.5) as u8;
             }
         }
     }
@@ -255,6 +274,13 @@ impl Renderer {
             }
         }
     }
+}
+
+/// Rounds a grey level to a byte, clamping; NaN becomes 0.
+#[inline]
+fn to_u8(v: f32) -> u8 {
+    // max/min before the cast lets the loop vectorise; a NaN fails `max` and gives 0.
+    (v + 0.5).max(0.0).min(255.0) as i32 as u8
 }
 
 /// Two embryos look the same in the sharp image (piercing leaves no mark there).
