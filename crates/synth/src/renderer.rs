@@ -279,8 +279,8 @@ impl Renderer {
 /// Rounds a grey level to a byte, clamping; NaN becomes 0.
 #[inline]
 fn to_u8(v: f32) -> u8 {
-    // max/min before the cast lets the loop vectorise; a NaN fails `max` and gives 0.
-    (v + 0.5).max(0.0).min(255.0) as i32 as u8
+    // Clamp before the cast lets the loop vectorise; a NaN survives clamp and `as` maps it to 0.
+    (v + 0.5).clamp(0.0, 255.0) as i32 as u8
 }
 
 /// Two embryos look the same in the sharp image (piercing leaves no mark there).
