@@ -61,6 +61,9 @@ pub struct EmbryoSpec {
     pub bolus_diameter_px: f64,
     /// The chorion has been pierced: the pipette passes without denting it.
     pub pierced: bool,
+    /// Seed of this embryo's textures, which are fixed to the embryo so they
+    /// move with it when the dish moves.
+    pub texture_seed: u64,
 }
 
 impl EmbryoSpec {
@@ -82,6 +85,7 @@ impl EmbryoSpec {
             bolus_offset_px: (0.0, 0.0),
             bolus_diameter_px: px(60.0),
             pierced: false,
+            texture_seed: 0,
         }
     }
 
@@ -392,6 +396,7 @@ pub fn random_embryo(rng: &mut Rng, center_px: (f64, f64), um_per_px: f64, dead_
         bolus_offset_px: (0.0, 0.0),
         bolus_diameter_px: px(rng.range(50.0, 70.0)),
         pierced: false,
+        texture_seed: rng.next_u64(),
     }
 }
 

@@ -93,7 +93,7 @@ struct Prepared<'a> {
     dent: Option<Dent>,
 }
 
-fn prepare<'a>(scene: &'a Scene, i: usize, e: &'a EmbryoSpec, dents: &[Dent]) -> Prepared<'a> {
+fn prepare<'a>(i: usize, e: &'a EmbryoSpec, dents: &[Dent]) -> Prepared<'a> {
     let (a, b) = e.semi_axes_px();
     let (a, b) = (a.max(1.0), b.max(1.0));
     let ang = e.angle_deg.to_radians();
@@ -115,7 +115,7 @@ fn prepare<'a>(scene: &'a Scene, i: usize, e: &'a EmbryoSpec, dents: &[Dent]) ->
         cap_r,
         bolus: (yolk.0 + e.bolus_offset_px.0, yolk.1 + e.bolus_offset_px.1),
         bolus_r: 0.5 * e.bolus_diameter_px.max(0.0),
-        seed: mix64(scene.seed ^ (0xE3B0_C442 + i as u64)),
+        seed: mix64(e.texture_seed ^ 0xE3B0_C442),
         reach: a + 4.0 * t + 2.0,
         dent: dents.iter().copied().find(|d| d.embryo == i),
     }
@@ -203,14 +203,16 @@ fn embryo_t(p: &Prepared<'_>, x: f64, y: f64, um_per_px: f64) -> f64 {
 }
 
 fn dead_content(p: &Prepared<'_>, x: f64, y: f64, um: f64) -> f64 {
-    // Coagulated: opaque and nearly uniform, a little lighter towards the edge.
+    // Coagulated: opaque and nearly uniform.
+    let (x, y) = (x - p.spec.center_px.0, y - p.spec.center_px.1);
     let s = (12.0 / um) as f32;
     let n = value_noise(p.seed ^ 0xDEAD, (x as f32) / s, (y as f32) / s) as f64;
     0.27 * (1.0 + 0.05 * n)
 }
 
 fn live_content(p: &Prepared<'_>, x: f64, y: f64, um: f64) -> f64 {
-    let (xf, yf) = (x as f32, y as f32);
+    // Textures are fixed to the embryo, so they move with it.
+    let (xf, yf) = ((x - p.spec.center_px.0) as f32, (y - p.spec.center_px.1) as f32);
     // Perivitelline space: clear fluid, nearly the medium.
     let mut c = 0.985;
     // Cell cap (blastodisc): lighter, finely granular, between yolk and chorion.
@@ -294,7 +296,7 @@ pub(crate) fn shade(scene: &Scene, area: Area, dents: &[Dent], out: &mut [f32]) 
         .embryos
         .iter()
         .enumerate()
-        .map(|(i, e)| prepare(scene, i, e, dents))
+        .map(|(i, e)| prepare(i, e, dents))
         .collect();
     let glass = scene.glass_edge.as_ref().map(|g| {
         let a = g.angle_deg.to_radians();
