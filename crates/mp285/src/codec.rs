@@ -145,7 +145,7 @@ pub enum Expect {
 
 impl Expect {
     /// Length of the successful reply including CR.
-    pub fn len(&self) -> usize {
+    pub fn reply_len(&self) -> usize {
         match self {
             Expect::Position => POSITION_REPLY_LEN,
             Expect::Status => STATUS_REPLY_LEN,
@@ -396,7 +396,7 @@ impl Decoder {
                 _ => self.fail("error code not followed by CR"),
             },
             Expect::Position | Expect::Status => {
-                let n = exp.len();
+                let n = exp.reply_len();
                 if self.buf.len() < n {
                     return;
                 }

@@ -136,6 +136,8 @@ pub struct Driver<T, C> {
     decoder: Decoder,
     last_io_ns: Option<u64>,
     received: Vec<u8>,
+    /// Commands whose reply never came: a late reply may still be on its way.
+    unanswered: u32,
     wire: VecDeque<WireEvent>,
 }
 
@@ -165,6 +167,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             decoder: Decoder::new(),
             last_io_ns: None,
             received: Vec::new(),
+            unanswered: 0,
             wire: VecDeque::new(),
         }
     }
@@ -231,7 +234,10 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             return Err(Error::Protocol {
                 exchange: self.exchange_record(Command::Status),
                 reason: "status block has STEP_DIV 0".into(),
-                resync: Resync { target_um: None, found_um: None },
+                resync: Box::new(Resync {
+                    target_um: None,
+                    found_um: None,
+                }),
             });
         };
         self.scale = scale;
@@ -259,8 +265,15 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         if st.xspeed != v.word() {
             return Err(Error::Protocol {
                 exchange: self.exchange_record(Command::Status),
-                reason: format!("XSPEED reads back 0x{:04x} after setting 0x{:04x}", st.xspeed, v.word()),
-                resync: Resync { target_um: None, found_um: None },
+                reason: format!(
+                    "XSPEED reads back 0x{:04x} after setting 0x{:04x}",
+                    st.xspeed,
+                    v.word()
+                ),
+                resync: Box::new(Resync {
+                    target_um: None,
+                    found_um: None,
+                }),
             });
         }
         Ok(())
@@ -268,8 +281,10 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
 
     /// Sets the velocity in um/s: fine resolution up to its maximum, coarse above.
     pub fn set_velocity_um_s(&mut self, v: f64) -> Result<(), Error> {
-        let vel = Velocity::from_um_s(v)
-            .ok_or_else(|| Error::InvalidArgument { what: "velocity (um/s)", value: v.to_string() })?;
+        let vel = Velocity::from_um_s(v).ok_or_else(|| Error::InvalidArgument {
+            what: "velocity (um/s)",
+            value: v.to_string(),
+        })?;
         self.set_velocity(vel)
     }
 
@@ -277,7 +292,11 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
     pub fn check_envelope(&self, target: [f64; 3]) -> Result<(), Error> {
         for (axis, (&t, &(lo, hi))) in target.iter().zip(self.cfg.envelope_um.iter()).enumerate() {
             if !(t.is_finite() && t >= lo && t <= hi) {
-                return Err(Error::OutOfEnvelope { target_um: target, axis, envelope_um: self.cfg.envelope_um });
+                return Err(Error::OutOfEnvelope {
+                    target_um: target,
+                    axis,
+                    envelope_um: self.cfg.envelope_um,
+                });
             }
         }
         Ok(())
@@ -296,7 +315,12 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         }
         if self.stop.take() {
             let found_um = self.query_position_quietly();
-            return Err(Error::Interrupted { resync: Resync { target_um: Some(target), found_um } });
+            return Err(Error::Interrupted {
+                resync: Box::new(Resync {
+                    target_um: Some(target),
+                    found_um,
+                }),
+            });
         }
         let from = match self.last_position {
             Some(p) => p,
@@ -307,10 +331,16 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         self.last_position = None;
         self.send(cmd)?;
         let wait = self.wait_reply(cmd, timeout, true);
-        let res = |found_um| Resync { target_um: Some(target), found_um };
+        let res = |found_um| {
+            Box::new(Resync {
+                target_um: Some(target),
+                found_um,
+            })
+        };
         match wait {
             Wait::Reply(Reply::Done) => {
                 self.log_received(cmd, "move done");
+                self.settle(cmd)?;
                 if self.cfg.verify_moves {
                     let p = self.position_steps()?;
                     let found = self.scale.to_um3(p);
@@ -331,13 +361,21 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
                 self.log_received(cmd, &format!("error {code}"));
                 let exchange = self.exchange_record(cmd);
                 let found = self.resync(true);
-                Err(Error::Controller { code, exchange, resync: res(found) })
+                Err(Error::Controller {
+                    code,
+                    exchange,
+                    resync: res(found),
+                })
             }
             Wait::Reply(other) => {
                 self.log_received(cmd, "unexpected reply");
                 let exchange = self.exchange_record(cmd);
                 let found = self.resync(true);
-                Err(Error::Protocol { exchange, reason: format!("unexpected reply {other:?}"), resync: res(found) })
+                Err(Error::Protocol {
+                    exchange,
+                    reason: format!("unexpected reply {other:?}"),
+                    resync: res(found),
+                })
             }
             Wait::Garbled(e) => {
                 self.log_received(cmd, &format!("garbled: {}", e.reason));
@@ -347,9 +385,14 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             }
             Wait::TimedOut { waited_ns } => {
                 self.log_received(cmd, "timeout");
+                self.unanswered += 1;
                 let exchange = self.exchange_record(cmd);
                 let found = self.resync(true);
-                Err(Error::Timeout { exchange, waited_ms: waited_ns / 1_000_000, resync: res(found) })
+                Err(Error::Timeout {
+                    exchange,
+                    waited_ms: waited_ns / 1_000_000,
+                    resync: res(found),
+                })
             }
             Wait::Stopped => {
                 self.log_received(cmd, "e-stop requested");
@@ -364,7 +407,10 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
     /// Timeout for a move: path length (sum over axes, an upper bound whether
     /// the axes move together or in turn) over velocity, times the slack, plus the margin.
     fn move_timeout_ns(&self, from: [i32; 3], to: [i32; 3]) -> u64 {
-        let path_um: f64 = (0..3).map(|i| self.scale.to_um(to[i]) - self.scale.to_um(from[i])).map(f64::abs).sum();
+        let path_um: f64 = (0..3)
+            .map(|i| self.scale.to_um(to[i]) - self.scale.to_um(from[i]))
+            .map(f64::abs)
+            .sum();
         let v = self.velocity.map(|v| v.um_s()).unwrap_or(1).max(1);
         let secs = path_um / f64::from(v) * self.cfg.move_slack;
         let ns = (secs * 1e9).min(1e15) as u64; // ok: finite, non-negative, capped
@@ -373,28 +419,49 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
 
     /// Sends `cmd` and waits for its reply, retrying read-only commands.
     fn exchange(&mut self, cmd: Command, target: Option<[f64; 3]>) -> Result<Reply, Error> {
-        let attempts = if cmd.is_read_only() { 1 + self.cfg.read_retries } else { 1 };
+        let attempts = if cmd.is_read_only() {
+            1 + self.cfg.read_retries
+        } else {
+            1
+        };
         let mut last = None;
-        for _ in 0..attempts {
-            match self.exchange_once(cmd, target) {
+        for attempt in 0..attempts {
+            // A slow controller gets more time on each retry.
+            let timeout = self.cfg.reply_timeout_ns.saturating_mul(1 << attempt.min(4));
+            match self.exchange_once(cmd, target, timeout) {
                 Ok(r) => return Ok(r),
                 Err(e @ (Error::Disconnected { .. } | Error::Io { .. })) => return Err(e),
                 Err(e) => last = Some(e),
             }
         }
-        Err(last.unwrap_or(Error::Io { command: cmd, source: io::Error::other("no attempt made") }))
+        Err(last.unwrap_or(Error::Io {
+            command: cmd,
+            source: io::Error::other("no attempt made"),
+        }))
     }
 
-    fn exchange_once(&mut self, cmd: Command, target: Option<[f64; 3]>) -> Result<Reply, Error> {
+    fn exchange_once(
+        &mut self,
+        cmd: Command,
+        target: Option<[f64; 3]>,
+        timeout: u64,
+    ) -> Result<Reply, Error> {
         self.send(cmd)?;
-        let wait = self.wait_reply(cmd, self.cfg.reply_timeout_ns, false);
-        let res = Resync { target_um: target, found_um: None };
+        let wait = self.wait_reply(cmd, timeout, false);
+        let res = Box::new(Resync {
+            target_um: target,
+            found_um: None,
+        });
         match wait {
             Wait::Reply(Reply::Error(code)) => {
                 self.log_received(cmd, &format!("error {code}"));
                 let exchange = self.exchange_record(cmd);
                 self.drain_quietly(cmd);
-                Err(Error::Controller { code, exchange, resync: res })
+                Err(Error::Controller {
+                    code,
+                    exchange,
+                    resync: res,
+                })
             }
             Wait::Reply(r) => {
                 if let Reply::Position(p) = r {
@@ -413,6 +480,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
                 }
                 let note = describe(&r, self.scale);
                 self.log_received(cmd, &note);
+                self.settle(cmd)?;
                 Ok(r)
             }
             Wait::Garbled(e) => {
@@ -423,9 +491,14 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             }
             Wait::TimedOut { waited_ns } => {
                 self.log_received(cmd, "timeout");
+                self.unanswered += 1;
                 let exchange = self.exchange_record(cmd);
                 self.drain_quietly(cmd);
-                Err(Error::Timeout { exchange, waited_ms: waited_ns / 1_000_000, resync: res })
+                Err(Error::Timeout {
+                    exchange,
+                    waited_ms: waited_ns / 1_000_000,
+                    resync: res,
+                })
             }
             Wait::Stopped => Err(Error::Interrupted { resync: res }),
             Wait::Port(e) => Err(self.port_error(cmd, target, e)),
@@ -476,6 +549,20 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
 
     /// Reads until the line has been quiet for `drain_quiet_ns`.
     fn drain(&mut self, cmd: Command) -> Result<(), Error> {
+        self.drain_for(cmd, self.cfg.drain_quiet_ns).map(|_| ())
+    }
+
+    /// After a reply while earlier replies were missing: if nothing else
+    /// follows, the line is clean again.
+    fn settle(&mut self, cmd: Command) -> Result<(), Error> {
+        if self.unanswered > 0 && self.drain_for(cmd, self.cfg.drain_quiet_ns)? == 0 {
+            self.unanswered = 0;
+        }
+        Ok(())
+    }
+
+    /// Reads until the line has been quiet for `quiet_ns`; returns the bytes drained.
+    fn drain_for(&mut self, cmd: Command, quiet_ns: u64) -> Result<usize, Error> {
         self.decoder.reset();
         let start = self.clock.now_ns();
         let mut quiet_since = start;
@@ -483,14 +570,21 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         let mut buf = [0u8; 64];
         let result = loop {
             let now = self.clock.now_ns();
-            if now.saturating_sub(quiet_since) >= self.cfg.drain_quiet_ns {
-                break Ok(());
+            if now.saturating_sub(quiet_since) >= quiet_ns {
+                break Ok(junk.len());
             }
-            if now.saturating_sub(start) >= self.cfg.drain_max_ns {
+            if now.saturating_sub(start) >= self.cfg.drain_max_ns.max(quiet_ns.saturating_mul(2)) {
                 break Err(Error::Protocol {
-                    exchange: Exchange { command: cmd, sent: Vec::new(), received: junk.clone() },
+                    exchange: Box::new(Exchange {
+                        command: cmd,
+                        sent: Vec::new(),
+                        received: junk.clone(),
+                    }),
                     reason: "the line does not go quiet".into(),
-                    resync: Resync { target_um: None, found_um: None },
+                    resync: Box::new(Resync {
+                        target_um: None,
+                        found_um: None,
+                    }),
                 });
             }
             match self.port.read(&mut buf) {
@@ -513,6 +607,12 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
 
     /// Writes a command after the inter-command gap.
     fn send(&mut self, cmd: Command) -> Result<(), Error> {
+        if self.unanswered > 0 && cmd != Command::Interrupt {
+            // Late replies to earlier commands would be read as this one's:
+            // wait for the line to stay quiet for a whole reply timeout first.
+            // The count is cleared only by a clean exchange (see `settle`).
+            self.drain_for(cmd, self.cfg.reply_timeout_ns)?;
+        }
         if let Some(last) = self.last_io_ns {
             let ready = last.saturating_add(self.cfg.command_gap_ns);
             let now = self.clock.now_ns();
@@ -551,7 +651,9 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             let now = self.clock.now_ns();
             self.decoder.handle_timeout(now);
             if self.decoder.poll_timeout().is_none() && now.saturating_sub(start) >= timeout_ns {
-                return Wait::TimedOut { waited_ns: now.saturating_sub(start) };
+                return Wait::TimedOut {
+                    waited_ns: now.saturating_sub(start),
+                };
             }
             match self.port.read(&mut buf) {
                 Ok(0) => return Wait::Port(io::ErrorKind::UnexpectedEof.into()),
@@ -569,7 +671,11 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
     fn port_error(&mut self, command: Command, target_um: Option<[f64; 3]>, source: io::Error) -> Error {
         self.last_position = None;
         if is_disconnect(&source) {
-            Error::Disconnected { command, target_um, source }
+            Error::Disconnected {
+                command,
+                target_um,
+                source,
+            }
         } else {
             Error::Io { command, source }
         }
@@ -579,12 +685,19 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         Error::Protocol {
             exchange: self.exchange_record(cmd),
             reason: format!("unexpected reply {r:?}"),
-            resync: Resync { target_um: None, found_um: None },
+            resync: Box::new(Resync {
+                target_um: None,
+                found_um: None,
+            }),
         }
     }
 
-    fn exchange_record(&self, cmd: Command) -> Exchange {
-        Exchange { command: cmd, sent: cmd.encode(), received: self.received.clone() }
+    fn exchange_record(&self, cmd: Command) -> Box<Exchange> {
+        Box::new(Exchange {
+            command: cmd,
+            sent: cmd.encode(),
+            received: self.received.clone(),
+        })
     }
 
     fn log_received(&mut self, _cmd: Command, note: &str) {
@@ -600,7 +713,12 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         while self.wire.len() >= self.cfg.wire_capacity {
             self.wire.pop_front();
         }
-        self.wire.push_back(WireEvent { t_ns, sent, bytes, note });
+        self.wire.push_back(WireEvent {
+            t_ns,
+            sent,
+            bytes,
+            note,
+        });
     }
 
     fn describe_command(&self, cmd: Command) -> String {
@@ -618,14 +736,22 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
 
 /// True for read results that only mean "nothing yet".
 fn is_wait(e: &io::Error) -> bool {
-    matches!(e.kind(), io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted)
+    matches!(
+        e.kind(),
+        io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted
+    )
 }
 
 fn describe(r: &Reply, scale: Scale) -> String {
     match r {
         Reply::Position(p) => format!("position {}", Um(scale.to_um3(*p))),
         Reply::Status(s) => {
-            format!("status STEP_DIV {} XSPEED 0x{:04x} v{}", s.step_div, s.xspeed, s.version_string())
+            format!(
+                "status STEP_DIV {} XSPEED 0x{:04x} v{}",
+                s.step_div,
+                s.xspeed,
+                s.version_string()
+            )
         }
         Reply::Done => "done".into(),
         Reply::Error(c) => format!("error {c}"),

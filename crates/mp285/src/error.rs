@@ -40,7 +40,13 @@ pub struct Exchange {
 
 impl fmt::Display for Exchange {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "command {} sent [{}] received [{}]", self.command, Hex(&self.sent), Hex(&self.received))
+        write!(
+            f,
+            "command {} sent [{}] received [{}]",
+            self.command,
+            Hex(&self.sent),
+            Hex(&self.received)
+        )
     }
 }
 
@@ -83,21 +89,21 @@ pub enum Error {
     #[error("MP-285 timeout after {waited_ms} ms: {exchange}; {resync}")]
     Timeout {
         /// The exchange.
-        exchange: Exchange,
+        exchange: Box<Exchange>,
         /// How long the driver waited.
         waited_ms: u64,
         /// The state found afterwards.
-        resync: Resync,
+        resync: Box<Resync>,
     },
     /// A reply that cannot be right.
     #[error("MP-285 protocol error: {reason}: {exchange}; {resync}")]
     Protocol {
         /// The exchange.
-        exchange: Exchange,
+        exchange: Box<Exchange>,
         /// Why the reply was rejected.
         reason: String,
         /// The state found afterwards.
-        resync: Resync,
+        resync: Box<Resync>,
     },
     /// The controller answered with an error code.
     #[error("MP-285 reported error {code}: {exchange}; {resync}")]
@@ -105,9 +111,9 @@ pub enum Error {
         /// The decoded code byte.
         code: ErrorCodes,
         /// The exchange.
-        exchange: Exchange,
+        exchange: Box<Exchange>,
         /// The state found afterwards.
-        resync: Resync,
+        resync: Box<Resync>,
     },
     /// A move target outside the envelope; no byte was sent.
     #[error(
@@ -134,7 +140,7 @@ pub enum Error {
     #[error("MP-285 move interrupted (e-stop); {resync}")]
     Interrupted {
         /// Target and position after the interrupt.
-        resync: Resync,
+        resync: Box<Resync>,
     },
     /// The port went away.
     #[error("MP-285 disconnected during {command}: {source}; target {}", OptUm(*.target_um))]
@@ -199,13 +205,17 @@ impl Error {
             Error::Timeout { resync, .. }
             | Error::Protocol { resync, .. }
             | Error::Controller { resync, .. }
-            | Error::Interrupted { resync } => Some(resync),
+            | Error::Interrupted { resync } => Some(resync.as_ref()),
             _ => None,
         }
     }
 
-    pub(crate) fn from_decode(e: DecodeError, exchange: Exchange, resync: Resync) -> Error {
-        Error::Protocol { exchange, reason: e.reason.to_string(), resync }
+    pub(crate) fn from_decode(e: DecodeError, exchange: Box<Exchange>, resync: Box<Resync>) -> Error {
+        Error::Protocol {
+            exchange,
+            reason: e.reason.to_string(),
+            resync,
+        }
     }
 }
 

@@ -42,6 +42,4 @@ pub use codec::{Command, DecodeError, Decoder, ErrorCodes, Expect, Reply};
 pub use driver::{Config, Driver, Interrupt, WireEvent};
 pub use error::{Error, ErrorKind, Exchange, Resync, Um};
 pub use status::{Status, STATUS_LEN};
-pub use units::{
-    Resolution, Scale, Velocity, DEFAULT_STEP_DIV, FINE_BIT, MAX_COARSE_UM_S, MAX_FINE_UM_S,
-};
+pub use units::{Resolution, Scale, Velocity, DEFAULT_STEP_DIV, FINE_BIT, MAX_COARSE_UM_S, MAX_FINE_UM_S};

@@ -25,10 +25,16 @@ pub fn open(path: &str, baud: u32, cfg: Config) -> Result<SerialDriver, Error> {
         .flow_control(FlowControl::None)
         .timeout(READ_SLICE)
         .open()
-        .map_err(|source| Error::Open { port: path.to_string(), source })?;
+        .map_err(|source| Error::Open {
+            port: path.to_string(),
+            source,
+        })?;
     let clock = SystemClock::new();
     // Bytes from before we opened (a half-finished reply, line noise) go first;
     // Driver::open drains again after its settling wait.
-    port.clear(ClearBuffer::All).map_err(|source| Error::Open { port: path.to_string(), source })?;
+    port.clear(ClearBuffer::All).map_err(|source| Error::Open {
+        port: path.to_string(),
+        source,
+    })?;
     Driver::open(port, clock, cfg)
 }

@@ -54,19 +54,34 @@ impl Velocity {
             return None;
         }
         let um_s = v.round() as u16; // ok: range checked just above
-        let res = if um_s <= MAX_FINE_UM_S { Resolution::Fine } else { Resolution::Coarse };
+        let res = if um_s <= MAX_FINE_UM_S {
+            Resolution::Fine
+        } else {
+            Resolution::Coarse
+        };
         Velocity::new(um_s, res)
     }
 
     /// Decodes a `V` / XSPEED word (no range check: it describes what the controller holds).
     pub fn from_word(w: u16) -> Velocity {
-        let resolution = if w & FINE_BIT != 0 { Resolution::Fine } else { Resolution::Coarse };
-        Velocity { um_s: w & !FINE_BIT, resolution }
+        let resolution = if w & FINE_BIT != 0 {
+            Resolution::Fine
+        } else {
+            Resolution::Coarse
+        };
+        Velocity {
+            um_s: w & !FINE_BIT,
+            resolution,
+        }
     }
 
     /// The `V` word.
     pub fn word(&self) -> u16 {
-        let bit = if self.resolution == Resolution::Fine { FINE_BIT } else { 0 };
+        let bit = if self.resolution == Resolution::Fine {
+            FINE_BIT
+        } else {
+            0
+        };
         (self.um_s & !FINE_BIT) | bit
     }
 
@@ -89,7 +104,9 @@ pub struct Scale {
 
 impl Default for Scale {
     fn default() -> Self {
-        Scale { step_div: DEFAULT_STEP_DIV }
+        Scale {
+            step_div: DEFAULT_STEP_DIV,
+        }
     }
 }
 

@@ -73,12 +73,11 @@ impl Motion {
             return self.to;
         }
         let frac = (t - self.start) as f64 / (self.end - self.start) as f64;
-        let mut p = [0i32; 3];
-        for i in 0..3 {
-            let d = f64::from(self.to[i]) - f64::from(self.from[i]);
-            p[i] = (f64::from(self.from[i]) + d * frac).round() as i32; // ok: between two i32
-        }
-        p
+        // ok: the result lies between two i32 values, so the cast is exact.
+        std::array::from_fn(|i| {
+            let (a, b) = (f64::from(self.from[i]), f64::from(self.to[i]));
+            (a + (b - a) * frac).round() as i32
+        })
     }
 }
 
@@ -173,8 +172,15 @@ impl Controller {
 
     /// Arms a fault for the `nth` matching command from now.
     pub fn arm(&mut self, f: Fault) {
-        let base = if f.kind.is_move_fault() { self.moves_seen } else { self.commands_seen };
-        self.armed.push(Armed { kind: f.kind, at: base + u64::from(f.nth.max(1)) });
+        let base = if f.kind.is_move_fault() {
+            self.moves_seen
+        } else {
+            self.commands_seen
+        };
+        self.armed.push(Armed {
+            kind: f.kind,
+            at: base + u64::from(f.nth.max(1)),
+        });
     }
 
     /// Cuts the link at once (as a pulled cable).
@@ -417,7 +423,13 @@ impl Controller {
         }
     }
 
-    fn start_move(&mut self, now: u64, cmd: &[u8], reply_fault: Option<FaultKind>, move_fault: Option<FaultKind>) {
+    fn start_move(
+        &mut self,
+        now: u64,
+        cmd: &[u8],
+        reply_fault: Option<FaultKind>,
+        move_fault: Option<FaultKind>,
+    ) {
         let mut arg = [0i32; 3];
         for (i, v) in arg.iter_mut().enumerate() {
             let o = 1 + 4 * i;
@@ -427,7 +439,11 @@ impl Controller {
         let relative = self.status.is_relative();
         let mut to = [0i32; 3];
         for i in 0..3 {
-            let t = if relative { i64::from(self.pos[i]) + i64::from(arg[i]) } else { i64::from(arg[i]) };
+            let t = if relative {
+                i64::from(self.pos[i]) + i64::from(arg[i])
+            } else {
+                i64::from(arg[i])
+            };
             to[i] = t.clamp(-lim, lim) as i32; // ok: clamped into i32 range
         }
         let step_div = f64::from(self.status.step_div.max(1));
@@ -440,7 +456,14 @@ impl Controller {
         let dur = (dist_um / v * 1e9) as u64; // ok: finite, non-negative
         let fault_at = move_fault.map(|k| (now + dur / 2, k));
         self.stalled = false;
-        self.motion = Some(Motion { from: self.pos, to, start: now, end: now + dur, fault_at, reply_fault });
+        self.motion = Some(Motion {
+            from: self.pos,
+            to,
+            start: now,
+            end: now + dur,
+            fault_at,
+            reply_fault,
+        });
         self.advance(now);
     }
 

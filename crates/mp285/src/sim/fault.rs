@@ -73,7 +73,10 @@ impl FromStr for Fault {
     type Err = FaultParseError;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let err = |reason| FaultParseError { text: s.to_string(), reason };
+        let err = |reason| FaultParseError {
+            text: s.to_string(),
+            reason,
+        };
         let mut parts = s.split(':');
         let name = parts.next().unwrap_or_default();
         let nth: u32 = parts
@@ -95,8 +98,12 @@ impl FromStr for Fault {
             ("stall-move", None) => FaultKind::StallMove,
             ("disconnect", None) => FaultKind::Disconnect,
             ("delay-reply", Some(ms)) => {
-                let ms: u64 = ms.parse().map_err(|_| err("the delay is not a whole number of ms"))?;
-                FaultKind::DelayReply { ns: ms.saturating_mul(1_000_000) }
+                let ms: u64 = ms
+                    .parse()
+                    .map_err(|_| err("the delay is not a whole number of ms"))?;
+                FaultKind::DelayReply {
+                    ns: ms.saturating_mul(1_000_000),
+                }
             }
             ("error-code", Some(c)) => match c.as_bytes() {
                 [b] if (b'0'..=b'?').contains(b) => FaultKind::ErrorCode { code: *b },
@@ -146,12 +153,28 @@ mod tests {
             assert_eq!(f.to_string(), s);
         }
         let f: Fault = "delay-reply:2:800".parse().unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!(f, Fault { kind: FaultKind::DelayReply { ns: 800_000_000 }, nth: 2 });
+        assert_eq!(
+            f,
+            Fault {
+                kind: FaultKind::DelayReply { ns: 800_000_000 },
+                nth: 2
+            }
+        );
     }
 
     #[test]
     fn bad_syntax_is_an_error_not_a_panic() {
-        for s in ["", "drop-reply", "drop-reply:0", "drop-reply:x", "nope:1", "error-code:1:Z", "error-code:1", "garbage:1:2", "delay-reply:1:2:3"] {
+        for s in [
+            "",
+            "drop-reply",
+            "drop-reply:0",
+            "drop-reply:x",
+            "nope:1",
+            "error-code:1:Z",
+            "error-code:1",
+            "garbage:1:2",
+            "delay-reply:1:2:3",
+        ] {
             assert!(s.parse::<Fault>().is_err(), "{s} should not parse");
         }
     }

@@ -36,7 +36,11 @@ pub(crate) struct Shared {
 
 impl Shared {
     pub(crate) fn new(ctl: Controller) -> Arc<Shared> {
-        Arc::new(Shared { ctl: Mutex::new(ctl), gate: Mutex::new(Gate::default()), cv: Condvar::new() })
+        Arc::new(Shared {
+            ctl: Mutex::new(ctl),
+            gate: Mutex::new(Gate::default()),
+            cv: Condvar::new(),
+        })
     }
 
     /// The controller; a panic elsewhere while holding it does not make it unusable.
@@ -58,7 +62,9 @@ pub struct SimHandle {
 
 impl std::fmt::Debug for SimHandle {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SimHandle").field("now_ns", &self.clock.now_ns()).finish_non_exhaustive()
+        f.debug_struct("SimHandle")
+            .field("now_ns", &self.clock.now_ns())
+            .finish_non_exhaustive()
     }
 }
 
@@ -165,7 +171,12 @@ impl MemPort {
     pub fn new(clock: SimClock, cfg: SimConfig) -> (MemPort, SimHandle) {
         let shared = Shared::new(Controller::new(cfg));
         let handle = SimHandle::new(shared.clone(), Arc::new(clock.clone()));
-        let port = MemPort { shared, clock, inbox: VecDeque::new(), read_timeout_ns: MEM_READ_TIMEOUT_NS };
+        let port = MemPort {
+            shared,
+            clock,
+            inbox: VecDeque::new(),
+            read_timeout_ns: MEM_READ_TIMEOUT_NS,
+        };
         (port, handle)
     }
 

@@ -47,7 +47,12 @@ impl PtySim {
         let thread = std::thread::Builder::new()
             .name("mp285-sim".into())
             .spawn(move || serve(master, &shared, &clock, &q))?;
-        Ok(PtySim { path, handle, quit, thread: Some(thread) })
+        Ok(PtySim {
+            path,
+            handle,
+            quit,
+            thread: Some(thread),
+        })
     }
 
     /// The slave device path clients open.
@@ -68,7 +73,9 @@ impl PtySim {
     /// Serves until the thread ends; returns its outcome.
     pub fn wait(mut self) -> io::Result<()> {
         match self.thread.take() {
-            Some(t) => t.join().unwrap_or_else(|_| Err(io::Error::other("the mp285-sim thread panicked"))),
+            Some(t) => t
+                .join()
+                .unwrap_or_else(|_| Err(io::Error::other("the mp285-sim thread panicked"))),
             None => Ok(()),
         }
     }
@@ -77,7 +84,9 @@ impl PtySim {
     pub fn shutdown(mut self) -> io::Result<()> {
         self.quit.store(true, Ordering::SeqCst);
         match self.thread.take() {
-            Some(t) => t.join().unwrap_or_else(|_| Err(io::Error::other("the mp285-sim thread panicked"))),
+            Some(t) => t
+                .join()
+                .unwrap_or_else(|_| Err(io::Error::other("the mp285-sim thread panicked"))),
             None => Ok(()),
         }
     }
