@@ -36,6 +36,7 @@ pub mod rng;
 mod scene;
 mod shade;
 
+pub use pipette::{contacts, Contact};
 pub use renderer::{render, Renderer};
 pub use scene::{
     random_embryo, EmbryoSpec, GlassEdge, Illumination, Pipette, Scene, SceneOptions, Shadow,

@@ -96,6 +96,28 @@ impl Needle {
     }
 }
 
+/// The pipette tip pressing one embryo's chorion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contact {
+    /// Index of the embryo in the scene.
+    pub embryo: usize,
+    /// How far the tip has pushed the chorion in, pixels.
+    pub depth_px: f64,
+}
+
+/// Where the pipette of `scene` presses unpierced chorions when the embryos'
+/// plane is `defocus_um` from the focal plane (the same contacts the renderer
+/// draws as dents); empty without a pipette.
+pub fn contacts(scene: &Scene, defocus_um: f64) -> Vec<Contact> {
+    dents(scene, defocus_um)
+        .iter()
+        .map(|d| Contact {
+            embryo: d.embryo,
+            depth_px: d.depth_px,
+        })
+        .collect()
+}
+
 /// The dents the pipette of `scene` presses into unpierced chorions when the
 /// embryos' plane is `defocus_um` from the focal plane.
 pub(crate) fn dents(scene: &Scene, defocus_um: f64) -> Vec<Dent> {

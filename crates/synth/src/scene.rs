@@ -95,6 +95,41 @@ impl EmbryoSpec {
         (a, a * self.aspect)
     }
 
+    /// Which part of the embryo holds the point `p` (pixels) at `height_px`
+    /// above or below the embryos' equatorial plane; chorion and yolk are
+    /// treated as spheres, the cap as the rest of a sphere beside the yolk.
+    pub fn region_at(&self, p: (f64, f64), height_px: f64) -> Region {
+        let (a, b) = self.semi_axes_px();
+        let (a, b) = (a.max(1e-9), b.max(1e-9));
+        let ang = self.angle_deg.to_radians();
+        let dx = p.0 - self.center_px.0;
+        let dy = p.1 - self.center_px.1;
+        let u = dx * ang.cos() + dy * ang.sin();
+        let v = -dx * ang.sin() + dy * ang.cos();
+        let h = height_px / (0.5 * (a + b));
+        let rho2 = (u / a).powi(2) + (v / b).powi(2) + h * h;
+        let t = self.chorion_thickness_px.max(1.0) / (0.5 * (a + b));
+        if !rho2.is_finite() || rho2 > (1.0 + 0.5 * t).powi(2) {
+            return Region::Outside;
+        }
+        if rho2 > (1.0 - 0.5 * t).powi(2) {
+            return Region::Chorion;
+        }
+        let (yx, yy) = self.yolk_center_px();
+        let ry = 0.5 * self.yolk_diameter_px;
+        let d2 = (p.0 - yx).powi(2) + (p.1 - yy).powi(2) + height_px * height_px;
+        if d2 <= ry * ry {
+            return Region::Yolk;
+        }
+        let cap_r = 0.62 * ry;
+        let ca = self.cap_angle_deg.to_radians();
+        let (cx, cy) = (yx + cap_r * ca.cos(), yy + cap_r * ca.sin());
+        if (p.0 - cx).powi(2) + (p.1 - cy).powi(2) + height_px * height_px <= cap_r * cap_r {
+            return Region::Cap;
+        }
+        Region::PerivitellineSpace
+    }
+
     /// The yolk centre in pixels.
     pub fn yolk_center_px(&self) -> (f64, f64) {
         (
@@ -102,6 +137,21 @@ impl EmbryoSpec {
             self.center_px.1 + self.yolk_offset_px.1,
         )
     }
+}
+
+/// The parts of a chorionated embryo, for ground truth (where did the tip go?).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Region {
+    /// Outside the chorion, in the medium.
+    Outside,
+    /// In the chorion membrane itself.
+    Chorion,
+    /// Between the chorion and the embryo proper.
+    PerivitellineSpace,
+    /// In the cell cap (blastodisc) at the animal pole.
+    Cap,
+    /// In the yolk: the injection target.
+    Yolk,
 }
 
 /// The light reaching the sample: a linear-in-log gradient plus vignetting.
@@ -432,6 +482,32 @@ mod tests {
             assert!(e.center_px.1 - ax >= 0.0 && e.center_px.1 + ax <= 1024.0);
             assert!((575.0..=625.0).contains(&e.chorion_diameter_px));
         }
+    }
+
+    #[test]
+    fn regions_are_nested_as_in_an_embryo() {
+        let e = EmbryoSpec::typical((500.0, 500.0), 2.0);
+        let (a, _) = e.semi_axes_px();
+        assert_eq!(e.region_at(e.yolk_center_px(), 0.0), Region::Yolk);
+        assert_eq!(
+            e.region_at(e.yolk_center_px(), 0.6 * e.yolk_diameter_px),
+            Region::PerivitellineSpace
+        );
+        assert_eq!(e.region_at((500.0 + a, 500.0), 0.0), Region::Chorion);
+        assert_eq!(e.region_at((500.0 + a + 20.0, 500.0), 0.0), Region::Outside);
+        assert_eq!(
+            e.region_at((500.0 + a - 20.0, 500.0), 0.0),
+            Region::PerivitellineSpace
+        );
+        // The cap sits up-left (225 degrees) just past the yolk edge.
+        let ry = 0.5 * e.yolk_diameter_px;
+        let (yx, yy) = e.yolk_center_px();
+        let d = (225f64).to_radians();
+        assert_eq!(
+            e.region_at((yx + (ry + 15.0) * d.cos(), yy + (ry + 15.0) * d.sin()), 0.0),
+            Region::Cap
+        );
+        assert_eq!(e.region_at((f64::NAN, 0.0), 0.0), Region::Outside);
     }
 
     #[test]
