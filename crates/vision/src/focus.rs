@@ -460,8 +460,10 @@ mod tests {
         }
     }
 
-    fn view_strategy() -> impl Strategy<Value = (Vec<u8>, usize, usize, usize, (usize, usize, usize, usize))>
-    {
+    /// Pixels, width, height, stride, and a region of interest inside.
+    type StridedCase = (Vec<u8>, usize, usize, usize, (usize, usize, usize, usize));
+
+    fn view_strategy() -> impl Strategy<Value = StridedCase> {
         (1usize..90, 1usize..24, 0usize..9).prop_flat_map(|(w, h, pad)| {
             let stride = w + pad;
             let len = (h - 1) * stride + w;

@@ -22,6 +22,7 @@ pub mod focus;
 pub mod ncc;
 pub mod pyramid;
 pub mod threshold;
+pub mod tip;
 mod view;
 
 pub use contour::{trace_outer_contours, Contour, ContourTracer};
@@ -30,5 +31,6 @@ pub use ellipse::{fit_ellipse, Ellipse};
 pub use error::VisionError;
 pub use focus::{brenner, focus_score, laplacian_variance, normalized_variance, tenengrad, FocusMetric};
 pub use ncc::{match_map_size, match_template, match_template_into, match_template_zncc_into};
+pub use tip::{TipFinder, TipMatch, TipTemplate};
 pub use threshold::{adaptive_threshold, adaptive_threshold_into, BoxSums, Thresholder};
 pub use view::{ImageView, Rect};

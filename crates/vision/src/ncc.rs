@@ -191,9 +191,9 @@ pub(crate) fn scores_into(
     window_sums(image, templ.width(), templ.height(), pos, s);
     let t_spread = stats.spread() as f64;
     let t_energy = stats.sum_sq as f64;
-    for i in 0..count {
-        let (c, sf, sf2) = (s.corr[i], s.win[i], s.win_sq[i]);
-        out[i] = match score {
+    let sums = s.corr.iter().zip(&s.win).zip(&s.win_sq);
+    for (o, ((&c, &sf), &sf2)) in out[..count].iter_mut().zip(sums) {
+        *o = match score {
             Score::Ccorr => {
                 let den = t_energy * sf2 as f64;
                 if den > 0.0 {
