@@ -8,9 +8,11 @@
 
 mod frame;
 pub mod imagefile;
+pub mod mp285;
 pub mod zstack;
 pub mod injector_serial;
 pub mod sequence;
+pub mod sim;
 
 pub use clock::{Clock, Nanos, SimClock, SystemClock};
 pub use frame::Frame;

@@ -1,0 +1,136 @@
+//! The Sutter MP-285 as the rig's [`Manipulator`]: the `mp285` driver behind
+//! the device trait, its error kinds mapped to [`ErrorKind`], its interrupt
+//! as the [`StopHandle`], its wire events as [`WireRecord`]s.
+//!
+//! The same impl serves the real controller (`mp285::serial::open`) and the
+//! simulated one (`mp285::sim::in_memory`), so the control sequence cannot
+//! tell them apart.
+//!
+//! ```
+//! use rig::{Manipulator, SimClock};
+//! let (mut arm, sim) = mp285::sim::in_memory(SimClock::new(), Default::default())?;
+//! arm.move_to_um([10.0, 20.0, 30.0])?;
+//! assert_eq!(sim.position_um(), [10.0, 20.0, 30.0]);
+//! # Ok::<(), mp285::Error>(())
+//! ```
+
+use std::io::{Read, Write};
+use std::sync::Arc;
+
+use clock::Clock;
+use mp285::{Driver, Interrupt};
+
+use crate::{ErrorKind, Manipulator, StopHandle, WireRecord};
+
+impl crate::Error for mp285::Error {
+    fn kind(&self) -> ErrorKind {
+        match mp285::Error::kind(self) {
+            mp285::ErrorKind::Timeout => ErrorKind::Timeout,
+            mp285::ErrorKind::Protocol => ErrorKind::Protocol,
+            mp285::ErrorKind::Controller(_) => ErrorKind::Device,
+            mp285::ErrorKind::OutOfEnvelope => ErrorKind::OutOfRange,
+            mp285::ErrorKind::InvalidArgument => ErrorKind::InvalidInput,
+            mp285::ErrorKind::Interrupted => ErrorKind::Interrupted,
+            mp285::ErrorKind::Disconnected => ErrorKind::Disconnected,
+            _ => ErrorKind::Other,
+        }
+    }
+}
+
+impl StopHandle for Interrupt {
+    fn stop(&self) {
+        self.trigger();
+    }
+}
+
+impl<T: Read + Write, C: Clock> Manipulator for Driver<T, C> {
+    type Error = mp285::Error;
+
+    fn position_um(&mut self) -> Result<[f64; 3], Self::Error> {
+        Driver::position_um(self)
+    }
+
+    fn move_to_um(&mut self, target: [f64; 3]) -> Result<(), Self::Error> {
+        Driver::move_to_um(self, target)
+    }
+
+    fn set_velocity_um_s(&mut self, v: f64) -> Result<(), Self::Error> {
+        Driver::set_velocity_um_s(self, v)
+    }
+
+    fn envelope_um(&self) -> [(f64, f64); 3] {
+        Driver::envelope_um(self)
+    }
+
+    fn stop_handle(&self) -> Arc<dyn StopHandle> {
+        Arc::new(self.interrupt_handle())
+    }
+
+    fn drain_wire(&mut self, out: &mut Vec<WireRecord>) {
+        let mut events = Vec::new();
+        Driver::drain_wire(self, &mut events);
+        out.extend(events.into_iter().map(|e| WireRecord {
+            t_ns: e.t_ns,
+            device: "mp285",
+            sent: e.sent,
+            bytes: e.bytes,
+            note: e.note,
+        }));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clock::SimClock;
+    use mp285::sim::{in_memory, SimConfig};
+
+    /// Generic code that sees only the trait.
+    fn visit<M: Manipulator>(m: &mut M, targets: &[[f64; 3]]) -> Result<Vec<[f64; 3]>, M::Error> {
+        targets
+            .iter()
+            .map(|&t| {
+                m.move_to_um(t)?;
+                m.position_um()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_driver_is_a_manipulator() {
+        let (mut arm, sim) =
+            in_memory(SimClock::new(), SimConfig::default()).unwrap_or_else(|e| panic!("{e}"));
+        arm.set_velocity_um_s(800.0).unwrap_or_else(|e| panic!("{e}"));
+        let got = visit(&mut arm, &[[1.0, 2.0, 3.0], [-400.0, 0.0, 12.0]]).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(got, vec![[1.0, 2.0, 3.0], [-400.0, 0.0, 12.0]]);
+        assert_eq!(sim.position_um(), [-400.0, 0.0, 12.0]);
+        assert_eq!(Manipulator::envelope_um(&arm), [(-12_500.0, 12_500.0); 3]);
+
+        let e = Manipulator::move_to_um(&mut arm, [0.0, 0.0, 99_999.0])
+            .err()
+            .unwrap_or_else(|| panic!("accepted"));
+        assert_eq!(crate::Error::kind(&e), ErrorKind::OutOfRange);
+
+        let mut wire = Vec::new();
+        Manipulator::drain_wire(&mut arm, &mut wire);
+        assert!(wire.iter().all(|w| w.device == "mp285"));
+        let moves = wire
+            .iter()
+            .filter(|w| w.sent && w.bytes.first() == Some(&b'm'))
+            .count();
+        assert_eq!(moves, 2, "the refused move never reached the wire");
+    }
+
+    #[test]
+    fn the_stop_handle_interrupts_the_next_move() {
+        let (mut arm, _sim) =
+            in_memory(SimClock::new(), SimConfig::default()).unwrap_or_else(|e| panic!("{e}"));
+        let stop = Manipulator::stop_handle(&arm);
+        stop.stop();
+        let e = Manipulator::move_to_um(&mut arm, [5.0, 5.0, 5.0])
+            .err()
+            .unwrap_or_else(|| panic!("moved"));
+        assert_eq!(crate::Error::kind(&e), ErrorKind::Interrupted);
+        Manipulator::move_to_um(&mut arm, [5.0, 5.0, 5.0]).unwrap_or_else(|e| panic!("{e}"));
+    }
+}
