@@ -39,7 +39,7 @@ mod shade;
 pub use pipette::{contacts, Contact};
 pub use renderer::{render, Renderer};
 pub use scene::{
-    random_embryo, EmbryoSpec, GlassEdge, Illumination, Pipette, Scene, SceneOptions, Shadow,
+    random_embryo, EmbryoSpec, GlassEdge, Illumination, Pipette, Region, Scene, SceneOptions, Shadow,
     DEPTH_OF_FIELD_UM,
 };
 

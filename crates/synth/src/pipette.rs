@@ -133,27 +133,25 @@ pub(crate) fn dents(scene: &Scene, defocus_um: f64) -> Vec<Dent> {
             continue;
         }
         let (a, b) = e.semi_axes_px();
-        if a <= 1.0 || b <= 1.0 {
-            continue;
-        }
         let mean_r = 0.5 * (a + b);
-        let q = h_px / mean_r;
-        if q.abs() >= 0.8 {
+        // Only the outer part of the ring can be drawn dented; a tip deeper than
+        // that is past the membrane in any picture.
+        if h_px.abs() >= 0.8 * mean_r {
             continue;
         }
-        // The sphere's cross-section at the tip's height.
-        let section = (1.0 - q * q).sqrt();
+        let Some(depth) = e.press_depth_px(p.tip_px, h_px) else {
+            continue;
+        };
+        let section = (1.0 - (h_px / mean_r).powi(2)).sqrt();
+        if depth > 0.7 * section * mean_r {
+            continue;
+        }
+        let depth = depth.min(0.35 * mean_r);
         let ang = e.angle_deg.to_radians();
         let dx = p.tip_px.0 - e.center_px.0;
         let dy = p.tip_px.1 - e.center_px.1;
         let u = dx * ang.cos() + dy * ang.sin();
         let v = -dx * ang.sin() + dy * ang.cos();
-        let rho = ((u / a).powi(2) + (v / b).powi(2)).sqrt() / section;
-        if !(0.3..1.0).contains(&rho) {
-            continue;
-        }
-        let r = (u * u + v * v).sqrt();
-        let depth = (r / rho - r).min(0.35 * mean_r);
         let tip_r = 0.5 * p.tip_diameter_px.max(1.0);
         out.push(Dent {
             embryo: i,

@@ -95,6 +95,33 @@ impl EmbryoSpec {
         (a, a * self.aspect)
     }
 
+    /// How far a point `p` (pixels) at `height_px` above the equatorial plane
+    /// is inside the chorion's outline at that height, in pixels along the
+    /// ray from the centre; `None` outside (the sphere's cross-section there).
+    pub fn press_depth_px(&self, p: (f64, f64), height_px: f64) -> Option<f64> {
+        let (a, b) = self.semi_axes_px();
+        if a <= 1.0 || b <= 1.0 {
+            return None;
+        }
+        let q = height_px / (0.5 * (a + b));
+        if q.is_nan() || q.abs() >= 1.0 {
+            return None;
+        }
+        let section = (1.0 - q * q).sqrt();
+        let ang = self.angle_deg.to_radians();
+        let dx = p.0 - self.center_px.0;
+        let dy = p.1 - self.center_px.1;
+        let u = dx * ang.cos() + dy * ang.sin();
+        let v = -dx * ang.sin() + dy * ang.cos();
+        let rho = ((u / a).powi(2) + (v / b).powi(2)).sqrt() / section;
+        if rho.is_nan() || rho >= 1.0 {
+            return None;
+        }
+        let r = (u * u + v * v).sqrt();
+        // At the very centre the whole radius has been pushed through.
+        Some(if rho > 1e-9 { r / rho - r } else { section * b })
+    }
+
     /// Which part of the embryo holds the point `p` (pixels) at `height_px`
     /// above or below the embryos' equatorial plane; chorion and yolk are
     /// treated as spheres, the cap as the rest of a sphere beside the yolk.

@@ -1,0 +1,222 @@
+//! The simulated devices: each holds the shared world and the simulated
+//! clock, and moves the clock only by the time its own action takes.
+
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use clock::{Clock, SimClock};
+
+use crate::sim::world::{World, FOCUS_RANGE_UM, HEIGHT, STAGE_RANGE_UM, WIDTH};
+use crate::{Camera, ErrorKind, FocusDrive, Frame, Injector, Stage, WireRecord};
+
+/// Time between camera frames at 25 fps, ns.
+pub const FRAME_NS: u64 = 40_000_000;
+/// Focus drive speed, um/s (a motorised fine focus).
+pub const FOCUS_SPEED_UM_S: f64 = 5_000.0;
+/// Focus drive settling time after a move, ns.
+pub const FOCUS_SETTLE_NS: u64 = 10_000_000;
+/// Stage speed, um/s.
+pub const STAGE_SPEED_UM_S: f64 = 10_000.0;
+/// Stage settling time after a move, ns.
+pub const STAGE_SETTLE_NS: u64 = 50_000_000;
+/// Largest pulse the simulated injector accepts, ms.
+pub const MAX_PULSE_MS: f64 = 10_000.0;
+/// Largest pressure the simulated injector accepts, kPa.
+pub const MAX_PRESSURE_KPA: f64 = 700.0;
+
+/// What a simulated device refused, or what went wrong underneath it.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// A target outside the device's travel.
+    #[error("{device}: {what} {value} is outside the allowed {min}..{max}")]
+    OutOfRange {
+        /// Which device.
+        device: &'static str,
+        /// Which quantity.
+        what: &'static str,
+        /// The value asked for.
+        value: f64,
+        /// Smallest allowed.
+        min: f64,
+        /// Largest allowed.
+        max: f64,
+    },
+    /// A value that is not a number.
+    #[error("{device}: {what} must be a finite number, got {value}")]
+    NotFinite {
+        /// Which device.
+        device: &'static str,
+        /// Which quantity.
+        what: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// The simulated MP-285 could not be opened.
+    #[error("simulated MP-285: {source}")]
+    Mp285 {
+        /// The driver's error.
+        #[from]
+        source: mp285::Error,
+    },
+}
+
+impl crate::Error for SimError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            SimError::OutOfRange { .. } => ErrorKind::OutOfRange,
+            SimError::NotFinite { .. } => ErrorKind::InvalidInput,
+            SimError::Mp285 { .. } => ErrorKind::Device,
+        }
+    }
+}
+
+/// Locks the world; a panic elsewhere while holding it does not make it unusable.
+pub(crate) fn lock(world: &Mutex<World>) -> MutexGuard<'_, World> {
+    world.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+fn check(device: &'static str, what: &'static str, value: f64, range: (f64, f64)) -> Result<(), SimError> {
+    if !value.is_finite() {
+        return Err(SimError::NotFinite { device, what, value });
+    }
+    if value < range.0 || value > range.1 {
+        return Err(SimError::OutOfRange {
+            device,
+            what,
+            value,
+            min: range.0,
+            max: range.1,
+        });
+    }
+    Ok(())
+}
+
+fn travel_ns(distance_um: f64, speed_um_s: f64, settle_ns: u64) -> u64 {
+    let s = (distance_um.abs() / speed_um_s * 1e9).round();
+    settle_ns + if s.is_finite() && s > 0.0 { s as u64 } else { 0 }
+}
+
+/// The simulated camera: 1280 x 1024 mono8 at 25 fps.
+#[derive(Debug)]
+pub struct SimCamera {
+    pub(crate) world: Arc<Mutex<World>>,
+    pub(crate) clock: SimClock,
+    pub(crate) seq: u64,
+}
+
+impl Camera for SimCamera {
+    type Error = SimError;
+
+    fn size(&self) -> (usize, usize) {
+        (WIDTH, HEIGHT)
+    }
+
+    /// Renders what the microscope shows now, stamps it with the time of the
+    /// exposure (the clock before the grab), then waits one frame period.
+    fn grab(&mut self, frame: &mut Frame) -> Result<(), SimError> {
+        let t = self.clock.now_ns();
+        lock(&self.world).grab(self.seq, &mut frame.data);
+        frame.width = WIDTH;
+        frame.height = HEIGHT;
+        frame.t_ns = t;
+        frame.seq = self.seq;
+        self.seq += 1;
+        self.clock.sleep_ns(FRAME_NS);
+        Ok(())
+    }
+}
+
+/// The simulated focus drive: objective z in um, 0..12 mm.
+#[derive(Debug)]
+pub struct SimFocusDrive {
+    pub(crate) world: Arc<Mutex<World>>,
+    pub(crate) clock: SimClock,
+}
+
+impl FocusDrive for SimFocusDrive {
+    type Error = SimError;
+
+    fn z_um(&mut self) -> Result<f64, SimError> {
+        Ok(lock(&self.world).focus_z_um)
+    }
+
+    fn move_z_um(&mut self, z: f64) -> Result<(), SimError> {
+        check("focus", "z um", z, FOCUS_RANGE_UM)?;
+        let from = {
+            let mut w = lock(&self.world);
+            let from = w.focus_z_um;
+            w.focus_z_um = z;
+            from
+        };
+        self.clock
+            .sleep_ns(travel_ns(z - from, FOCUS_SPEED_UM_S, FOCUS_SETTLE_NS));
+        Ok(())
+    }
+}
+
+/// The simulated dish stage: x, y in um, +/-50 mm.
+#[derive(Debug)]
+pub struct SimStage {
+    pub(crate) world: Arc<Mutex<World>>,
+    pub(crate) clock: SimClock,
+}
+
+impl Stage for SimStage {
+    type Error = SimError;
+
+    fn position_um(&mut self) -> Result<[f64; 2], SimError> {
+        Ok(lock(&self.world).stage_um)
+    }
+
+    fn move_to_um(&mut self, target: [f64; 2]) -> Result<(), SimError> {
+        check("stage", "x um", target[0], STAGE_RANGE_UM)?;
+        check("stage", "y um", target[1], STAGE_RANGE_UM)?;
+        let from = {
+            let mut w = lock(&self.world);
+            let from = w.stage_um;
+            w.stage_um = target;
+            from
+        };
+        let d = (target[0] - from[0]).abs().max((target[1] - from[1]).abs());
+        self.clock
+            .sleep_ns(travel_ns(d, STAGE_SPEED_UM_S, STAGE_SETTLE_NS));
+        Ok(())
+    }
+}
+
+/// The simulated pressure injector; every pulse is recorded as ground truth.
+#[derive(Debug)]
+pub struct SimInjector {
+    pub(crate) world: Arc<Mutex<World>>,
+    pub(crate) clock: SimClock,
+    pub(crate) wire: Vec<WireRecord>,
+}
+
+impl Injector for SimInjector {
+    type Error = SimError;
+
+    /// Deposits a bolus where the tip really is (only inside a pierced
+    /// embryo), then waits out the pulse.
+    fn pulse(&mut self, pressure_kpa: f64, duration_ms: f64) -> Result<(), SimError> {
+        check("injector", "pressure kPa", pressure_kpa, (0.0, MAX_PRESSURE_KPA))?;
+        check("injector", "duration ms", duration_ms, (0.0, MAX_PULSE_MS))?;
+        let t = self.clock.now_ns();
+        let inj = lock(&self.world).inject(t, pressure_kpa, duration_ms);
+        let ms = duration_ms.round() as u64; // ok: checked within 0..MAX_PULSE_MS
+        self.wire.push(WireRecord {
+            t_ns: t,
+            device: "injector",
+            sent: true,
+            bytes: format!("P {ms}\r").into_bytes(),
+            note: format!(
+                "pulse {pressure_kpa:.0} kPa {duration_ms:.1} ms (tip in {:?})",
+                inj.site
+            ),
+        });
+        self.clock.sleep_ns((duration_ms * 1e6).round() as u64);
+        Ok(())
+    }
+
+    fn drain_wire(&mut self, out: &mut Vec<WireRecord>) {
+        out.append(&mut self.wire);
+    }
+}

@@ -1,0 +1,141 @@
+//! The simulated rig: camera, focus drive, stage and injector sharing one
+//! seeded world rendered by the `synth` microscope, and the MP-285 simulator
+//! reached through the real driver in memory, all on one [`SimClock`] that
+//! moves only when a device waits. Same seed and options, same frames and
+//! ground truth.
+//!
+//! ```no_run
+//! use rig::sim::{SimOptions, SimRig};
+//! use rig::{Camera, Frame};
+//! let mut rig = SimRig::new(1, &SimOptions::default()).expect("the in-memory MP-285 opens");
+//! let mut frame = Frame::new();
+//! rig.camera.grab(&mut frame).expect("simulated grabs do not fail");
+//! let truth = rig.truth();
+//! assert!(truth.embryos.iter().any(|e| e.target && e.whole));
+//! ```
+
+mod devices;
+mod options;
+mod world;
+
+use std::sync::{Arc, Mutex};
+
+use clock::SimClock;
+
+pub use devices::{
+    SimCamera, SimError, SimFocusDrive, SimInjector, SimStage, FOCUS_SETTLE_NS, FOCUS_SPEED_UM_S, FRAME_NS,
+    MAX_PRESSURE_KPA, MAX_PULSE_MS, STAGE_SETTLE_NS, STAGE_SPEED_UM_S,
+};
+pub use options::{SimFaults, SimOptions};
+pub use synth::Region;
+pub use world::{
+    Field, Injection, Mapping, TipSource, TrueEmbryo, Truth, FOCUS_RANGE_UM, HEIGHT, STAGE_RANGE_UM,
+    UM_PER_PX, WIDTH,
+};
+
+use devices::lock;
+use world::World;
+
+/// The MP-285 driver over the in-memory simulated controller.
+pub type SimManipulator = mp285::Driver<mp285::sim::MemPort, SimClock>;
+
+/// A whole simulated rig. Use the devices through the rig traits; use
+/// [`SimRig::truth`] only in tests and reports.
+#[derive(Debug)]
+pub struct SimRig {
+    /// The camera (25 fps; each grab advances the clock by 40 ms).
+    pub camera: SimCamera,
+    /// The microscope focus drive.
+    pub focus: SimFocusDrive,
+    /// The dish stage.
+    pub stage: SimStage,
+    /// The MP-285 through the real driver, in memory.
+    pub manipulator: SimManipulator,
+    /// The pressure injector.
+    pub injector: SimInjector,
+    /// The simulated clock every device waits on.
+    pub clock: SimClock,
+    world: Arc<Mutex<World>>,
+    mp285: mp285::sim::SimHandle,
+}
+
+impl SimRig {
+    /// A rig drawn from `seed`, its clock at the time the MP-285 driver finished opening.
+    ///
+    /// # Errors
+    /// When the in-memory MP-285 driver fails to open (it does not, unless the
+    /// simulator itself is broken).
+    pub fn new(seed: u64, opts: &SimOptions) -> Result<SimRig, SimError> {
+        let clock = SimClock::new();
+        let mut rng = synth::rng::Rng::stream(seed, 0x4D50);
+        let start_um = [
+            rng.range(-1500.0, 1500.0).round(),
+            rng.range(-1500.0, 1500.0).round(),
+            rng.range(-1000.0, 1000.0).round(),
+        ];
+        let cfg = mp285::sim::SimConfig::default();
+        let div = f64::from(cfg.status.step_div.max(1));
+        let start_steps = start_um.map(|v| (v * div).round() as i32); // ok: |v| <= 1500 um
+        let cfg = mp285::sim::SimConfig { start_steps, ..cfg };
+        let (manipulator, handle) = mp285::sim::in_memory(clock.clone(), cfg)?;
+        for f in &opts.faults.mp285 {
+            handle.inject(*f);
+        }
+        let h = handle.clone();
+        let source: TipSource = Arc::new(move || h.position_um());
+        let world = Arc::new(Mutex::new(World::new(seed, opts, start_um, source)));
+        Ok(SimRig {
+            camera: SimCamera {
+                world: world.clone(),
+                clock: clock.clone(),
+                seq: 0,
+            },
+            focus: SimFocusDrive {
+                world: world.clone(),
+                clock: clock.clone(),
+            },
+            stage: SimStage {
+                world: world.clone(),
+                clock: clock.clone(),
+            },
+            manipulator,
+            injector: SimInjector {
+                world: world.clone(),
+                clock: clock.clone(),
+                wire: Vec::new(),
+            },
+            clock,
+            world,
+            mp285: handle,
+        })
+    }
+
+    /// The ground truth now (looking changes nothing).
+    pub fn truth(&self) -> Truth {
+        lock(&self.world).truth()
+    }
+
+    /// The dish plan: the stage position of each field of view, in order.
+    /// A real rig knows this too (the dish layout); the focal z does not come with it.
+    pub fn fields_um(&self) -> Vec<[f64; 2]> {
+        lock(&self.world).fields().iter().map(|f| f.center_um).collect()
+    }
+
+    /// The fields with their true focal z and target embryos (ground truth).
+    pub fn fields(&self) -> Vec<Field> {
+        lock(&self.world).fields().to_vec()
+    }
+
+    /// The hidden image <-> manipulator mapping (ground truth).
+    pub fn mapping(&self) -> Mapping {
+        lock(&self.world).mapping().clone()
+    }
+
+    /// The simulated MP-285 controller: position, fault injection, disconnect.
+    pub fn mp285(&self) -> &mp285::sim::SimHandle {
+        &self.mp285
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,64 @@
+//! Knobs of the simulated rig, including the faults other code is tested against.
+
+/// How the simulated rig is built.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimOptions {
+    /// Target embryos in the dish (K); they are spread over fields of 1-2.
+    pub embryos: usize,
+    /// Probability that an embryo is dead (opaque).
+    pub dead_fraction: f64,
+    /// Probability that a field holds two embryos instead of one.
+    pub two_per_field: f64,
+    /// Probability that the two embryos of a field touch.
+    pub touching: f64,
+    /// Probability of a partial neighbour embryo at a field's border.
+    pub partial_neighbours: f64,
+    /// Largest illumination gradient (brightest / darkest).
+    pub max_gradient_ratio: f64,
+    /// Vignetting at the frame corners (0-1).
+    pub vignetting: f64,
+    /// Probability that a glass-slide edge crosses the dish.
+    pub glass_edge: f64,
+    /// Dirt and bubble shadows in the dish.
+    pub shadows: usize,
+    /// Sensor noise sigma in grey levels.
+    pub noise_sigma: f64,
+    /// Faults to inject.
+    pub faults: SimFaults,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        SimOptions {
+            embryos: 4,
+            dead_fraction: 0.0,
+            two_per_field: 0.4,
+            touching: 0.5,
+            partial_neighbours: 0.5,
+            max_gradient_ratio: 2.0,
+            vignetting: 0.15,
+            glass_edge: 0.2,
+            shadows: 6,
+            noise_sigma: 2.0,
+            faults: SimFaults::default(),
+        }
+    }
+}
+
+/// Faults the simulated rig commits on purpose, for testing the control loop.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SimFaults {
+    /// This field (index into `SimRig::fields_um`) cannot be brought into
+    /// focus: its embryos lie beyond the focus drive's travel, so every frame
+    /// is a featureless blur.
+    pub unfocusable_field: Option<usize>,
+    /// From this camera frame number on, the pipette has slipped in its holder
+    /// and its tip is out of the view.
+    pub tip_lost_after_frame: Option<u64>,
+    /// MP-285 faults, armed once the driver has opened (N counts from then);
+    /// e.g. `StallMove` on move 5 times the driver out mid-servo.
+    pub mp285: Vec<mp285::sim::Fault>,
+    /// Backlash and a non-linear distortion between the manipulator and the
+    /// image: an affine calibration leaves a large residual.
+    pub bad_calibration: bool,
+}
