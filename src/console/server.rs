@@ -1,0 +1,432 @@
+//! The HTTP side: a few threads answering requests on one tiny_http
+//! server. They check the token, the Host header and the operator lease,
+//! answer from the shared state, and hand accepted actions to the worker.
+//! Nothing here touches the rig except the emergency stop.
+//!
+//! Routes (all need the token when one is set):
+//! - `GET /`, `/console.js`, `/console.css`: the embedded page;
+//! - `GET /api/state`: everything the page shows, as JSON;
+//! - `GET /api/frame.jpg`: the latest frame;
+//! - `POST /api/claim` `{"name": ".."}` -> `{"lease": ".."}`, `POST /api/release`;
+//! - `POST /api/action/<start-live|stop-live|save-image|autofocus|image-process|microinject|exit|stop>`.
+//!
+//! Every POST must be `Content-Type: application/json` with a JSON object
+//! body: a cross-site form cannot send that without a CORS preflight, which
+//! this server never grants. Actions other than `stop` need the caller's
+//! lease in `X-Lease`; `stop` is open to every viewer who passed the token,
+//! because stopping motion is never the unsafe choice.
+
+use std::io::Read;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::Sender;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use rig::StopHandle;
+use tiny_http::{Header, Method, Request, Response};
+
+use super::access::{self, Lease, LeaseRefusal};
+use super::backend::Finish;
+use super::state::{Action, Shared};
+
+const PAGE: &str = include_str!("page.html");
+const SCRIPT: &str = include_str!("page.js");
+const STYLE: &str = include_str!("page.css");
+
+/// The longest request body accepted.
+const MAX_BODY: u64 = 4096;
+
+/// What the request threads share.
+pub struct Ctx {
+    /// The displayed state.
+    pub shared: Arc<Shared>,
+    /// The access token, if any.
+    pub token: Option<String>,
+    /// Host header values accepted (DNS-rebinding defence), or any when empty.
+    pub hosts: Vec<String>,
+    /// The operator lease.
+    pub lease: Mutex<Lease>,
+    /// To the worker.
+    pub worker: Mutex<Sender<Action>>,
+    /// Interrupts manipulator motion.
+    pub stop: Arc<dyn StopHandle>,
+    /// Asks a long action to end at the next safe point.
+    pub finish: Finish,
+    /// Set when the request threads should return.
+    pub shutdown: AtomicBool,
+}
+
+impl std::fmt::Debug for Ctx {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Ctx")
+            .field("hosts", &self.hosts)
+            .finish_non_exhaustive()
+    }
+}
+
+/// A reply before it is sent.
+struct Reply {
+    status: u16,
+    content_type: &'static str,
+    body: Vec<u8>,
+}
+
+impl Reply {
+    fn json(status: u16, value: &serde_json::Value) -> Self {
+        Self {
+            status,
+            content_type: "application/json",
+            body: value.to_string().into_bytes(),
+        }
+    }
+    fn error(status: u16, why: &str) -> Self {
+        Self::json(status, &serde_json::json!({ "error": why }))
+    }
+    fn text(content_type: &'static str, body: String) -> Self {
+        Self {
+            status: 200,
+            content_type,
+            body: body.into_bytes(),
+        }
+    }
+}
+
+fn header(name: &str, value: &str) -> Option<Header> {
+    Header::from_bytes(name.as_bytes(), value.as_bytes()).ok()
+}
+
+/// Answers requests until [`Ctx::shutdown`] is set.
+pub fn serve_loop(server: &tiny_http::Server, ctx: &Ctx) {
+    while !ctx.shutdown.load(Ordering::SeqCst) {
+        match server.recv_timeout(Duration::from_millis(100)) {
+            Ok(Some(request)) => respond(request, ctx),
+            Ok(None) => {}
+            Err(e) => {
+                eprintln!("microinject serve: accepting a request failed: {e}");
+                std::thread::sleep(Duration::from_millis(100));
+            }
+        }
+    }
+}
+
+fn respond(mut request: Request, ctx: &Ctx) {
+    let reply = route(&mut request, ctx);
+    let mut response = Response::from_data(reply.body).with_status_code(reply.status);
+    let csp = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self'; connect-src 'self'; \
+               frame-ancestors 'none'; base-uri 'none'; form-action 'none'";
+    for (name, value) in [
+        ("Content-Type", reply.content_type),
+        ("Cache-Control", "no-store"),
+        ("X-Content-Type-Options", "nosniff"),
+        ("Referrer-Policy", "no-referrer"),
+        ("Content-Security-Policy", csp),
+    ] {
+        if let Some(h) = header(name, value) {
+            response.add_header(h);
+        }
+    }
+    if reply.status == 401 {
+        if let Some(h) = header("WWW-Authenticate", "Bearer") {
+            response.add_header(h);
+        }
+    }
+    // The client may have gone away; there is nobody to tell.
+    let _ = request.respond(response);
+}
+
+fn header_value<'r>(request: &'r Request, name: &str) -> Option<&'r str> {
+    request
+        .headers()
+        .iter()
+        .find(|h| h.field.as_str().as_str().eq_ignore_ascii_case(name))
+        .map(|h| h.value.as_str())
+}
+
+/// Splits `path?query` and reads `key=value` pairs; `None` when malformed.
+fn split_url(url: &str) -> Option<(&str, Vec<(&str, &str)>)> {
+    let (path, query) = url.split_once('?').unwrap_or((url, ""));
+    let mut pairs = Vec::new();
+    for part in query.split('&').filter(|p| !p.is_empty()) {
+        let (k, v) = part.split_once('=').unwrap_or((part, ""));
+        if !k
+            .bytes()
+            .chain(v.bytes())
+            .all(|b| b.is_ascii_alphanumeric() || b"-_.~".contains(&b))
+        {
+            return None;
+        }
+        pairs.push((k, v));
+    }
+    Some((path, pairs))
+}
+
+fn route(request: &mut Request, ctx: &Ctx) -> Reply {
+    let url = request.url().to_string();
+    let Some((path, query)) = split_url(&url) else {
+        return Reply::error(400, "malformed query string");
+    };
+    if !ctx.hosts.is_empty() {
+        let host = header_value(request, "Host").unwrap_or("");
+        if !ctx.hosts.iter().any(|h| h.eq_ignore_ascii_case(host)) {
+            return Reply::error(403, "unexpected Host header");
+        }
+    }
+    let query_token = query.iter().find(|(k, _)| *k == "token").map(|(_, v)| *v);
+    let bearer = header_value(request, "Authorization")
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .or_else(|| header_value(request, "X-Microinject-Token"));
+    if !access::token_ok(ctx.token.as_deref(), bearer, query_token) {
+        return Reply::error(
+            401,
+            "a valid token is required (?token=... or Authorization: Bearer ...)",
+        );
+    }
+    let lease_id = header_value(request, "X-Lease").map(str::to_string);
+    match (request.method(), path) {
+        (Method::Get, "/") => Reply::text("text/html; charset=utf-8", page(query_token)),
+        (Method::Get, "/console.js") => Reply::text("text/javascript; charset=utf-8", SCRIPT.to_string()),
+        (Method::Get, "/console.css") => Reply::text("text/css; charset=utf-8", STYLE.to_string()),
+        (Method::Get, "/api/state") => state_json(ctx, lease_id.as_deref()),
+        (Method::Get, "/api/frame.jpg") => frame_jpeg(ctx),
+        (Method::Post, p) if p == "/api/claim" || p == "/api/release" || p.starts_with("/api/action/") => {
+            let body = match json_body(request) {
+                Ok(b) => b,
+                Err(reply) => return reply,
+            };
+            post(ctx, p, &body, lease_id.as_deref())
+        }
+        (
+            _,
+            "/" | "/console.js" | "/console.css" | "/api/state" | "/api/frame.jpg" | "/api/claim"
+            | "/api/release",
+        ) => Reply::error(405, "method not allowed"),
+        (_, p) if p.starts_with("/api/action/") => Reply::error(405, "actions are POST"),
+        _ => Reply::error(404, "no such page"),
+    }
+}
+
+fn page(query_token: Option<&str>) -> String {
+    // Tokens are checked to be URL- and HTML-safe before they get here.
+    let suffix = query_token.map(|t| format!("?token={t}")).unwrap_or_default();
+    PAGE.replace("{{QUERY}}", &suffix)
+}
+
+fn json_body(request: &mut Request) -> Result<serde_json::Map<String, serde_json::Value>, Reply> {
+    let json = header_value(request, "Content-Type").is_some_and(|v| {
+        v.split(';')
+            .next()
+            .is_some_and(|m| m.trim().eq_ignore_ascii_case("application/json"))
+    });
+    if !json {
+        return Err(Reply::error(415, "the body must be application/json"));
+    }
+    let mut bytes = Vec::new();
+    if request
+        .as_reader()
+        .take(MAX_BODY + 1)
+        .read_to_end(&mut bytes)
+        .is_err()
+    {
+        return Err(Reply::error(400, "the body could not be read"));
+    }
+    if bytes.len() as u64 > MAX_BODY {
+        return Err(Reply::error(413, "the body is too large"));
+    }
+    match serde_json::from_slice::<serde_json::Value>(&bytes) {
+        Ok(serde_json::Value::Object(map)) => Ok(map),
+        Ok(_) => Err(Reply::error(400, "the body must be a JSON object")),
+        Err(e) => Err(Reply::error(400, &format!("the body is not JSON: {e}"))),
+    }
+}
+
+fn post(
+    ctx: &Ctx,
+    path: &str,
+    body: &serde_json::Map<String, serde_json::Value>,
+    lease: Option<&str>,
+) -> Reply {
+    let now = Instant::now();
+    if path == "/api/claim" {
+        let name = match body.get("name") {
+            None => "operator",
+            Some(serde_json::Value::String(s)) if !s.is_empty() && s.len() <= 40 => s.as_str(),
+            Some(_) => return Reply::error(400, "name must be a string of 1 to 40 characters"),
+        };
+        let fresh = match access::random_hex(16) {
+            Ok(id) => id,
+            Err(e) => return Reply::error(500, &format!("no random source for a lease: {e}")),
+        };
+        return match ctx
+            .lease
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .claim(now, lease, name, fresh)
+        {
+            Ok(id) => Reply::json(200, &serde_json::json!({ "lease": id })),
+            Err(LeaseRefusal::HeldBy(who)) => Reply::error(409, &format!("control is held by {who}")),
+            Err(LeaseRefusal::NotHolder) => Reply::error(403, "not the holder"),
+        };
+    }
+    if path == "/api/release" {
+        return match ctx
+            .lease
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .release(now, lease)
+        {
+            Ok(()) => Reply::json(200, &serde_json::json!({ "released": true })),
+            Err(_) => Reply::error(403, "you do not hold control"),
+        };
+    }
+    let slug = path.trim_start_matches("/api/action/");
+    let Some(action) = Action::from_slug(slug) else {
+        return Reply::error(404, "no such action");
+    };
+    if !body.is_empty() {
+        return Reply::error(400, "actions take an empty JSON object");
+    }
+    if action == Action::Stop {
+        emergency_stop(ctx);
+        return Reply::json(202, &serde_json::json!({ "accepted": "stop" }));
+    }
+    if ctx
+        .lease
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .check(now, lease)
+        .is_err()
+    {
+        return Reply::error(403, "take control first: another operator or none holds it");
+    }
+    if let Err(why) = ctx.shared.accept(action) {
+        return Reply::error(409, why);
+    }
+    if action == Action::Exit {
+        ctx.finish.request();
+    }
+    if ctx
+        .worker
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .send(action)
+        .is_err()
+    {
+        return Reply::error(503, "the rig worker has stopped");
+    }
+    Reply::json(202, &serde_json::json!({ "accepted": action.slug() }))
+}
+
+fn emergency_stop(ctx: &Ctx) {
+    ctx.stop.stop();
+    ctx.finish.request();
+    let mut s = ctx.shared.lock();
+    s.stopped = true;
+    let line = "EMERGENCY STOP: motion interrupted".to_string();
+    s.status = line.clone();
+    s.push_message(line);
+}
+
+fn state_json(ctx: &Ctx, lease: Option<&str>) -> Reply {
+    let now = Instant::now();
+    let (holder, you) = {
+        let mut l = ctx.lease.lock().unwrap_or_else(|p| p.into_inner());
+        let you = lease.is_some() && l.check(now, lease).is_ok();
+        (l.holder_name(now), you)
+    };
+    let s = ctx.shared.lock();
+    let enabled: serde_json::Map<String, serde_json::Value> = Action::ALL
+        .into_iter()
+        .map(|a| {
+            (
+                a.slug().to_string(),
+                serde_json::Value::Bool(s.allowed(a).is_ok()),
+            )
+        })
+        .collect();
+    let frame = s.shot.as_ref().map(|shot| {
+        serde_json::json!({
+            "seq": shot.frame.seq, "t_ns": shot.frame.t_ns,
+            "width": shot.frame.width, "height": shot.frame.height,
+        })
+    });
+    let value = serde_json::json!({
+        "status": s.status,
+        "live": s.live,
+        "busy": s.busy.map(Action::slug),
+        "exiting": s.exiting,
+        "exited": s.exited,
+        "stopped": s.stopped,
+        "frame": frame,
+        "z_um": s.z_um,
+        "manipulator_um": s.manip_um,
+        "um_per_px": s.um_per_px,
+        "focus": { "curve": s.focus_curve, "best_z_um": s.focus_best_z, "done": s.focus_done },
+        "embryos": s.embryos,
+        "detect_ms": s.detect_ms,
+        "tip": s.tip,
+        "target": s.target,
+        "progress": s.progress,
+        "results": s.results,
+        "saved": s.saved,
+        "messages": s.messages,
+        "run_dir": s.run_dir,
+        "log": s.log_path,
+        "report": s.report,
+        "enabled": enabled,
+        "operator": { "held": holder.is_some(), "name": holder, "you": you },
+    });
+    Reply::json(200, &value)
+}
+
+fn frame_jpeg(ctx: &Ctx) -> Reply {
+    let (shot, cached) = {
+        let s = ctx.shared.lock();
+        (s.shot.clone(), s.jpeg.clone())
+    };
+    let Some(shot) = shot else {
+        return Reply::error(404, "no frame yet: press Start Live");
+    };
+    let bytes = match cached {
+        Some((seq, bytes)) if seq == shot.frame.seq => bytes,
+        _ => {
+            // Encode outside the lock; a concurrent request may do the same frame, harmlessly.
+            let mut out = Vec::new();
+            let mut encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 85);
+            let (w, h) = (shot.frame.width as u32, shot.frame.height as u32);
+            if let Err(e) = encoder.encode(&shot.frame.data, w, h, image::ExtendedColorType::L8) {
+                return Reply::error(500, &format!("cannot encode the frame: {e}"));
+            }
+            let bytes = Arc::new(out);
+            ctx.shared.lock().jpeg = Some((shot.frame.seq, bytes.clone()));
+            bytes
+        }
+    };
+    Reply {
+        status: 200,
+        content_type: "image/jpeg",
+        body: bytes.as_ref().clone(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn urls_split_and_junk_queries_are_refused() {
+        let (p, q) = split_url("/api/state?token=ab12&x=1").expect("fine");
+        assert_eq!(p, "/api/state");
+        assert_eq!(q, vec![("token", "ab12"), ("x", "1")]);
+        assert!(split_url("/?token=<script>").is_none());
+        assert!(split_url("/?a=%00").is_none());
+        assert_eq!(split_url("/").map(|(p, q)| (p, q.len())), Some(("/", 0)));
+    }
+
+    #[test]
+    fn the_page_links_its_assets_with_the_token() {
+        let html = page(Some("abc"));
+        assert!(html.contains("console.js?token=abc"), "{html}");
+        assert!(html.contains("console.css?token=abc"));
+        assert!(!page(None).contains("{{QUERY}}"));
+    }
+}

@@ -1,0 +1,325 @@
+//! `microinject serve` at the HTTP level: the token, one operator at a time,
+//! and malformed requests that get a 4xx and change nothing.
+
+mod console_support;
+
+use std::time::Duration;
+
+use console_support::{raw, request, wait_for, Console};
+
+const TOKEN: &str = "test-token-0123456789";
+
+fn auth() -> (&'static str, String) {
+    ("Authorization", format!("Bearer {TOKEN}"))
+}
+
+fn state(c: &Console, lease: Option<&str>) -> serde_json::Value {
+    let (k, v) = auth();
+    let mut h = vec![(k, v.as_str())];
+    if let Some(l) = lease {
+        h.push(("X-Lease", l));
+    }
+    let r = request(c.addr, "GET", "/api/state", &h, None);
+    assert_eq!(r.status, 200);
+    r.json()
+}
+
+fn post(c: &Console, path: &str, lease: Option<&str>, body: &str) -> console_support::Reply {
+    let (k, v) = auth();
+    let mut h = vec![(k, v.as_str()), ("Content-Type", "application/json")];
+    if let Some(l) = lease {
+        h.push(("X-Lease", l));
+    }
+    request(c.addr, "POST", path, &h, Some(body))
+}
+
+/// The parts of the state a refused request must leave alone.
+fn fingerprint(s: &serde_json::Value) -> String {
+    format!(
+        "{} {} {} {} {} {}",
+        s["live"], s["busy"], s["exiting"], s["operator"], s["saved"], s["results"]
+    )
+}
+
+#[test]
+fn every_request_needs_the_token_when_one_is_set() {
+    let c = Console::start(&["--token", TOKEN]);
+    assert!(c.url.ends_with(&format!("/?token={TOKEN}")), "{}", c.url);
+    for path in ["/", "/console.js", "/api/state", "/api/frame.jpg"] {
+        let r = request(c.addr, "GET", path, &[], None);
+        assert_eq!(r.status, 401, "{path} without a token");
+        let r = request(
+            c.addr,
+            "GET",
+            &format!("{path}?token=wrong-token-0000"),
+            &[],
+            None,
+        );
+        assert_eq!(r.status, 401, "{path} with a wrong token");
+    }
+    let r = request(
+        c.addr,
+        "POST",
+        "/api/action/stop",
+        &[("Content-Type", "application/json")],
+        Some("{}"),
+    );
+    assert_eq!(r.status, 401, "even Stop needs the token");
+    let page = request(c.addr, "GET", &format!("/?token={TOKEN}"), &[], None);
+    assert_eq!(page.status, 200);
+    let html = String::from_utf8_lossy(&page.body);
+    assert!(
+        html.contains("Cell Auto Microinject") && html.contains("Start Live"),
+        "{html}"
+    );
+    assert!(html.contains(&format!("/console.js?token={TOKEN}")));
+    let (k, v) = auth();
+    assert_eq!(request(c.addr, "GET", "/api/state", &[(k, &v)], None).status, 200);
+    assert_eq!(
+        request(
+            c.addr,
+            "GET",
+            "/api/state",
+            &[("X-Microinject-Token", TOKEN)],
+            None
+        )
+        .status,
+        200
+    );
+}
+
+#[test]
+fn beyond_loopback_a_token_is_generated_and_required() {
+    let c = Console::start_bind("0.0.0.0:0", &[]);
+    let token = c
+        .url
+        .split("?token=")
+        .nth(1)
+        .expect("a generated token in the URL")
+        .to_string();
+    assert!(token.len() >= 16, "{token}");
+    assert_eq!(request(c.addr, "GET", "/api/state", &[], None).status, 401);
+    let r = request(c.addr, "GET", &format!("/api/state?token={token}"), &[], None);
+    assert_eq!(r.status, 200);
+}
+
+#[test]
+fn a_bad_token_argument_is_refused_before_listening() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_microinject"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--token", "<script>"])
+        .output()
+        .expect("run");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--token"), "{err}");
+}
+
+#[test]
+fn a_foreign_host_header_is_refused_on_loopback() {
+    let c = Console::start(&[]);
+    let req = format!(
+        "GET /api/state HTTP/1.1\r\nHost: evil.example:{}\r\nConnection: close\r\n\r\n",
+        c.addr.port()
+    );
+    let r = raw(c.addr, req.as_bytes()).expect("reply");
+    assert_eq!(r.status, 403);
+    let r = request(c.addr, "GET", "/api/state", &[], None);
+    assert_eq!(r.status, 200, "no token needed on loopback without --token");
+}
+
+#[test]
+fn a_second_controller_is_refused_and_viewers_are_read_only() {
+    let c = Console::start(&["--token", TOKEN]);
+    let a = post(&c, "/api/claim", None, r#"{"name":"alice"}"#);
+    assert_eq!(a.status, 200);
+    let lease_a = a.json()["lease"].as_str().expect("lease").to_string();
+    let b = post(&c, "/api/claim", None, r#"{"name":"bob"}"#);
+    assert_eq!(b.status, 409, "{}", String::from_utf8_lossy(&b.body));
+    assert!(b.json()["error"].as_str().unwrap_or("").contains("alice"));
+
+    let before = fingerprint(&state(&c, None));
+    for lease in [None, Some("not-the-lease")] {
+        let r = post(&c, "/api/action/start-live", lease, "{}");
+        assert_eq!(r.status, 403, "a viewer cannot start live ({lease:?})");
+        assert_eq!(post(&c, "/api/release", lease, "{}").status, 403);
+    }
+    assert_eq!(
+        fingerprint(&state(&c, None)),
+        before,
+        "refused requests changed the state"
+    );
+
+    let viewer = state(&c, None);
+    assert_eq!(viewer["operator"]["you"], false);
+    assert_eq!(viewer["operator"]["name"], "alice");
+    assert_eq!(state(&c, Some(&lease_a))["operator"]["you"], true);
+
+    assert_eq!(
+        post(&c, "/api/action/start-live", Some(&lease_a), "{}").status,
+        202
+    );
+    let s = wait_for(Duration::from_secs(30), "a live frame", || {
+        let s = state(&c, None);
+        (s["live"] == true && s["frame"].is_object()).then_some(s)
+    });
+    assert_eq!(s["frame"]["width"], 1280);
+    let (k, v) = auth();
+    let jpeg = request(c.addr, "GET", "/api/frame.jpg", &[(k, &v)], None);
+    assert_eq!(jpeg.status, 200);
+    assert_eq!(jpeg.header("content-type"), Some("image/jpeg"));
+    assert_eq!(&jpeg.body[..2], &[0xFF, 0xD8], "a JPEG");
+
+    // Any viewer may press the emergency Stop: stopping is never the unsafe choice.
+    assert_eq!(post(&c, "/api/action/stop", None, "{}").status, 202);
+    assert_eq!(state(&c, None)["stopped"], true);
+
+    // After a release, the other operator can take control.
+    assert_eq!(post(&c, "/api/release", Some(&lease_a), "{}").status, 200);
+    let b = post(&c, "/api/claim", None, r#"{"name":"bob"}"#);
+    assert_eq!(b.status, 200);
+}
+
+#[test]
+fn malformed_requests_get_4xx_and_change_nothing() {
+    let c = Console::start(&["--token", TOKEN]);
+    let lease = post(&c, "/api/claim", None, r#"{"name":"op"}"#).json()["lease"]
+        .as_str()
+        .expect("lease")
+        .to_string();
+    let before = fingerprint(&state(&c, Some(&lease)));
+    let (k, v) = auth();
+    let h = |ct: &'static str| {
+        vec![
+            (k, v.clone()),
+            ("Content-Type", ct.to_string()),
+            ("X-Lease", lease.clone()),
+        ]
+    };
+    let send = |method: &str, path: &str, headers: Vec<(&str, String)>, body: Option<&str>| {
+        let hs: Vec<(&str, &str)> = headers.iter().map(|(k, v)| (*k, v.as_str())).collect();
+        request(c.addr, method, path, &hs, body).status
+    };
+    let cases: Vec<(&str, u16)> = vec![
+        (
+            "form content type",
+            send(
+                "POST",
+                "/api/action/start-live",
+                h("application/x-www-form-urlencoded"),
+                Some("a=1"),
+            ),
+        ),
+        (
+            "no content type",
+            send(
+                "POST",
+                "/api/action/start-live",
+                vec![(k, v.clone()), ("X-Lease", lease.clone())],
+                Some("{}"),
+            ),
+        ),
+        (
+            "not JSON",
+            send(
+                "POST",
+                "/api/action/start-live",
+                h("application/json"),
+                Some("{live: true"),
+            ),
+        ),
+        (
+            "JSON array",
+            send(
+                "POST",
+                "/api/action/start-live",
+                h("application/json"),
+                Some("[]"),
+            ),
+        ),
+        (
+            "unexpected fields",
+            send(
+                "POST",
+                "/api/action/start-live",
+                h("application/json"),
+                Some(r#"{"x":1}"#),
+            ),
+        ),
+        (
+            "unknown action",
+            send(
+                "POST",
+                "/api/action/launch-missiles",
+                h("application/json"),
+                Some("{}"),
+            ),
+        ),
+        (
+            "GET on an action",
+            send("GET", "/api/action/start-live", h("application/json"), None),
+        ),
+        (
+            "POST on the state",
+            send("POST", "/api/state", h("application/json"), Some("{}")),
+        ),
+        (
+            "unknown page",
+            send("GET", "/etc/passwd", h("application/json"), None),
+        ),
+        (
+            "junk query",
+            send("GET", "/api/state?x=%3Cscript%3E", h("application/json"), None),
+        ),
+        (
+            "stop live when not live",
+            send("POST", "/api/action/stop-live", h("application/json"), Some("{}")),
+        ),
+        (
+            "save with no image",
+            send(
+                "POST",
+                "/api/action/save-image",
+                h("application/json"),
+                Some("{}"),
+            ),
+        ),
+        (
+            "bad claim name",
+            send(
+                "POST",
+                "/api/claim",
+                h("application/json"),
+                Some(r#"{"name":42}"#),
+            ),
+        ),
+        (
+            "huge body",
+            send(
+                "POST",
+                "/api/action/start-live",
+                h("application/json"),
+                Some(&format!("{{\"p\":\"{}\"}}", "x".repeat(10_000))),
+            ),
+        ),
+    ];
+    for (what, status) in &cases {
+        assert!((400..500).contains(status), "{what}: got {status}");
+    }
+    let garbage = raw(c.addr, b"\x16\x03\x01garbage that is not HTTP\r\n\r\n");
+    if let Ok(r) = garbage {
+        assert!((400..500).contains(&r.status), "garbage: {}", r.status);
+    }
+    assert_eq!(
+        fingerprint(&state(&c, Some(&lease))),
+        before,
+        "a malformed request changed the state"
+    );
+    // And the console still works.
+    assert_eq!(post(&c, "/api/action/start-live", Some(&lease), "{}").status, 202);
+    assert_eq!(state(&c, None)["live"], true);
+    assert_eq!(
+        post(&c, "/api/action/start-live", Some(&lease), "{}").status,
+        409,
+        "already live"
+    );
+}
