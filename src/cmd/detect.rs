@@ -1,12 +1,198 @@
-//! `microinject detect` (being written).
+//! `microinject detect`: embryos in image files, as a table or JSON lines,
+//! optionally with the paper's annotated picture (green membrane ellipse,
+//! red centre) for each file.
 
+use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context;
+use vision::{DetectConfig, Detector, Embryo, ImageView};
+
+use crate::annotate::{Canvas, GREEN, RED};
 
 /// Arguments of `microinject detect`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Image files (PNG, JPEG, TIFF; colour and 16-bit are converted to 8-bit grey).
+    #[arg(required = true)]
+    pub images: Vec<PathBuf>,
+    /// One JSON object per image on stdout instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Object-space pixel size in micrometres per pixel.
+    #[arg(long, default_value_t = 2.0)]
+    pub um_per_px: f64,
+    /// Expected embryo diameter range in micrometres, as MIN,MAX.
+    #[arg(long, default_value = "1000,1400", value_parser = parse_range)]
+    pub diameter_um: (f64, f64),
+    /// Write DIR/<stem>.png with the detections drawn on each image.
+    #[arg(long, value_name = "DIR")]
+    pub annotate: Option<PathBuf>,
+}
 
-/// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("'detect' is not implemented yet")
+/// Parses `MIN,MAX` into two numbers with `0 < MIN <= MAX`.
+fn parse_range(s: &str) -> Result<(f64, f64), String> {
+    let (a, b) = s
+        .split_once(',')
+        .ok_or_else(|| format!("'{s}': expected MIN,MAX"))?;
+    let lo: f64 = a.trim().parse().map_err(|_| format!("'{a}' is not a number"))?;
+    let hi: f64 = b.trim().parse().map_err(|_| format!("'{b}' is not a number"))?;
+    if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi >= lo) {
+        return Err(format!("'{s}': need 0 < MIN <= MAX"));
+    }
+    Ok((lo, hi))
+}
+
+/// Runs the subcommand: every file is tried; a bad one is reported and skipped.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let cfg = DetectConfig {
+        um_per_px: args.um_per_px,
+        diameter_um: args.diameter_um,
+        ..DetectConfig::default()
+    };
+    cfg.validate().context("detect: bad options")?;
+    if let Some(dir) = &args.annotate {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create directory", dir.display()))?;
+    }
+    let mut detector = Detector::new();
+    let mut failed = false;
+    let stdout = std::io::stdout();
+    for path in &args.images {
+        match detect_one(&mut detector, path, &cfg, &args) {
+            Ok(line) => {
+                let mut out = stdout.lock();
+                out.write_all(line.as_bytes())?;
+                out.flush()?;
+            }
+            Err(e) => {
+                failed = true;
+                eprintln!("microinject: detect: {e:#}");
+            }
+        }
+    }
+    Ok(if failed {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// Detects in one file and renders its output (a JSON line or a table).
+fn detect_one(
+    detector: &mut Detector,
+    path: &Path,
+    cfg: &DetectConfig,
+    args: &Args,
+) -> anyhow::Result<String> {
+    let frame = rig::imagefile::load_gray(path)?;
+    let view = frame
+        .view()
+        .with_context(|| format!("{}: bad frame", path.display()))?;
+    let start = Instant::now();
+    let embryos = detector
+        .detect(&view, cfg)
+        .with_context(|| format!("{}", path.display()))?;
+    let elapsed_ms = start.elapsed().as_secs_f64() * 1e3;
+    if let Some(dir) = &args.annotate {
+        annotate(dir, path, &view, &embryos)?;
+    }
+    Ok(if args.json {
+        json_line(path, &view, &embryos, elapsed_ms)
+    } else {
+        table(path, &view, &embryos, elapsed_ms)
+    })
+}
+
+/// A number rounded to 3 decimals, as JSON.
+fn num(v: f64) -> String {
+    serde_json::to_string(&((v * 1000.0).round() / 1000.0)).unwrap_or_else(|_| "null".into())
+}
+
+/// The line `{"file": ..., "width": W, "height": H, "embryos": [...], "elapsed_ms": t}`.
+fn json_line(path: &Path, view: &ImageView, embryos: &[Embryo], elapsed_ms: f64) -> String {
+    let file = serde_json::to_string(&path.display().to_string()).unwrap_or_else(|_| "\"?\"".into());
+    let items: Vec<String> = embryos
+        .iter()
+        .map(|e| {
+            format!(
+                "{{\"center\": [{}, {}], \"axes\": [{}, {}], \"angle_deg\": {}, \"block\": {}, \"param1\": {}, \"confidence\": {}, \"dead\": {}}}",
+                num(e.center.0),
+                num(e.center.1),
+                num(e.axes.0),
+                num(e.axes.1),
+                num(e.angle_deg),
+                e.block,
+                num(e.param1),
+                num(e.confidence),
+                e.dead
+            )
+        })
+        .collect();
+    format!(
+        "{{\"file\": {file}, \"width\": {}, \"height\": {}, \"embryos\": [{}], \"elapsed_ms\": {}}}\n",
+        view.width(),
+        view.height(),
+        items.join(", "),
+        num(elapsed_ms)
+    )
+}
+
+/// A readable table, one row per embryo.
+fn table(path: &Path, view: &ImageView, embryos: &[Embryo], elapsed_ms: f64) -> String {
+    let mut s = format!(
+        "{} ({}x{}): {} embryo{} in {:.1} ms\n",
+        path.display(),
+        view.width(),
+        view.height(),
+        embryos.len(),
+        if embryos.len() == 1 { "" } else { "s" },
+        elapsed_ms
+    );
+    if !embryos.is_empty() {
+        s.push_str("   #  centre x  centre y    major    minor  angle  block  param1  conf  dead\n");
+    }
+    for (i, e) in embryos.iter().enumerate() {
+        s.push_str(&format!(
+            "  {:>2}  {:>8.1}  {:>8.1}  {:>7.1}  {:>7.1}  {:>5.1}  {:>5}  {:>6.1}  {:.2}  {}\n",
+            i + 1,
+            e.center.0,
+            e.center.1,
+            e.axes.0,
+            e.axes.1,
+            e.angle_deg,
+            e.block,
+            e.param1,
+            e.confidence,
+            if e.dead { "yes" } else { "no" }
+        ));
+    }
+    s
+}
+
+/// Writes DIR/<stem>.png: the grey frame with a green ellipse and a red centre per embryo.
+fn annotate(dir: &Path, path: &Path, view: &ImageView, embryos: &[Embryo]) -> anyhow::Result<()> {
+    let mut canvas = Canvas::from_gray(view);
+    let thick = (view.width().max(view.height()) as f64 / 400.0).clamp(1.0, 4.0);
+    for e in embryos {
+        canvas.ellipse(
+            e.center.0,
+            e.center.1,
+            e.axes.0,
+            e.axes.1,
+            e.angle_deg,
+            thick,
+            GREEN,
+        );
+        canvas.dot(e.center.0, e.center.1, 2.0 * thick, RED);
+    }
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "image".into());
+    let out = dir.join(format!("{stem}.png"));
+    rig::imagefile::save_rgb_png(&out, &canvas.rgb, canvas.width, canvas.height)?;
+    Ok(())
 }

@@ -190,7 +190,7 @@ fn ellipse_eigenvector(m: &Matrix3<f64>) -> Option<Vector3<f64>> {
             }
         }
         let norm = v.norm();
-        if !(norm > 1e-300) {
+        if norm.is_nan() || norm <= 1e-300 {
             continue;
         }
         let v = v / norm;
@@ -208,7 +208,7 @@ fn conic_to_ellipse(k: [f64; 6], mean: (f64, f64), rms: f64) -> Result<Ellipse, 
     let degenerate = |reason| Err(VisionError::DegenerateFit { reason });
     let [a, b, c, d, e, f] = k;
     let det = 4.0 * a * c - b * b;
-    if !(det > 0.0) {
+    if det.is_nan() || det <= 0.0 {
         return degenerate("the best conic is not an ellipse");
     }
     let xc = (b * e - 2.0 * c * d) / det;
