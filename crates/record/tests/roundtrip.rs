@@ -165,6 +165,13 @@ fn identical_calls_give_identical_bytes() {
     let b = sample_bytes();
     assert_eq!(a.len(), b.len());
     assert!(a == b, "two identical runs differ");
+    // Nothing in the file could carry a wall-clock time or a host name.
+    let stats = mcap::Summary::read(&a)
+        .expect("summary")
+        .expect("present")
+        .stats
+        .expect("stats");
+    assert_eq!((stats.metadata_count, stats.attachment_count), (0, 0));
     // And to a file, through create_file, the same bytes again.
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("run.mcap");
