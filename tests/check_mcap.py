@@ -232,6 +232,13 @@ def main():
         print(f"check_mcap: {args.file}: {e}", file=sys.stderr)
         return 2
 
+    if not buf.startswith(MAGIC):
+        print(f"check_mcap: {args.file}: not an MCAP file ({len(buf)} bytes, no MCAP magic at the start)", file=sys.stderr)
+        return 1
+    if not buf.endswith(MAGIC):
+        print(f"check_mcap: {args.file}: truncated MCAP ({len(buf)} bytes, no magic at the end)", file=sys.stderr)
+        return 1
+
     from mcap.reader import make_reader
 
     failures = []

@@ -8,8 +8,9 @@ use record::{topics, LogReader, Message, RecordError};
 
 #[test]
 fn a_truncated_file_is_a_clear_error_that_counts_what_is_readable() {
-    let full = sample_bytes();
-    for cut in [full.len() - 1, full.len() - 30, full.len() / 2, 40, 9] {
+    let full = small_chunk_bytes();
+    let mid_data = summary_start(&full) / 2;
+    for cut in [full.len() - 1, full.len() - 30, mid_data, 40, 9] {
         let err = LogReader::from_bytes("cut.mcap", full[..cut].to_vec()).expect_err("must fail");
         let RecordError::Truncated { len, readable, .. } = &err else {
             panic!("cut at {cut}: {err}")
@@ -17,17 +18,23 @@ fn a_truncated_file_is_a_clear_error_that_counts_what_is_readable() {
         assert_eq!(*len, cut as u64);
         let text = err.to_string();
         assert!(text.starts_with("cut.mcap: truncated MCAP"), "{text}");
-        assert!(*readable <= 46, "cut at {cut}: {readable}");
+        // Cut in the summary: every message is still there; cut in the header: none.
+        let all = 43;
+        match cut {
+            9 | 40 => assert_eq!(*readable, 0, "cut at {cut}"),
+            c if c + 30 >= full.len() => assert_eq!(*readable, all, "cut at {cut}"),
+            _ => assert!(*readable > 0 && *readable < all, "cut at {cut}: {readable}"),
+        }
     }
 }
 
 #[test]
 fn a_truncated_file_reads_up_to_the_cut_with_open_partial() {
-    let full = sample_bytes();
+    let full = small_chunk_bytes();
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("crashed.mcap");
     // Cut in the middle of the data: some chunks whole, the last one broken.
-    std::fs::write(&path, &full[..full.len() / 2]).expect("write");
+    std::fs::write(&path, &full[..summary_start(&full) / 2]).expect("write");
     assert!(matches!(
         LogReader::open(&path),
         Err(RecordError::Truncated { .. })
@@ -53,7 +60,10 @@ fn a_truncated_file_reads_up_to_the_cut_with_open_partial() {
             }
         }
     }
-    assert!(frames >= 1, "the first chunk survives a cut at half");
+    assert!(
+        (1..FRAMES).contains(&frames),
+        "{frames} frames survive a cut in the middle of the data"
+    );
     assert_eq!(log.summary().message_count, good);
     assert_eq!(log.summary().count(topics::CAMERA_IMAGE), frames);
     // A complete file opens with open_partial as complete.
@@ -65,7 +75,7 @@ fn a_truncated_file_reads_up_to_the_cut_with_open_partial() {
 #[test]
 fn a_flipped_byte_in_the_data_is_a_crc_error() {
     let mut bytes = sample_bytes();
-    let at = bytes.len() / 3;
+    let at = summary_start(&bytes) / 2;
     bytes[at] ^= 0x40;
     match LogReader::from_bytes("flip.mcap", bytes) {
         Err(RecordError::Crc { section, .. }) => assert_eq!(section, "data section"),
@@ -97,9 +107,7 @@ fn a_damaged_chunk_is_refused_on_opening_when_the_data_crc_is_absent() {
     // Zero the data-section CRC (allowed by MCAP: "not computed"), then
     // damage a chunk: the chunk CRC must still catch it while reading.
     let mut bytes = sample_bytes();
-    let footer = bytes.len() - 8 - 29;
-    let summary_start =
-        u64::from_le_bytes(bytes[footer + 9..footer + 17].try_into().expect("8 bytes")) as usize;
+    let summary_start = summary_start(&bytes);
     let crc_at = summary_start - 4;
     assert_eq!(
         bytes[summary_start - 13],

@@ -52,6 +52,16 @@ fn python_mcap_reads_the_sample_log_with_matching_counts_schemas_and_crcs() {
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("sample.mcap");
     std::fs::write(&path, sample_bytes()).expect("write");
+    let small = dir.path().join("small_chunks.mcap");
+    std::fs::write(&small, small_chunk_bytes()).expect("write");
+    let out = run_checker(&small, &expectations());
+    assert!(
+        out.status.success(),
+        "check_mcap.py failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).expect("checker prints JSON");
+    assert!(summary["chunks"].as_u64().is_some_and(|n| n > 1), "{summary}");
     let out = run_checker(&path, &expectations());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(

@@ -325,3 +325,39 @@ fn replay_keeps_messages_before_the_first_frame() {
     assert!(steps[0].frame.is_none() && steps[0].messages.len() == 1);
     assert_eq!(steps[2].frame.as_ref().map(|f| f.data.clone()), Some(vec![3, 4]));
 }
+
+#[test]
+fn identical_logs_have_no_divergence_and_a_changed_one_names_the_message() {
+    let a = LogReader::from_bytes("a", sample_bytes()).expect("reads");
+    let b = LogReader::from_bytes("b", sample_bytes()).expect("reads");
+    assert_eq!(replay::first_divergence(&a, &b).expect("compares"), None);
+
+    // Same calls plus one more log line at the end.
+    let mut rec = Recorder::new(std::io::Cursor::new(Vec::new())).expect("recorder");
+    write_sample(&mut rec);
+    rec.log(2_000_000_000, Level::Info, "x", "extra").expect("log");
+    let longer = LogReader::from_bytes("c", rec.finish().expect("finish").into_inner()).expect("reads");
+    let d = replay::first_divergence(&a, &longer)
+        .expect("compares")
+        .expect("differs");
+    assert_eq!(d.index, 43);
+    assert_eq!(d.expected, None);
+    assert_eq!(d.found.as_deref(), Some("/log @ 2000000000 ns"));
+
+    let mut rec = Recorder::new(std::io::Cursor::new(Vec::new())).expect("recorder");
+    let mut px = frame(0);
+    px[W as usize * 2 + 5] ^= 1;
+    rec.frame(topics::CAMERA_IMAGE, 1_000_000, W, H, &px)
+        .expect("frame");
+    let changed = LogReader::from_bytes("d", rec.finish().expect("finish").into_inner()).expect("reads");
+    let d = replay::first_divergence(&a, &changed)
+        .expect("compares")
+        .expect("differs");
+    assert_eq!(d.index, 0);
+    assert!(d.reason.starts_with("pixel (5, 2) is"), "{d}");
+    assert!(
+        d.to_string()
+            .starts_with("message 0: expected /camera/image @ 1000000 ns"),
+        "{d}"
+    );
+}

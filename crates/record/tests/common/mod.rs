@@ -126,6 +126,24 @@ pub fn sample_bytes() -> Vec<u8> {
     rec.finish().expect("finish").into_inner()
 }
 
+/// The sample log written in small chunks (about one frame each), so a
+/// cut in the data section leaves whole chunks before it.
+pub fn small_chunk_bytes() -> Vec<u8> {
+    let opts = record::Options {
+        chunk_size: 1500,
+        ..Default::default()
+    };
+    let mut rec = Recorder::with_options(std::io::Cursor::new(Vec::new()), opts).expect("recorder");
+    write_sample(&mut rec);
+    rec.finish().expect("finish").into_inner()
+}
+
+/// Where the summary section starts, from the footer.
+pub fn summary_start(mcap: &[u8]) -> usize {
+    let footer = mcap.len() - 8 - 29;
+    u64::from_le_bytes(mcap[footer + 9..footer + 17].try_into().expect("8 bytes")) as usize
+}
+
 /// The expected per-topic counts of the sample log.
 pub fn expected_counts() -> Vec<(&'static str, u64)> {
     vec![
