@@ -57,7 +57,7 @@ pub struct EmbryoSpec {
     pub injected: bool,
     /// Where the bolus sits, relative to the yolk centre, in pixels.
     pub bolus_offset_px: (f64, f64),
-    /// Bolus diameter in pixels.
+    /// Bolus diameter in pixels (1 nl is a drop of about 124 um).
     pub bolus_diameter_px: f64,
     /// The chorion has been pierced: the pipette passes without denting it.
     pub pierced: bool,
@@ -83,7 +83,7 @@ impl EmbryoSpec {
             dead: false,
             injected: false,
             bolus_offset_px: (0.0, 0.0),
-            bolus_diameter_px: px(60.0),
+            bolus_diameter_px: px(110.0),
             pierced: false,
             texture_seed: 0,
         }
@@ -471,7 +471,7 @@ pub fn random_embryo(rng: &mut Rng, center_px: (f64, f64), um_per_px: f64, dead_
         dead: rng.chance(dead_fraction),
         injected: false,
         bolus_offset_px: (0.0, 0.0),
-        bolus_diameter_px: px(rng.range(50.0, 70.0)),
+        bolus_diameter_px: px(rng.range(90.0, 130.0)),
         pierced: false,
         texture_seed: rng.next_u64(),
     }

@@ -88,8 +88,15 @@ fn clock_moves_only_when_a_device_waits() {
 
 #[test]
 fn the_start_shows_a_whole_target_defocused_with_the_tip_on_the_right() {
-    for seed in 0..6 {
-        let r = rig(seed, &SimOptions::default());
+    for seed in 0..8 {
+        let r = rig(
+            seed,
+            &SimOptions {
+                embryos: 3,
+                two_per_field: 1.0,
+                ..SimOptions::default()
+            },
+        );
         let t = r.truth();
         assert_eq!(t.field, Some(0));
         let whole: Vec<_> = t.embryos.iter().filter(|e| e.target && e.whole).collect();
@@ -99,10 +106,17 @@ fn the_start_shows_a_whole_target_defocused_with_the_tip_on_the_right() {
             t.embryos
         );
         assert!(
-            t.tip_in_view && (800.0..=1000.0).contains(&t.tip_px[0]),
+            t.tip_in_view && (800.0..=1200.0).contains(&t.tip_px[0]),
             "seed {seed}: tip {:?}",
             t.tip_px
         );
+        for e in &t.embryos {
+            let d = ((t.tip_px[0] - e.center_px[0]).powi(2) + (t.tip_px[1] - e.center_px[1]).powi(2)).sqrt();
+            assert!(
+                d > 0.5 * e.axes_px[0] + 10.0,
+                "seed {seed}: the tip starts over clear medium"
+            );
+        }
         let off = t.focal_z_um - t.focus_z_um;
         assert!(
             (300.0..=700.0).contains(&off),

@@ -260,12 +260,13 @@ impl World {
                 (c, rng.range(80.0, 320.0), rng.range(0.08, 0.3))
             })
             .collect();
-        let mapping = hidden_mapping(
+        let tip0 = clear_start(
             &mut rng,
-            manip_start,
-            fields.first().map(|f| f.focal_z_um).unwrap_or(z0),
-            opts,
+            &embryos,
+            fields.first().map(|f| f.center_um).unwrap_or([0.0, 0.0]),
         );
+        let focal0 = fields.first().map(|f| f.focal_z_um).unwrap_or(z0);
+        let mapping = hidden_mapping(&mut rng, manip_start, tip0, focal0, opts);
         let stage_um = fields.first().map(|f| f.center_um).unwrap_or([0.0, 0.0]);
         let focus_z_um = fields
             .first()
@@ -600,7 +601,13 @@ fn dish_extent(fields: &[Field]) -> [f64; 4] {
 
 /// The hidden mapping: a few degrees of rotation, 0.5 px/um with a few %
 /// error, the tip starting on the right of the field, above the embryos.
-fn hidden_mapping(rng: &mut Rng, start: [f64; 3], focal_z: f64, opts: &SimOptions) -> Mapping {
+fn hidden_mapping(
+    rng: &mut Rng,
+    start: [f64; 3],
+    tip0: [f64; 2],
+    focal_z: f64,
+    opts: &SimOptions,
+) -> Mapping {
     let rot = rng.range(2.0, 5.0) * if rng.chance(0.5) { 1.0 } else { -1.0 };
     let scale = (1.0 / UM_PER_PX) * (1.0 + rng.range(-0.04, 0.04));
     let aniso = rng.range(-0.01, 0.01);
@@ -609,7 +616,6 @@ fn hidden_mapping(rng: &mut Rng, start: [f64; 3], focal_z: f64, opts: &SimOption
         [scale * (1.0 + aniso) * c, -scale * (1.0 - aniso) * s],
         [scale * (1.0 + aniso) * s, scale * (1.0 - aniso) * c],
     ];
-    let tip0 = [rng.range(800.0, 1000.0), rng.range(300.0, 700.0)];
     let offset_px = [
         tip0[0] - (matrix[0][0] * start[0] + matrix[0][1] * start[1]),
         tip0[1] - (matrix[1][0] * start[0] + matrix[1][1] * start[1]),
@@ -630,6 +636,33 @@ fn hidden_mapping(rng: &mut Rng, start: [f64; 3], focal_z: f64, opts: &SimOption
         warp_px_per_um2: warp,
         start_um: start,
     }
+}
+
+/// A start for the tip on the right of the first field (x 800-1000 px), over
+/// clear medium so that lowering it to the focal plane touches nothing.
+fn clear_start(rng: &mut Rng, embryos: &[DishEmbryo], field_um: [f64; 2]) -> [f64; 2] {
+    let to_um = |p: [f64; 2]| {
+        [
+            field_um[0] + (p[0] - 0.5 * WIDTH as f64) * UM_PER_PX,
+            field_um[1] + (p[1] - 0.5 * HEIGHT as f64) * UM_PER_PX,
+        ]
+    };
+    let clear = |p: [f64; 2]| {
+        let q = to_um(p);
+        embryos.iter().all(|e| {
+            let d = ((e.center_um[0] - q[0]).powi(2) + (e.center_um[1] - q[1]).powi(2)).sqrt();
+            d > (e.spec.semi_axes_px().0 + 2.0 * e.spec.chorion_thickness_px + 30.0) * UM_PER_PX
+        })
+    };
+    let mut p = [rng.range(800.0, 1000.0), rng.range(300.0, 700.0)];
+    for _ in 0..200 {
+        if clear(p) {
+            return p;
+        }
+        p = [rng.range(800.0, 1000.0), rng.range(300.0, 700.0)];
+    }
+    // Nothing clear in that box: further right, where the first field has no embryo.
+    [rng.range(1150.0, 1200.0), p[1]]
 }
 
 /// Lays the K target embryos out over fields of one or two, plus partial
@@ -665,7 +698,8 @@ fn layout(rng: &mut Rng, opts: &SimOptions) -> (Vec<DishEmbryo>, Vec<Field>) {
         let i = fields.len();
         let fc = [(i % cols) as f64 * pitch[0], (i / cols) as f64 * pitch[1]];
         let mut first = new_embryo(rng, true);
-        let two = remaining >= 2 && rng.chance(opts.two_per_field);
+        // The first field holds one embryo, so the tip starts over clear medium beside it.
+        let two = i > 0 && remaining >= 2 && rng.chance(opts.two_per_field);
         let mut ids = Vec::new();
         if two {
             let mut second = new_embryo(rng, true);
