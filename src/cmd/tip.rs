@@ -1,12 +1,172 @@
-//! `microinject tip` (being written).
+//! `microinject tip`: the pipette tip in image files by template matching.
+//!
+//! The template is matched coarse-to-fine over the whole frame
+//! ([`vision::TipFinder::find`]); the tip is the match plus the tip's offset
+//! inside the template. `score` is the zero-mean NCC at the peak (see
+//! `vision::tip`); below `--min-score` the tip is reported as `null`.
+//! A file that cannot be searched is reported on stderr with its reason, the
+//! others are still searched, and the exit status is then non-zero.
 
+use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context;
+use vision::{TipFinder, TipMatch, TipTemplate};
+
+use crate::annotate::{Canvas, GREEN, RED};
 
 /// Arguments of `microinject tip`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Image files (PNG, JPEG or TIFF; colour is converted to grey).
+    #[arg(required = true)]
+    pub images: Vec<PathBuf>,
+    /// The pipette template image.
+    #[arg(long, value_name = "T.png")]
+    pub template: PathBuf,
+    /// Where the tip is inside the template: column L, row H (pixels).
+    #[arg(long, value_name = "L,H", value_parser = parse_offset)]
+    pub tip_offset: (usize, usize),
+    /// One JSON object per image: {"file", "tip", "score", "elapsed_ms"}.
+    #[arg(long)]
+    pub json: bool,
+    /// Lowest zero-mean NCC score (-1..1) accepted as the tip (a template cut from the same
+    /// optics scores 0.9 or more on a clear tip; a different or reversed needle about 0.7).
+    #[arg(long, default_value_t = 0.8, allow_negative_numbers = true)]
+    pub min_score: f64,
+    /// Write `<DIR>/<image stem>.png` with the template rectangle (red) and the tip (green).
+    #[arg(long, value_name = "DIR")]
+    pub annotate: Option<PathBuf>,
+}
+
+/// Parses `L,H` (two non-negative integers).
+fn parse_offset(s: &str) -> Result<(usize, usize), String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [l, h] = parts.as_slice() else {
+        return Err(format!("'{s}' is not L,H (two integers)"));
+    };
+    let num = |v: &str| {
+        v.parse::<usize>()
+            .map_err(|_| format!("'{v}' in '{s}' is not a non-negative integer"))
+    };
+    Ok((num(l)?, num(h)?))
+}
+
+/// `error` as one line that names `path` (once).
+pub(crate) fn with_file(path: &Path, error: &anyhow::Error) -> String {
+    let text = format!("{error:#}");
+    let name = path.display().to_string();
+    if text.contains(&name) {
+        text
+    } else {
+        format!("{name}: {text}")
+    }
+}
+
+/// The best match in one file, and how long the search took.
+fn search_file(finder: &mut TipFinder, path: &Path) -> anyhow::Result<(Option<TipMatch>, f64, rig::Frame)> {
+    let frame = rig::imagefile::load_gray(path)?;
+    let view = frame.view()?;
+    let t0 = Instant::now();
+    // Searched without a threshold so that the best score is reported even when it is too low.
+    let best = finder.find(&view, f64::NEG_INFINITY)?;
+    let elapsed_ms = t0.elapsed().as_secs_f64() * 1e3;
+    Ok((best, elapsed_ms, frame))
+}
+
+fn annotate(
+    dir: &Path,
+    path: &Path,
+    frame: &rig::Frame,
+    m: Option<&TipMatch>,
+    finder: &TipFinder,
+) -> anyhow::Result<()> {
+    let view = frame.view()?;
+    let mut canvas = Canvas::from_gray(&view);
+    if let Some(m) = m {
+        let t = finder.template();
+        canvas.rect(
+            m.top_left.0,
+            m.top_left.1,
+            t.width() as f64,
+            t.height() as f64,
+            2.0,
+            RED,
+        );
+        canvas.dot(m.tip.0, m.tip.1, 4.0, GREEN);
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create directory", dir.display()))?;
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "image".into());
+    let out = dir.join(format!("{stem}.png"));
+    rig::imagefile::save_rgb_png(&out, &canvas.rgb, canvas.width, canvas.height)?;
+    Ok(())
+}
 
 /// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("'tip' is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if args.min_score.is_nan() {
+        anyhow::bail!("--min-score is not a number");
+    }
+    let templ = rig::imagefile::load_gray(&args.template)?;
+    let tview = templ.view()?;
+    let template = TipTemplate::new(&tview, args.tip_offset)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.template.display()))?;
+    let mut finder = TipFinder::new(template);
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    let mut failed = 0usize;
+    for path in &args.images {
+        let result = search_file(&mut finder, path).and_then(|(best, elapsed_ms, frame)| {
+            let found = best.filter(|m| m.score >= args.min_score);
+            if let Some(dir) = &args.annotate {
+                annotate(dir, path, &frame, found.as_ref(), &finder)?;
+            }
+            Ok((best, found, elapsed_ms))
+        });
+        match result {
+            Ok((best, found, elapsed_ms)) => {
+                let file = path.display().to_string();
+                let score = best.map_or(0.0, |m| m.score);
+                if args.json {
+                    let tip = found.map(|m| [round3(m.tip.0), round3(m.tip.1)]);
+                    let line = serde_json::json!({
+                        "file": file,
+                        "tip": tip,
+                        "score": (score * 1e6).round() / 1e6,
+                        "elapsed_ms": round3(elapsed_ms),
+                    });
+                    writeln!(out, "{line}")?;
+                } else {
+                    match found {
+                        Some(m) => writeln!(
+                            out,
+                            "{file}\ttip {:.2} {:.2}\tscore {score:.4}\t{elapsed_ms:.2} ms",
+                            m.tip.0, m.tip.1
+                        )?,
+                        None => writeln!(out, "{file}\tno tip\tscore {score:.4}\t{elapsed_ms:.2} ms")?,
+                    }
+                }
+            }
+            Err(e) => {
+                failed += 1;
+                out.flush()?;
+                eprintln!("microinject tip: {}", with_file(path, &e));
+            }
+        }
+    }
+    Ok(if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+/// Rounds to 3 decimals for printing.
+fn round3(v: f64) -> f64 {
+    (v * 1000.0).round() / 1000.0
 }
