@@ -471,7 +471,7 @@ pub fn peak_fit(curve: &[(f64, f64)], zb: f64, half_window: f64) -> Option<f64> 
     let floor = curve.iter().map(|&(_, s)| s).fold(f64::INFINITY, f64::min);
     let peak = curve.iter().map(|&(_, s)| s).fold(f64::NEG_INFINITY, f64::max);
     let range = peak - floor;
-    if !(range > 0.0) {
+    if range.is_nan() || range <= 0.0 {
         return None;
     }
     let mut pts: Vec<(f64, f64, f64)> = curve
@@ -503,7 +503,7 @@ pub fn peak_fit(curve: &[(f64, f64)], zb: f64, half_window: f64) -> Option<f64> 
         }
     }
     let [a, b, _] = solve3(m, r)?;
-    if !(a < 0.0) {
+    if a.is_nan() || a >= 0.0 {
         return None;
     }
     let vertex = -b / (2.0 * a) * scale;

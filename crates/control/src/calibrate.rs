@@ -122,7 +122,7 @@ pub fn fit_affine(pairs: &[([f64; 2], [f64; 2])], max_rms_px: f64) -> Result<Cal
     let svd = design.clone().svd(true, true);
     let smax = svd.singular_values.max();
     let smin = svd.singular_values.min();
-    if !(smin > 1e-9 * smax.max(1.0)) {
+    if smin.is_nan() || smin <= 1e-9 * smax.max(1.0) {
         return fail("the moves do not span both manipulator axes".into());
     }
     let mut a = [[0.0; 2]; 2];

@@ -1,0 +1,314 @@
+//! One embryo: re-check the map's offset on the tip, travel (raised) to the
+//! approach point beside the embryo, servo onto it, push through the chorion
+//! along the pipette's axis to the yolk target with visual correction,
+//! inject, and withdraw the way it came.
+
+use clock::{Clock, Nanos};
+use rig::{Camera, FocusDrive, Injector, Manipulator, Stage};
+use vision::Embryo;
+
+use crate::fault::{Device, StepError};
+use crate::field::FieldFocus;
+use crate::geometry::{approach_point, dist, in_view, line_points};
+use crate::job::Job;
+use crate::report::{EmbryoReport, Outcome};
+use crate::sink::{Event, Level};
+use crate::state::State;
+
+type Fatal = (State, StepError);
+
+/// How closely the servo must bring the tip to a point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Accuracy {
+    /// Within the servo tolerance, seen in the image.
+    Closed,
+    /// Within the tolerance when seen; when the tip is not seen (inside the
+    /// yolk it can be hard to match) the calibrated map alone places it.
+    ClosedOrMapped,
+}
+
+impl<C, F, M, S, I, K> Job<'_, C, F, M, S, I, K>
+where
+    C: Camera,
+    F: FocusDrive,
+    M: Manipulator,
+    S: Stage,
+    I: Injector,
+    K: Clock,
+{
+    /// Runs the whole sequence on one embryo; a failure of this embryo is
+    /// reported in its row, a fatal one is returned for the safe stop.
+    pub(crate) fn embryo(
+        &mut self,
+        index: usize,
+        field: usize,
+        e: &Embryo,
+        focus: FieldFocus,
+        detect_ms: Option<f64>,
+    ) -> Result<(), Fatal> {
+        let t0 = self.now();
+        let mut row = EmbryoReport::new(index, field);
+        row.autofocus_ok = true;
+        row.focus_z_um = Some(focus.z_um);
+        row.autofocus_frames = focus.frames;
+        row.axes_px = Some(e.axes);
+        row.block = Some(e.block);
+        row.param1 = Some(e.param1);
+        row.detect_ms = detect_ms;
+        row.target_px = Some(e.center);
+        row.angle_deg = Some(e.angle_deg);
+        if e.dead {
+            self.skip(row, "dead (opaque) embryo".into());
+            return Ok(());
+        }
+        let approach = approach_point(e, self.cfg.pipette_axis_deg, self.cfg.approach_margin_px);
+        let size = (self.frame.width, self.frame.height);
+        if !in_view(approach, size, 8.0) {
+            let why = format!(
+                "approach point ({:.0}, {:.0}) px is out of view",
+                approach.0, approach.1
+            );
+            self.skip(row, why);
+            return Ok(());
+        }
+        match self.embryo_steps(index, &mut row, approach, e.center, t0) {
+            Ok(()) => {
+                row.outcome = Outcome::Injected;
+                row.elapsed_s = self.now().saturating_sub(t0) as f64 * 1e-9;
+                self.log(Level::Info, &format!("embryo {index}: injected"));
+                self.push_row(row);
+                self.tip_lost_in_a_row = 0;
+                Ok(())
+            }
+            Err((state, err)) => {
+                let fatal = err.is_fatal();
+                let lost = matches!(err, StepError::TipLost { .. });
+                self.record_failure(row, state, &err, t0);
+                if fatal {
+                    return Err((state, err));
+                }
+                // Leave the embryo the way the pipette came, raised.
+                self.enter(State::Withdraw, Some(index));
+                if let Err(w) = self.withdraw_from(approach) {
+                    return Err((State::Withdraw, w));
+                }
+                self.tip_lost_in_a_row = if lost { self.tip_lost_in_a_row + 1 } else { 0 };
+                if self.tip_lost_in_a_row >= 2 {
+                    return Err((
+                        state,
+                        StepError::TipLost {
+                            min_score: self.cfg.tip_min_score,
+                        },
+                    ));
+                }
+                Ok(())
+            }
+        }
+    }
+
+    fn embryo_steps(
+        &mut self,
+        index: usize,
+        row: &mut EmbryoReport,
+        approach: (f64, f64),
+        target: (f64, f64),
+        t0: Nanos,
+    ) -> Result<(), Fatal> {
+        let Some(z) = self.working_z() else {
+            return Err((
+                State::LocateTip,
+                StepError::NoFocus {
+                    reason: crate::autofocus::NoFocusReason::Flat,
+                },
+            ));
+        };
+        self.enter(State::LocateTip, Some(index));
+        self.recheck_offset(z).map_err(|e| (State::LocateTip, e))?;
+        self.budget(t0).map_err(|e| (State::LocateTip, e))?;
+
+        self.enter(State::Approach, Some(index));
+        self.travel_to(approach, z).map_err(|e| (State::Approach, e))?;
+        let tip = self
+            .servo(index, approach, z, Accuracy::Closed)
+            .map_err(|e| (State::Approach, e))?;
+        row.tip_px = Some(tip);
+        self.budget(t0).map_err(|e| (State::Approach, e))?;
+
+        self.enter(State::Penetrate, Some(index));
+        let step_px = self.cfg.penetrate_step_um * self.px_per_um();
+        let pts = line_points(approach, target, step_px);
+        for p in &pts[..pts.len().saturating_sub(1)] {
+            let um = self.px_to_um(*p, z).map_err(|e| (State::Penetrate, e))?;
+            self.move_manip(um).map_err(|e| (State::Penetrate, e))?;
+            self.grab().map_err(|e| (State::Penetrate, e))?;
+            if let Some(m) = self.track_near(*p).map_err(|e| (State::Penetrate, e))? {
+                self.servo_report(index, *p, m.tip);
+                row.tip_px = Some(m.tip);
+            }
+        }
+        let tip = self
+            .servo(index, target, z, Accuracy::ClosedOrMapped)
+            .map_err(|e| (State::Penetrate, e))?;
+        row.tip_px = Some(tip);
+        self.budget(t0).map_err(|e| (State::Penetrate, e))?;
+
+        self.enter(State::Inject, Some(index));
+        let (p, d) = (self.cfg.inject_pressure_kpa, self.cfg.inject_duration_ms);
+        let r = self.rig.injector.pulse(p, d);
+        self.drain_injector();
+        r.map_err(|e| (State::Inject, StepError::device(Device::Injector, &e)))?;
+        self.emit(&Event::Injection {
+            embryo: index,
+            pressure_kpa: p,
+            duration_ms: d,
+            tip_px: tip,
+        });
+        row.injected = true;
+        // A frame with the bolus in the yolk, for the record.
+        self.grab().map_err(|e| (State::Inject, e))?;
+
+        self.enter(State::Withdraw, Some(index));
+        self.withdraw_from(approach).map_err(|e| (State::Withdraw, e))?;
+        Ok(())
+    }
+
+    fn budget(&self, t0: Nanos) -> Result<(), StepError> {
+        let spent = self.now().saturating_sub(t0) as f64 * 1e-9;
+        if spent > self.cfg.embryo_budget_s {
+            return Err(StepError::OverBudget {
+                budget_s: self.cfg.embryo_budget_s,
+            });
+        }
+        Ok(())
+    }
+
+    fn px_per_um(&self) -> f64 {
+        self.calibration
+            .map_or(1.0 / self.cfg.um_per_px, |c| c.map.px_per_um())
+    }
+
+    /// The manipulator position that puts the tip at pixel `p` in plane `z`.
+    fn px_to_um(&self, p: (f64, f64), z: f64) -> Result<[f64; 3], StepError> {
+        let cal = self.calibration.ok_or_else(|| StepError::Calibration {
+            reason: "no calibration".into(),
+        })?;
+        let xy = cal.map.to_um([p.0, p.1]).ok_or_else(|| StepError::Calibration {
+            reason: "the calibration cannot be inverted".into(),
+        })?;
+        Ok([xy[0], xy[1], z])
+    }
+
+    /// Tracks the tip near `p` in the current frame.
+    fn track_near(&mut self, p: (f64, f64)) -> Result<Option<vision::TipMatch>, StepError> {
+        let r = self.cfg.tip_track_radius_px;
+        self.find_tip(Some(p), r, self.cfg.tip_min_score)
+    }
+
+    fn servo_report(&mut self, embryo: usize, target: (f64, f64), tip: (f64, f64)) {
+        self.emit(&Event::ServoError {
+            embryo,
+            target_px: target,
+            tip_px: tip,
+            error_px: dist(target, tip),
+        });
+    }
+
+    /// Finds the tip where the map predicts it and corrects the map's offset;
+    /// a drift larger than allowed means the map is stale: recalibrate.
+    fn recheck_offset(&mut self, z: f64) -> Result<(), StepError> {
+        let pos = self.manip_position()?;
+        if (pos[2] - z).abs() > 1.0 {
+            // Raised from travel: the tip is sharp only in the working plane.
+            self.move_manip([pos[0], pos[1], z])?;
+        }
+        let cal = self.calibration.ok_or_else(|| StepError::Calibration {
+            reason: "no calibration".into(),
+        })?;
+        let predicted = cal.map.to_px([pos[0], pos[1]]);
+        self.grab()?;
+        let radius = self.cfg.tip_track_radius_px + self.cfg.recheck_max_px as usize;
+        let min = self.cfg.tip_min_score;
+        let Some(m) = self.find_tip(Some((predicted[0], predicted[1])), radius, min)? else {
+            return Err(StepError::TipLost { min_score: min });
+        };
+        let d = [m.tip.0 - predicted[0], m.tip.1 - predicted[1]];
+        let drift = (d[0] * d[0] + d[1] * d[1]).sqrt();
+        if drift > self.cfg.recheck_max_px {
+            self.log(
+                Level::Warn,
+                &format!("tip {drift:.1} px from where the map puts it: recalibrating"),
+            );
+            self.enter(State::Calibrate, None);
+            return self.calibrate();
+        }
+        if let Some(c) = self.calibration.as_mut() {
+            c.map.t[0] += d[0];
+            c.map.t[1] += d[1];
+        }
+        Ok(())
+    }
+
+    /// Raised travel to above `p`, then down into plane `z`.
+    fn travel_to(&mut self, p: (f64, f64), z: f64) -> Result<(), StepError> {
+        let um = self.px_to_um(p, z)?;
+        let pos = self.manip_position()?;
+        let high = z + self.cfg.lift_um;
+        if self.reachable([pos[0], pos[1], high]) && self.reachable([um[0], um[1], high]) {
+            self.move_manip([pos[0], pos[1], high])?;
+            self.move_manip([um[0], um[1], high])?;
+        }
+        self.move_manip(um)
+    }
+
+    /// Move, look, correct: the tip brought onto pixel `p` within tolerance.
+    /// Each sighting corrects the map's offset, so later targets start closer.
+    fn servo(&mut self, index: usize, p: (f64, f64), z: f64, acc: Accuracy) -> Result<(f64, f64), StepError> {
+        let tol = self.cfg.servo_tol_px;
+        let mut last_err = f64::INFINITY;
+        for it in 0..=self.cfg.servo_max_iter {
+            let um = self.px_to_um(p, z)?;
+            self.move_manip(um)?;
+            self.grab()?;
+            let Some(m) = self.track_near(p)? else {
+                if acc == Accuracy::ClosedOrMapped && it == 0 {
+                    self.log(
+                        Level::Warn,
+                        &format!("embryo {index}: tip not seen at the target: placed by the map"),
+                    );
+                    return Ok(p);
+                }
+                return Err(StepError::TipLost {
+                    min_score: self.cfg.tip_min_score,
+                });
+            };
+            self.servo_report(index, p, m.tip);
+            last_err = dist(p, m.tip);
+            if last_err <= tol {
+                return Ok(m.tip);
+            }
+            // The tip shows where the map says `p`'s command lands: shift the offset.
+            if let Some(c) = self.calibration.as_mut() {
+                c.map.t[0] += m.tip.0 - p.0;
+                c.map.t[1] += m.tip.1 - p.1;
+            }
+        }
+        Err(StepError::NotConverged {
+            iterations: self.cfg.servo_max_iter,
+            error_px: last_err,
+            tol_px: tol,
+        })
+    }
+
+    /// Straight back out to the approach point, then raised.
+    fn withdraw_from(&mut self, approach: (f64, f64)) -> Result<(), StepError> {
+        let pos = self.manip_position()?;
+        let z = self.working_z().unwrap_or(pos[2]);
+        let back = self.px_to_um(approach, z)?;
+        self.move_manip([back[0], back[1], pos[2]])?;
+        let high = [back[0], back[1], pos[2].max(z + self.cfg.lift_um)];
+        if self.reachable(high) {
+            self.move_manip(high)?;
+        }
+        Ok(())
+    }
+}

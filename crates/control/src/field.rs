@@ -1,0 +1,295 @@
+//! One field of view: move the dish, autofocus, bring the pipette tip into
+//! the focal plane, calibrate (first field), detect the embryos, then visit
+//! them one by one.
+
+use clock::Clock;
+use rig::{Camera, FocusDrive, Injector, Manipulator, Stage};
+use vision::Rect;
+
+use crate::autofocus::{AutofocusConfig, AutofocusOutcome, AutofocusSearch, NoFocusReason};
+use crate::calibrate::{calibration_pattern, fit_affine};
+use crate::fault::{Device, StepError};
+use crate::geometry::visiting_order;
+use crate::job::Job;
+use crate::report::{EmbryoReport, Outcome};
+use crate::sink::{Event, FocusAxis, Level};
+use crate::state::State;
+
+/// What the field's autofocus found, copied into each embryo's row.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct FieldFocus {
+    pub z_um: f64,
+    pub frames: usize,
+}
+
+type Fatal = (State, StepError);
+
+impl<C, F, M, S, I, K> Job<'_, C, F, M, S, I, K>
+where
+    C: Camera,
+    F: FocusDrive,
+    M: Manipulator,
+    S: Stage,
+    I: Injector,
+    K: Clock,
+{
+    pub(crate) fn field(&mut self, field: usize, pos: [f64; 2]) -> Result<(), Fatal> {
+        // Never move the dish under a lowered pipette.
+        if self.calibration.is_some() {
+            self.lift().map_err(|e| (State::MoveStage, e))?;
+        }
+        self.enter(State::MoveStage, None);
+        let r = self.rig.stage.move_to_um(pos);
+        r.map_err(|e| (State::MoveStage, StepError::device(Device::Stage, &e)))?;
+        self.log(
+            Level::Info,
+            &format!("field {field} at ({:.0}, {:.0}) um", pos[0], pos[1]),
+        );
+
+        self.enter(State::Autofocus, None);
+        let af = self.field_autofocus().map_err(|e| (State::Autofocus, e))?;
+        let focus = match af {
+            Ok(f) => f,
+            Err((reason, frames)) => {
+                let mut row = EmbryoReport::new(self.rows.len() + 1, field);
+                row.autofocus_frames = frames;
+                let e = StepError::NoFocus { reason };
+                let t0 = self.now();
+                self.record_failure(row, State::Autofocus, &e, t0);
+                return Ok(());
+            }
+        };
+
+        if self.tip_focus_offset.is_none() {
+            self.enter(State::TipToFocus, None);
+            self.tip_to_focus(focus.z_um)
+                .map_err(|e| (State::TipToFocus, e))?;
+        }
+        if self.calibration.is_none() {
+            self.enter(State::Calibrate, None);
+            self.calibrate().map_err(|e| (State::Calibrate, e))?;
+        }
+
+        self.enter(State::Detect, None);
+        self.grab().map_err(|e| (State::Detect, e))?;
+        let started = self.stopwatch.as_ref().map(|c| c.now_ns());
+        let found = {
+            let view = self.frame.view().map_err(|e| (State::Detect, e.into()))?;
+            self.detector.detect(&view, &self.cfg.detect)
+        };
+        let detect_ms = match (started, self.stopwatch.as_ref()) {
+            (Some(t0), Some(c)) => Some(c.now_ns().saturating_sub(t0) as f64 * 1e-6),
+            _ => None,
+        };
+        let embryos = match found {
+            Ok(e) => e,
+            Err(e) => {
+                let row = EmbryoReport::new(self.rows.len() + 1, field);
+                let t0 = self.now();
+                self.record_failure(row, State::Detect, &StepError::Vision(e), t0);
+                return Ok(());
+            }
+        };
+        let seq = self.frame.seq;
+        self.emit(&Event::Detections {
+            frame_seq: seq,
+            embryos: &embryos,
+        });
+        self.log(
+            Level::Info,
+            &format!("field {field}: {} embryos detected", embryos.len()),
+        );
+        let tip = self
+            .last_tip
+            .unwrap_or((self.frame.width as f64, self.frame.height as f64 / 2.0));
+        for i in visiting_order(&embryos, tip) {
+            if self.done_enough() {
+                break;
+            }
+            let index = self.rows.len() + 1;
+            self.embryo(index, field, &embryos[i], focus, detect_ms)?;
+        }
+        Ok(())
+    }
+
+    /// The autofocus of a field: the whole range first, then from just below the last focus.
+    #[allow(clippy::type_complexity)]
+    fn field_autofocus(&mut self) -> Result<Result<FieldFocus, (NoFocusReason, usize)>, StepError> {
+        let (lo, hi) = self.cfg.focus_range_um;
+        let mut cfg = AutofocusConfig::new(lo, hi);
+        cfg.coarse_um = self.cfg.coarse_um;
+        cfg.fine_um = self.cfg.fine_um;
+        cfg.frame_budget = self.cfg.focus_frame_budget;
+        if let Some(z) = self.focus_z {
+            cfg.start_um = (z - self.cfg.refocus_below_um).clamp(lo, hi);
+        }
+        let (outcome, curve) = self.autofocus_objective(cfg, None)?;
+        self.curves.push(curve);
+        match outcome {
+            AutofocusOutcome::Focused { z_um, frames, .. } => {
+                self.move_focus(z_um)?;
+                let shift = self.focus_z.map(|old| z_um - old);
+                self.focus_z = Some(z_um);
+                self.log(
+                    Level::Info,
+                    &format!("focused at z {z_um:.1} um in {frames} frames"),
+                );
+                // The tip follows the focal plane: its offset is known after the first field.
+                if let (Some(offset), Some(_)) = (self.tip_focus_offset, shift) {
+                    let pos = self.manip_position()?;
+                    self.move_manip([pos[0], pos[1], z_um - offset + self.cfg.lift_um])?;
+                }
+                Ok(Ok(FieldFocus { z_um, frames }))
+            }
+            AutofocusOutcome::NoFocus { reason, frames } => {
+                self.log(Level::Warn, &format!("no focus: {}", reason.describe()));
+                Ok(Err((reason, frames)))
+            }
+        }
+    }
+
+    /// Raises the pipette by the travel lift (clear of every embryo).
+    pub(crate) fn lift(&mut self) -> Result<(), StepError> {
+        let pos = self.manip_position()?;
+        let z = self
+            .working_z()
+            .map_or(pos[2], |w| w + self.cfg.lift_um)
+            .max(pos[2]);
+        if (z - pos[2]).abs() > 1e-6 {
+            self.move_manip([pos[0], pos[1], z])?;
+        }
+        Ok(())
+    }
+
+    /// The manipulator z that puts the tip in the current focal plane.
+    pub(crate) fn working_z(&self) -> Option<f64> {
+        Some(self.focus_z? - self.tip_focus_offset?)
+    }
+
+    /// Searches manipulator z for the sharpest tip region; the pipette is
+    /// lowered from its start, so the search runs on `-z`.
+    fn tip_to_focus(&mut self, focus_z: f64) -> Result<(), StepError> {
+        let pos = self.manip_position()?;
+        self.grab()?;
+        let loose = self.cfg.tip_min_score * 0.8;
+        let tip = self.find_tip(None, 0, loose)?.map(|m| m.tip);
+        let roi = tip.map(|t| self.tip_roi(t));
+        let (down, up) = self.cfg.tip_search_um;
+        let env = self.rig.manipulator.envelope_um()[2];
+        let (zlo, zhi) = ((pos[2] - down).max(env.0), (pos[2] + up).min(env.1));
+        let mut cfg = AutofocusConfig::new(-zhi, -zlo);
+        cfg.start_um = -pos[2];
+        cfg.coarse_um = self.cfg.tip_coarse_um;
+        cfg.fine_um = self.cfg.tip_fine_um;
+        cfg.frame_budget = self.cfg.focus_frame_budget;
+        // The embryos add a constant to the score: a smaller rise still means the tip.
+        cfg.min_rise = if roi.is_some() { 0.05 } else { 0.01 };
+        let mut search = AutofocusSearch::new(cfg).map_err(|e| StepError::Config {
+            reason: e.to_string(),
+        })?;
+        while let Some(w) = search.next_z() {
+            self.move_manip([pos[0], pos[1], -w])?;
+            self.grab()?;
+            let score = self.score(roi)?;
+            let seq = self.frame.seq;
+            self.emit(&Event::FocusSample {
+                axis: FocusAxis::Pipette,
+                z_um: -w,
+                score,
+                frame_seq: seq,
+            });
+            search.feed(score);
+        }
+        let z = match search.outcome() {
+            Some(AutofocusOutcome::Focused { z_um, .. }) => -*z_um,
+            Some(AutofocusOutcome::NoFocus { reason, .. }) => {
+                return Err(StepError::NoFocus { reason: *reason })
+            }
+            None => {
+                return Err(StepError::NoFocus {
+                    reason: NoFocusReason::BudgetSpent,
+                })
+            }
+        };
+        self.move_manip([pos[0], pos[1], z])?;
+        self.tip_focus_offset = Some(focus_z - z);
+        self.grab()?;
+        let min = self.cfg.tip_min_score;
+        if self
+            .find_tip(tip, self.cfg.tip_track_radius_px * 2, min)?
+            .is_none()
+        {
+            return Err(StepError::TipLost { min_score: min });
+        }
+        self.log(
+            Level::Info,
+            &format!("pipette tip in focus at manipulator z {z:.1} um"),
+        );
+        Ok(())
+    }
+
+    /// The region scored for the tip's sharpness: a square reaching back up the pipette.
+    pub(crate) fn tip_roi(&self, tip: (f64, f64)) -> Rect {
+        let side = self.cfg.tip_roi_px as f64;
+        let a = self.cfg.pipette_axis_deg.to_radians();
+        let cx = tip.0 + a.cos() * side / 4.0;
+        let cy = tip.1 + a.sin() * side / 4.0;
+        let x = (cx - side / 2.0).max(0.0) as usize;
+        let y = (cy - side / 2.0).max(0.0) as usize;
+        Rect::new(x, y, self.cfg.tip_roi_px, self.cfg.tip_roi_px)
+    }
+
+    /// Known moves around the current position, the tip found in each frame,
+    /// and a least-squares affine fit; refused when the residual is too large.
+    pub(crate) fn calibrate(&mut self) -> Result<(), StepError> {
+        let pos = self.manip_position()?;
+        let min = self.cfg.tip_min_score;
+        let mut pairs = Vec::new();
+        for p in calibration_pattern([pos[0], pos[1]], self.cfg.calib_span_um) {
+            self.move_manip([p[0], p[1], pos[2]])?;
+            self.grab()?;
+            match self.find_tip(None, 0, min)? {
+                Some(m) => pairs.push((p, [m.tip.0, m.tip.1])),
+                None => self.log(
+                    Level::Warn,
+                    &format!("calibration: no tip at ({:.0}, {:.0}) um", p[0], p[1]),
+                ),
+            }
+        }
+        self.move_manip(pos)?;
+        let cal = fit_affine(&pairs, self.cfg.calib_max_rms_px).map_err(|e| StepError::Calibration {
+            reason: e.to_string(),
+        })?;
+        // The optics say how many pixels a micrometre is: a fit far from it tracked something else.
+        let expected = 1.0 / self.cfg.um_per_px;
+        let ratio = cal.map.px_per_um() / expected;
+        if !(0.5..=2.0).contains(&ratio) {
+            return Err(StepError::Calibration {
+                reason: format!(
+                    "calibration failed: scale {:.3} px/um is far from the optics' {expected:.3} px/um",
+                    cal.map.px_per_um()
+                ),
+            });
+        }
+        self.emit(&Event::Calibration(&cal));
+        self.log(
+            Level::Info,
+            &format!(
+                "calibrated: {:.4} px/um, rotation {:.2} deg, residual {:.2} px RMS over {} points",
+                cal.map.px_per_um(),
+                cal.map.rotation_deg(),
+                cal.rms_px,
+                cal.samples
+            ),
+        );
+        self.calibration = Some(cal);
+        Ok(())
+    }
+
+    /// Fills a skipped row.
+    pub(crate) fn skip(&mut self, mut row: EmbryoReport, reason: String) {
+        self.log(Level::Info, &format!("embryo {}: skipped: {reason}", row.index));
+        row.outcome = Outcome::Skipped { reason };
+        self.push_row(row);
+    }
+}

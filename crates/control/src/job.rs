@@ -1,0 +1,365 @@
+//! The whole automatic job over every field of the dish, and the helpers
+//! every step shares: grabbing (each frame reported), moving the
+//! manipulator (envelope checked before asking), tracking the tip and
+//! draining the devices' wire records into the sink.
+
+use clock::{Clock, Nanos};
+use rig::{Camera, FocusDrive, Frame, Injector, Manipulator, Stage};
+use vision::{brenner, Detector, ImageView, Rect, TipFinder, TipMatch};
+
+use crate::autofocus::{AutofocusConfig, AutofocusOutcome};
+use crate::calibrate::Calibration;
+use crate::config::JobConfig;
+use crate::error::ControlError;
+use crate::fault::{Device, StepError};
+use crate::focusing::run_autofocus;
+use crate::report::{EmbryoReport, JobReport, Outcome};
+use crate::sink::{Event, Level, Sink};
+use crate::state::State;
+
+/// The devices of a rig, owned by the job while it runs.
+#[derive(Debug)]
+pub struct Rig<C, F, M, S, I, K> {
+    /// The camera.
+    pub camera: C,
+    /// The microscope focus drive.
+    pub focus: F,
+    /// The micromanipulator with the pipette.
+    pub manipulator: M,
+    /// The dish stage.
+    pub stage: S,
+    /// The pressure injector.
+    pub injector: I,
+    /// The rig's clock (simulated or wall).
+    pub clock: K,
+}
+
+/// The automatic job: every field, every embryo, with its sink.
+pub struct Job<'s, C, F, M, S, I, K> {
+    pub(crate) rig: Rig<C, F, M, S, I, K>,
+    pub(crate) cfg: JobConfig,
+    pub(crate) sink: &'s mut dyn Sink,
+    pub(crate) detector: Detector,
+    pub(crate) finder: TipFinder,
+    pub(crate) frame: Frame,
+    pub(crate) wire: Vec<rig::WireRecord>,
+    /// Measures compute time for the table only; never used for decisions.
+    pub(crate) stopwatch: Option<Box<dyn Clock>>,
+    pub(crate) calibration: Option<Calibration>,
+    /// Objective z minus manipulator z when the tip is in focus.
+    pub(crate) tip_focus_offset: Option<f64>,
+    /// Where the manipulator started: clear of the dish, the place to retreat to.
+    pub(crate) home_um: [f64; 3],
+    /// The last tip seen, px.
+    pub(crate) last_tip: Option<(f64, f64)>,
+    pub(crate) focus_z: Option<f64>,
+    pub(crate) rows: Vec<EmbryoReport>,
+    pub(crate) curves: Vec<Vec<(f64, f64)>>,
+    pub(crate) tip_lost_in_a_row: usize,
+}
+
+impl<C, F, M, S, I, K> std::fmt::Debug for Job<'_, C, F, M, S, I, K> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Job")
+            .field("cfg", &self.cfg)
+            .field("calibration", &self.calibration)
+            .field("rows", &self.rows.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'s, C, F, M, S, I, K> Job<'s, C, F, M, S, I, K>
+where
+    C: Camera,
+    F: FocusDrive,
+    M: Manipulator,
+    S: Stage,
+    I: Injector,
+    K: Clock,
+{
+    /// A job over `rig` with validated settings; the tip template is in `finder`.
+    ///
+    /// # Errors
+    /// [`ControlError::InvalidConfig`] from [`JobConfig::validate`].
+    pub fn new(
+        rig: Rig<C, F, M, S, I, K>,
+        cfg: JobConfig,
+        finder: TipFinder,
+        sink: &'s mut dyn Sink,
+    ) -> Result<Self, ControlError> {
+        cfg.validate()?;
+        Ok(Self {
+            rig,
+            cfg,
+            sink,
+            detector: Detector::new(),
+            finder,
+            frame: Frame::new(),
+            wire: Vec::new(),
+            stopwatch: None,
+            calibration: None,
+            tip_focus_offset: None,
+            home_um: [0.0; 3],
+            last_tip: None,
+            focus_z: None,
+            rows: Vec::new(),
+            curves: Vec::new(),
+            tip_lost_in_a_row: 0,
+        })
+    }
+
+    /// Times detection with `clock` for the table's detection-time column
+    /// (a wall clock in the binary); the time never steers the sequence.
+    pub fn with_stopwatch(mut self, clock: Box<dyn Clock>) -> Self {
+        self.stopwatch = Some(clock);
+        self
+    }
+
+    /// Gives the devices back (after [`Job::run`]).
+    pub fn into_rig(self) -> Rig<C, F, M, S, I, K> {
+        self.rig
+    }
+
+    /// The accepted calibration, once there is one.
+    pub fn calibration(&self) -> Option<&Calibration> {
+        self.calibration.as_ref()
+    }
+
+    /// Runs every field and embryo; failures of one embryo are reported in its
+    /// row and the job goes on; a fault that makes going on unsafe withdraws
+    /// the pipette (if it can) and stops.
+    pub fn run(&mut self) -> JobReport {
+        let stop = match self.run_fields() {
+            Ok(()) => None,
+            Err((state, e)) => {
+                let reason = format!("{}: {e}", state.name());
+                self.log(Level::Error, &format!("safe stop: {reason}"));
+                self.retreat();
+                self.enter(State::SafeStop, None);
+                Some(reason)
+            }
+        };
+        if stop.is_none() {
+            self.enter(State::Done, None);
+        }
+        JobReport {
+            rows: self.rows.clone(),
+            safe_stopped: stop.is_some(),
+            stop_reason: stop,
+            elapsed_ns: self.now(),
+            focus_curves: self.curves.clone(),
+        }
+    }
+
+    fn run_fields(&mut self) -> Result<(), (State, StepError)> {
+        self.enter(State::Prepare, None);
+        self.prepare().map_err(|e| (State::Prepare, e))?;
+        let fields = self.cfg.fields_um.clone();
+        for (field, &pos) in fields.iter().enumerate() {
+            if self.done_enough() {
+                break;
+            }
+            self.field(field, pos)?;
+        }
+        Ok(())
+    }
+
+    pub(crate) fn done_enough(&self) -> bool {
+        self.cfg
+            .max_embryos
+            .is_some_and(|k| self.rows.iter().filter(|r| r.injected).count() >= k)
+    }
+
+    fn prepare(&mut self) -> Result<(), StepError> {
+        let v = self.cfg.manipulator_speed_um_s;
+        let r = self.rig.manipulator.set_velocity_um_s(v);
+        self.drain_manipulator();
+        r.map_err(|e| StepError::device(Device::Manipulator, &e))?;
+        self.home_um = self.manip_position()?;
+        Ok(())
+    }
+
+    /// The rig clock now.
+    pub(crate) fn now(&self) -> Nanos {
+        self.rig.clock.now_ns()
+    }
+
+    pub(crate) fn enter(&mut self, state: State, embryo: Option<usize>) {
+        let t = self.now();
+        self.sink.event(t, &Event::State { state, embryo });
+    }
+
+    pub(crate) fn log(&mut self, level: Level, message: &str) {
+        let t = self.now();
+        self.sink.event(t, &Event::Log { level, message });
+    }
+
+    pub(crate) fn emit(&mut self, event: &Event<'_>) {
+        let t = self.now();
+        self.sink.event(t, event);
+    }
+
+    pub(crate) fn push_row(&mut self, row: EmbryoReport) {
+        self.emit(&Event::Row(&row));
+        self.rows.push(row);
+    }
+
+    /// Grabs a frame into the job's buffer and reports it.
+    pub(crate) fn grab(&mut self) -> Result<(), StepError> {
+        self.rig
+            .camera
+            .grab(&mut self.frame)
+            .map_err(|e| StepError::device(Device::Camera, &e))?;
+        let t = self.now();
+        self.sink.event(t, &Event::Frame(&self.frame));
+        Ok(())
+    }
+
+    pub(crate) fn drain_manipulator(&mut self) {
+        self.rig.manipulator.drain_wire(&mut self.wire);
+        self.flush_wire();
+    }
+
+    pub(crate) fn drain_injector(&mut self) {
+        self.rig.injector.drain_wire(&mut self.wire);
+        self.flush_wire();
+    }
+
+    fn flush_wire(&mut self) {
+        let wire = std::mem::take(&mut self.wire);
+        for w in &wire {
+            self.sink.event(w.t_ns, &Event::Wire(w));
+        }
+        self.wire = wire;
+        self.wire.clear();
+    }
+
+    pub(crate) fn manip_position(&mut self) -> Result<[f64; 3], StepError> {
+        let r = self.rig.manipulator.position_um();
+        self.drain_manipulator();
+        r.map_err(|e| StepError::device(Device::Manipulator, &e))
+    }
+
+    /// Moves the manipulator after checking the target against its envelope.
+    pub(crate) fn move_manip(&mut self, target: [f64; 3]) -> Result<(), StepError> {
+        let env = self.rig.manipulator.envelope_um();
+        for (i, (&v, &(lo, hi))) in target.iter().zip(env.iter()).enumerate() {
+            if !v.is_finite() || v < lo || v > hi {
+                return Err(StepError::OutOfEnvelope {
+                    target,
+                    axis: ['x', 'y', 'z'][i],
+                });
+            }
+        }
+        let r = self.rig.manipulator.move_to_um(target);
+        self.drain_manipulator();
+        r.map_err(|e| StepError::device(Device::Manipulator, &e))?;
+        self.emit(&Event::Manipulator { position_um: target });
+        Ok(())
+    }
+
+    /// True when `target` lies inside the manipulator envelope.
+    pub(crate) fn reachable(&self, target: [f64; 3]) -> bool {
+        let env = self.rig.manipulator.envelope_um();
+        target
+            .iter()
+            .zip(env.iter())
+            .all(|(&v, &(lo, hi))| v.is_finite() && v >= lo && v <= hi)
+    }
+
+    pub(crate) fn move_focus(&mut self, z: f64) -> Result<(), StepError> {
+        self.rig
+            .focus
+            .move_z_um(z)
+            .map_err(|e| StepError::device(Device::Focus, &e))
+    }
+
+    /// Finds the tip in the current frame: near `near` when given (tracking), else over the whole frame.
+    pub(crate) fn find_tip(
+        &mut self,
+        near: Option<(f64, f64)>,
+        radius_px: usize,
+        min_score: f64,
+    ) -> Result<Option<TipMatch>, StepError> {
+        let view = self.frame.view()?;
+        let found = match near {
+            Some(p) => match self.finder.track(&view, p, radius_px, min_score)? {
+                Some(m) => Some(m),
+                None => self.finder.find(&view, min_score)?,
+            },
+            None => self.finder.find(&view, min_score)?,
+        };
+        let seq = self.frame.seq;
+        self.emit(&Event::Tip {
+            frame_seq: seq,
+            tip: found.as_ref(),
+        });
+        if let Some(m) = &found {
+            self.last_tip = Some(m.tip);
+        }
+        Ok(found)
+    }
+
+    /// Brenner over `roi` of the current frame (clipped to it); the whole frame without one.
+    pub(crate) fn score(&self, roi: Option<Rect>) -> Result<f64, StepError> {
+        let view: ImageView<'_> = self.frame.view()?;
+        let v = match roi {
+            Some(r) => view.clipped(r),
+            None => view,
+        };
+        Ok(brenner(&v) as f64)
+    }
+
+    /// The two-phase autofocus on the objective over `cfg`, scoring `roi`.
+    pub(crate) fn autofocus_objective(
+        &mut self,
+        cfg: AutofocusConfig,
+        roi: Option<Rect>,
+    ) -> Result<(AutofocusOutcome, Vec<(f64, f64)>), StepError> {
+        let run = run_autofocus(
+            &mut self.rig.camera,
+            &mut self.rig.focus,
+            &self.rig.clock,
+            cfg,
+            roi,
+            &mut self.frame,
+            &mut *self.sink,
+        )?;
+        Ok((run.outcome, run.curve))
+    }
+
+    /// Moves the pipette to a safe place: up by nothing, straight back to home.
+    pub(crate) fn retreat(&mut self) {
+        let home = self.home_um;
+        if let Ok(pos) = self.manip_position() {
+            // First straight back along the pipette axis, out of any embryo.
+            let back = self.along_axis_um(pos, self.cfg.approach_margin_px + 400.0);
+            if let Some(b) = back.filter(|b| self.reachable(*b)) {
+                let _ = self.move_manip(b);
+            }
+        }
+        let _ = self.move_manip(home);
+    }
+
+    /// `pos` moved `dist_px` (image pixels) back along the pipette axis, in um.
+    pub(crate) fn along_axis_um(&self, pos: [f64; 3], dist_px: f64) -> Option<[f64; 3]> {
+        let cal = self.calibration?;
+        let a = self.cfg.pipette_axis_deg.to_radians();
+        let d = cal.map.delta_um([a.cos() * dist_px, a.sin() * dist_px])?;
+        Some([pos[0] + d[0], pos[1] + d[1], pos[2]])
+    }
+
+    /// Reports `row` as failed in `state` with `e`, timed from `t0`.
+    pub(crate) fn record_failure(&mut self, mut row: EmbryoReport, state: State, e: &StepError, t0: Nanos) {
+        row.outcome = Outcome::Failed {
+            step: state,
+            reason: e.to_string(),
+        };
+        row.elapsed_s = (self.now().saturating_sub(t0)) as f64 * 1e-9;
+        self.log(
+            Level::Warn,
+            &format!("embryo {}: {}: {e}", row.index, state.name()),
+        );
+        self.push_row(row);
+    }
+}
