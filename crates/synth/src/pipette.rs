@@ -9,7 +9,7 @@ use crate::shade::{Area, Dent};
 const MAX_RADIUS_UM: f64 = 120.0;
 
 /// Geometry of the needle in pixels, ready for per-pixel evaluation.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Needle {
     tip: (f64, f64),
     dir: (f64, f64),

@@ -45,6 +45,7 @@ pub struct Renderer {
     blur_key: Option<(i64, Vec<DentKey>)>,
     scratch: Scratch,
     noise: Vec<f32>,
+    needle_cache: Option<(Needle, Area, Vec<f32>)>,
 }
 
 impl Renderer {
@@ -61,6 +62,7 @@ impl Renderer {
             blur_key: None,
             scratch: Scratch::default(),
             noise: Vec::new(),
+            needle_cache: None,
         };
         r.build_illumination();
         r.build_sharp();
@@ -148,12 +150,26 @@ impl Renderer {
             .pipette
             .as_ref()
             .map(|p| Needle::new(p, self.scene.um_per_px));
-        let n_area = needle.map(|n| n.area(w, h)).unwrap_or(Area {
-            x0: 0,
-            y0: 0,
-            x1: 0,
-            y1: 0,
-        });
+        // The needle's transmittance over its area, reused while it stays put.
+        let fresh = match (&needle, &self.needle_cache) {
+            (Some(n), Some((c, ca, _))) => n != c || *ca != n.area(w, h),
+            (Some(_), None) => true,
+            (None, _) => false,
+        };
+        if let (true, Some(n)) = (fresh, needle) {
+            let a = n.area(w, h);
+            let mut patch = Vec::with_capacity((a.x1 - a.x0) * (a.y1 - a.y0));
+            for y in a.y0..a.y1 {
+                for x in a.x0..a.x1 {
+                    patch.push(n.transmittance(x as f64, y as f64) as f32);
+                }
+            }
+            self.needle_cache = Some((n, a, patch));
+        }
+        let needle_patch = match (&needle, &self.needle_cache) {
+            (Some(_), Some((_, a, p))) => Some((*a, p.as_slice())),
+            _ => None,
+        };
         let sigma = self.scene.noise_sigma.max(0.0) as f32;
         if self.noise.is_empty() {
             self.noise = noise_table(self.scene.seed);
@@ -166,10 +182,12 @@ impl Renderer {
             for ((v, &l), &t) in row_buf.iter_mut().zip(il).zip(tb) {
                 *v = l * (1.0 - contrast * (1.0 - t));
             }
-            if let Some(n) = needle.as_ref() {
-                if y >= n_area.y0 && y < n_area.y1 {
-                    for (x, v) in row_buf.iter_mut().enumerate().take(n_area.x1).skip(n_area.x0) {
-                        *v *= n.transmittance(x as f64, y as f64) as f32;
+            if let Some((a, patch)) = needle_patch {
+                if y >= a.y0 && y < a.y1 {
+                    let pw = a.x1 - a.x0;
+                    let prow = &patch[(y - a.y0) * pw..(y - a.y0 + 1) * pw];
+                    for (v, &t) in row_buf[a.x0..a.x1].iter_mut().zip(prow) {
+                        *v *= t;
                     }
                 }
             }

@@ -252,3 +252,23 @@ fn pressing_dents_the_ring_until_pierced_and_injection_shows_a_bolus() {
     let (yx, yy) = (yx.round() as usize, yy.round() as usize);
     assert!((at(&after, yx, yy) - at(&plain, yx, yy)).abs() > 30.0);
 }
+
+#[test]
+fn a_renderer_follows_a_change_of_frame_size_with_the_pipette_in_view() {
+    let mut s = Scene {
+        width: 300,
+        height: 200,
+        ..Scene::default()
+    };
+    s.pipette = Some(Pipette::typical((150.0, 100.0), 2.0));
+    let mut r = Renderer::new(s.clone());
+    let mut out = Vec::new();
+    r.render(0.0, 0, &mut out);
+    r.set_scene(Scene {
+        width: 120,
+        height: 90,
+        ..s
+    });
+    r.render(0.0, 1, &mut out);
+    assert_eq!(out.len(), 120 * 90);
+}

@@ -322,3 +322,24 @@ fn faults_do_what_they_say() {
         "stalled move times out"
     );
 }
+
+#[test]
+fn an_empty_dish_works_and_the_rig_can_move_to_a_worker_thread() {
+    fn is_send<T: Send>(_: &T) {}
+    let mut r = rig(
+        2,
+        &SimOptions {
+            embryos: 0,
+            glass_edge: 1.0,
+            ..SimOptions::default()
+        },
+    );
+    is_send(&r);
+    assert!(r.fields().is_empty());
+    let mut f = Frame::new();
+    assert!(r.camera.grab(&mut f).is_ok());
+    assert!(r.truth().embryos.is_empty());
+    assert!(r.injector.pulse(f64::NAN, 10.0).is_err());
+    assert!(r.injector.pulse(10.0, -1.0).is_err());
+    assert!(r.truth().injections.is_empty(), "refused pulses are not recorded");
+}

@@ -241,7 +241,7 @@ impl World {
             level: rng.range(160.0, 200.0),
         };
         let extent = dish_extent(&fields);
-        let glass = rng.chance(opts.glass_edge).then(|| {
+        let glass = (!fields.is_empty() && rng.chance(opts.glass_edge)).then(|| {
             let f = &fields[rng.below(fields.len() as u64) as usize];
             let p = [
                 f.center_um[0] + rng.range(-900.0, 900.0),
