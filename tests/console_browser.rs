@@ -50,7 +50,7 @@ fn numbers(text: &str) -> Vec<f64> {
 fn every_button_in_a_real_browser() {
     let chromium = tool("CHROMIUM", "/usr/bin/chromium");
     let chromedriver = tool("CHROMEDRIVER", "/usr/bin/chromedriver");
-    let mut console = Console::start(&["--token", TOKEN, "--seed", "3", "--embryos", "2", "--speed", "8"]);
+    let mut console = Console::start(&["--token", TOKEN, "--seed", "3", "--embryos", "2", "--speed", "2"]);
     let b = Browser::start(&chromium, &chromedriver);
     b.goto(&console.url);
     wait_for(LONG, "the page to show the state", || {

@@ -323,3 +323,67 @@ fn malformed_requests_get_4xx_and_change_nothing() {
         "already live"
     );
 }
+
+#[test]
+fn emergency_stop_mid_run_stops_safely_and_exit_mid_run_closes_the_log() {
+    let mut c = Console::start(&["--token", TOKEN, "--speed", "1", "--embryos", "2"]);
+    let lease = post(&c, "/api/claim", None, r#"{"name":"op"}"#).json()["lease"]
+        .as_str()
+        .expect("lease")
+        .to_string();
+    assert_eq!(
+        post(&c, "/api/action/microinject", Some(&lease), "{}").status,
+        202
+    );
+    // Wait until the pipette is being driven (past the focus and calibration).
+    wait_for(
+        Duration::from_secs(120),
+        "the sequence to reach an embryo",
+        || {
+            let s = state(&c, Some(&lease));
+            let step = s["progress"]["step"].as_str().unwrap_or("").to_string();
+            ["locate-tip", "approach", "penetrate"]
+                .contains(&step.as_str())
+                .then_some(())
+        },
+    );
+    assert_eq!(post(&c, "/api/action/stop", None, "{}").status, 202);
+    let s = wait_for(Duration::from_secs(60), "the run to end after Stop", || {
+        let s = state(&c, Some(&lease));
+        s["busy"].is_null().then_some(s)
+    });
+    let status = s["status"].as_str().unwrap_or("");
+    assert!(status.contains("stopped by the operator"), "{status}");
+    assert!(
+        !s["results"]
+            .as_array()
+            .is_some_and(|r| r.iter().all(|row| row["injected"] == true)),
+        "the stop came before every embryo was injected: {}",
+        s["results"]
+    );
+
+    // A new run after the stop, then Exit while it runs: the step ends, the log closes.
+    assert_eq!(
+        post(&c, "/api/action/microinject", Some(&lease), "{}").status,
+        202
+    );
+    wait_for(Duration::from_secs(60), "the second run to start", || {
+        state(&c, Some(&lease))["progress"]["step"].as_str().map(|_| ())
+    });
+    assert_eq!(post(&c, "/api/action/exit", Some(&lease), "{}").status, 202);
+    assert_eq!(
+        post(&c, "/api/action/autofocus", Some(&lease), "{}").status,
+        409,
+        "nothing starts while closing"
+    );
+    let exit = c
+        .wait_exit(Duration::from_secs(120))
+        .expect("serve ends after Exit");
+    assert!(exit.success(), "{exit:?}");
+    let log = record::LogReader::open(c.run_dir.join("console.mcap")).expect("the log opens");
+    assert!(log.is_complete(), "the log was closed cleanly");
+    assert!(log.summary().count(record::topics::MP285_WIRE) > 0);
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(c.run_dir.join("report.json")).expect("report")).expect("JSON");
+    assert_eq!(report["runs"].as_array().map(Vec::len), Some(2), "{report}");
+}

@@ -67,7 +67,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         run_dir: run_dir.clone(),
         log_path: log_path.clone(),
     };
-    console::serve(cfg, backend, |url| {
+    console::serve(cfg, Box::new(backend), |url| {
         // The first line is the URL (scripts and tests read it); then where files go.
         println!("{url}");
         println!("run directory {}, log {}", run_dir.display(), log_path.display());

@@ -57,6 +57,9 @@ pub trait Backend: Send {
     fn fps(&self) -> f64;
     /// Interrupts manipulator motion from any thread.
     fn stop_handle(&self) -> Arc<dyn StopHandle>;
+    /// The last known focus z and manipulator position (no device is polled
+    /// for the manipulator: that is read only around moves).
+    fn positions(&mut self) -> (Option<f64>, Option<[f64; 3]>);
     /// Grabs one live frame with the positions at that time.
     fn grab(&mut self) -> anyhow::Result<Shot>;
     /// Cell Autofocus, publishing each focus sample as it comes.

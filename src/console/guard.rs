@@ -32,6 +32,23 @@ impl Flags {
     }
 }
 
+/// The console's emergency stop: interrupts the move in flight and refuses
+/// every move after it until the operator starts a new action.
+pub struct HaltingStop {
+    /// The manipulator's own interrupt.
+    pub inner: Arc<dyn StopHandle>,
+    /// The flags the guards read.
+    pub flags: Arc<Flags>,
+}
+
+impl StopHandle for HaltingStop {
+    fn stop(&self) {
+        // Refuse first, so that nothing queued behind the interrupted move starts.
+        self.flags.halted.store(true, Ordering::SeqCst);
+        self.inner.stop();
+    }
+}
+
 /// A device error, or a refusal by the console.
 #[derive(Debug)]
 pub enum Guarded<E> {
@@ -176,6 +193,14 @@ mod tests {
         }
     }
 
+    #[derive(Default)]
+    struct CountStop(std::sync::atomic::AtomicUsize);
+    impl StopHandle for CountStop {
+        fn stop(&self) {
+            self.0.fetch_add(1, Ordering::SeqCst);
+        }
+    }
+
     #[test]
     fn after_stop_no_move_reaches_the_manipulator() {
         let flags = Arc::new(Flags::default());
@@ -184,7 +209,17 @@ mod tests {
             flags: flags.clone(),
         };
         arm.move_to_um([0.0; 3]).expect("free to move");
-        flags.halted.store(true, Ordering::SeqCst);
+        let interrupt = Arc::new(CountStop::default());
+        let stop = HaltingStop {
+            inner: interrupt.clone(),
+            flags: flags.clone(),
+        };
+        stop.stop();
+        assert_eq!(
+            interrupt.0.load(Ordering::SeqCst),
+            1,
+            "the move in flight is interrupted"
+        );
         let e = arm.move_to_um([0.5; 3]).expect_err("halted");
         assert_eq!(rig::Error::kind(&e), ErrorKind::Interrupted);
         assert!(arm.position_um().is_ok(), "reading the position is still fine");

@@ -10,8 +10,10 @@
 pub mod access;
 pub mod backend;
 pub mod guard;
+pub mod log;
 pub mod server;
 pub mod sim;
+pub mod sink;
 pub mod state;
 pub mod worker;
 

@@ -211,8 +211,7 @@ function render(s) {
   $("pos-y").textContent = m ? fmt(m[1], 1) + " µm" : "–";
   $("pos-z").textContent = m ? fmt(m[2], 1) + " µm" : "–";
   $("pos-focus").textContent = s.z_um === null ? "–" : fmt(s.z_um, 1) + " µm";
-  $("frame-seq").textContent = s.frame ? "#" + s.frame.seq + " · " + s.frame.width + "×" + s.frame.height
-    + " · " + (s.frame.t_ns / 1e9).toFixed(2) + " s" : "–";
+  $("frame-seq").textContent = s.frame ? "#" + s.frame.seq + " · " + (s.frame.t_ns / 1e9).toFixed(1) + " s" : "–";
   $("view-badge").textContent = s.live ? "LIVE" : (s.frame ? "FROZEN" : "");
   $("view-badge").className = s.live ? "live" : "frozen";
   const e = s.embryos.find(x => !x.dead) || s.embryos[0];

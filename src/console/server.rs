@@ -318,7 +318,6 @@ fn post(
 
 fn emergency_stop(ctx: &Ctx) {
     ctx.stop.stop();
-    ctx.finish.request();
     let mut s = ctx.shared.lock();
     s.stopped = true;
     let line = "EMERGENCY STOP: motion interrupted".to_string();

@@ -1,16 +1,471 @@
-//! TEMP
-use std::path::Path;
-/// TEMP
-#[derive(Debug)]
-pub struct SimBackend;
-impl SimBackend {
-    /// TEMP
-    pub fn new(
-        _seed: u64,
-        _embryos: usize,
-        _speed: f64,
-        _log: &Path,
-    ) -> anyhow::Result<Box<dyn super::backend::Backend>> {
-        anyhow::bail!("not yet")
+//! The console's backend on the simulated rig (`serve --sim`): the seeded
+//! `rig::sim::SimRig`, driven only through `control` (the autofocus, the
+//! whole sequence) and `vision` (Image Process), every event logged to the
+//! MCAP through [`LogSink`]. The console adds no rig logic of its own.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+
+use anyhow::Context as _;
+use control::{Event as Ce, JobConfig, JobReport, Rig, Sink};
+use rig::sim::{SimCamera, SimFocusDrive, SimInjector, SimManipulator, SimOptions, SimRig, SimStage};
+use rig::{Camera, FocusDrive, Frame, Manipulator, StopHandle};
+use rig::{Clock, SimClock, SystemClock};
+use vision::{Detector, ImageView, TipFinder, TipTemplate};
+
+use super::backend::{Backend, Finish, Publish};
+use super::guard::{Flags, GuardCamera, GuardManipulator, HaltingStop};
+use super::log::LogSink;
+use super::sink::{ConsoleSink, Pace};
+use super::state::{Event, Shot};
+
+type SimConsoleRig = Rig<
+    GuardCamera<SimCamera>,
+    SimFocusDrive,
+    GuardManipulator<SimManipulator>,
+    SimStage,
+    SimInjector,
+    SimClock,
+>;
+
+/// Where the template's tip sits inside it (L, H) px, and its size.
+const TEMPLATE_TIP: (usize, usize) = (8, 16);
+const TEMPLATE_SIZE: (usize, usize) = (72, 32);
+/// Half the focus search range around the drive's starting z, um.
+const FOCUS_SPAN_UM: f64 = 1000.0;
+
+/// The simulated rig behind the console.
+pub struct SimBackend {
+    rig: Option<SimConsoleRig>,
+    cfg: JobConfig,
+    finder: TipFinder,
+    detector: Detector,
+    log: LogSink,
+    flags: Arc<Flags>,
+    stop: Arc<dyn StopHandle>,
+    speed: f64,
+    embryos: usize,
+    frame: Frame,
+    manip_um: Option<[f64; 3]>,
+    reports: Vec<JobReport>,
+    seed: u64,
+}
+
+impl std::fmt::Debug for SimBackend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SimBackend")
+            .field("seed", &self.seed)
+            .finish_non_exhaustive()
     }
+}
+
+/// A tip template cut from a rendered pipette on an empty field: the same
+/// optics as the simulated camera, tip in focus.
+fn sim_template() -> anyhow::Result<TipTemplate> {
+    let (w, h) = (256usize, 128usize);
+    let tip = (64.0, 64.0);
+    let scene = synth::Scene {
+        width: w,
+        height: h,
+        pipette: Some(synth::Pipette::typical(tip, rig::sim::UM_PER_PX)),
+        noise_sigma: 0.0,
+        ..synth::Scene::default()
+    };
+    let mut pixels = Vec::new();
+    synth::render(&scene, 0.0, &mut pixels);
+    let view = ImageView::packed(&pixels, w, h)?;
+    let x0 = tip.0 as usize - TEMPLATE_TIP.0;
+    let y0 = tip.1 as usize - TEMPLATE_TIP.1;
+    let sub = view.sub(x0, y0, TEMPLATE_SIZE.0, TEMPLATE_SIZE.1)?;
+    Ok(TipTemplate::new(&sub, TEMPLATE_TIP)?)
+}
+
+impl SimBackend {
+    /// A simulated dish of `embryos` from `seed`, logging to `log_path`;
+    /// actions run at `speed` simulated seconds per wall second (0: flat out).
+    ///
+    /// # Errors
+    /// When the log cannot be created or the simulated rig cannot start.
+    pub fn new(seed: u64, embryos: usize, speed: f64, log_path: &Path) -> anyhow::Result<Self> {
+        let opts = SimOptions {
+            embryos: embryos.max(1),
+            ..SimOptions::default()
+        };
+        let mut sim = SimRig::new(seed, &opts).context("the simulated rig did not start")?;
+        // Search the focus around where the drive stands (the dish is known to be
+        // within a millimetre of it), inside the drive's travel.
+        let z0 = sim.focus.z_um().context("the focus drive did not answer")?;
+        let (lo, hi) = rig::sim::FOCUS_RANGE_UM;
+        let cfg = JobConfig {
+            um_per_px: rig::sim::UM_PER_PX,
+            fields_um: sim.fields_um(),
+            focus_range_um: ((z0 - FOCUS_SPAN_UM).max(lo), (z0 + FOCUS_SPAN_UM).min(hi)),
+            ..JobConfig::default()
+        };
+        cfg.validate()?;
+        let template = sim_template().context("cannot build the tip template")?;
+        let mut log = LogSink::create(log_path)?;
+        log.template_px = (template.width() as f64, template.height() as f64);
+        let flags = Arc::new(Flags::default());
+        let stop: Arc<dyn StopHandle> = Arc::new(HaltingStop {
+            inner: sim.manipulator.stop_handle(),
+            flags: flags.clone(),
+        });
+        let SimRig {
+            camera,
+            focus,
+            stage,
+            manipulator,
+            injector,
+            clock,
+            ..
+        } = sim;
+        let mut rig = Rig {
+            camera: GuardCamera {
+                inner: camera,
+                flags: flags.clone(),
+            },
+            focus,
+            manipulator: GuardManipulator {
+                inner: manipulator,
+                flags: flags.clone(),
+            },
+            stage,
+            injector,
+            clock,
+        };
+        // One position read at start; the live view never polls the MP-285
+        // (a query while the hand wheel turns can crash a real one).
+        let manip_um = rig.manipulator.position_um().ok();
+        let mut wire = Vec::new();
+        rig.manipulator.drain_wire(&mut wire);
+        for w in &wire {
+            log.event(w.t_ns, &Ce::Wire(w));
+        }
+        log.console_event(
+            rig.clock.now_ns(),
+            "console_start",
+            &format!("seed {seed}, {embryos} embryos"),
+        );
+        Ok(SimBackend {
+            rig: Some(rig),
+            cfg,
+            finder: TipFinder::new(template),
+            detector: Detector::new(),
+            log,
+            flags,
+            stop,
+            speed,
+            embryos: embryos.max(1),
+            frame: Frame::new(),
+            manip_um,
+            reports: Vec::new(),
+            seed,
+        })
+    }
+
+    /// Clears an emergency stop: a new action is the operator's decision to move again.
+    fn start_action(&mut self) {
+        self.flags.halted.store(false, Ordering::SeqCst);
+        // Only Exit sets `closing`, and no action starts after Exit.
+        self.flags.closing.store(false, Ordering::SeqCst);
+    }
+}
+
+/// What a new [`ConsoleSink`] starts from.
+struct Start {
+    flags: Arc<Flags>,
+    speed: f64,
+    of: usize,
+    z_um: Option<f64>,
+    manip_um: Option<[f64; 3]>,
+}
+
+fn sink<'a>(out: &'a dyn Publish, log: &'a mut LogSink, finish: &'a Finish, start: Start) -> ConsoleSink<'a> {
+    let template_px = log.template_px;
+    ConsoleSink {
+        out,
+        log,
+        pace: Pace::new(start.speed),
+        finish,
+        flags: start.flags,
+        template_px,
+        of: start.of,
+        z_um: start.z_um,
+        manip_um: start.manip_um,
+        rows: 0,
+        embryo: 0,
+    }
+}
+
+impl Backend for SimBackend {
+    fn um_per_px(&self) -> f64 {
+        self.cfg.um_per_px
+    }
+
+    fn fps(&self) -> f64 {
+        1e9 / rig::sim::FRAME_NS as f64
+    }
+
+    fn stop_handle(&self) -> Arc<dyn StopHandle> {
+        self.stop.clone()
+    }
+
+    fn positions(&mut self) -> (Option<f64>, Option<[f64; 3]>) {
+        let z = self.rig.as_mut().and_then(|r| r.focus.z_um().ok());
+        (z, self.manip_um)
+    }
+
+    fn grab(&mut self) -> anyhow::Result<Shot> {
+        let rig = self.rig.as_mut().context("the rig is busy")?;
+        rig.camera.inner.grab(&mut self.frame)?;
+        let z_um = rig.focus.z_um().ok();
+        Ok(Shot {
+            frame: self.frame.clone(),
+            z_um,
+            manip_um: self.manip_um,
+        })
+    }
+
+    fn autofocus(&mut self, out: &dyn Publish, finish: &Finish) -> anyhow::Result<String> {
+        self.start_action();
+        let (lo, hi) = self.cfg.focus_range_um;
+        let mut af = control::autofocus::AutofocusConfig::new(lo, hi);
+        af.coarse_um = self.cfg.coarse_um;
+        af.fine_um = self.cfg.fine_um;
+        af.frame_budget = self.cfg.focus_frame_budget;
+        out.publish(Event::FocusStart);
+        let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
+        let rig = self.rig.as_mut().context("the rig is busy")?;
+        let z0 = rig.focus.z_um().ok();
+        self.log
+            .console_event(rig.clock.now_ns(), "action", "Cell Autofocus");
+        let start = Start {
+            flags,
+            speed,
+            of,
+            z_um: z0,
+            manip_um,
+        };
+        let mut sink = sink(out, &mut self.log, finish, start);
+        let run = control::run_autofocus(
+            &mut rig.camera,
+            &mut rig.focus,
+            &rig.clock,
+            af,
+            None,
+            &mut self.frame,
+            &mut sink,
+        );
+        let run = match run {
+            Ok(r) => r,
+            Err(e) => {
+                out.publish(Event::FocusDone { best_z_um: None });
+                return Err(e.into());
+            }
+        };
+        let best = run.outcome.z_um();
+        out.publish(Event::FocusDone { best_z_um: best });
+        sink.z_um = rig.focus.z_um().ok();
+        out.publish(Event::Positions {
+            z_um: sink.z_um,
+            manip_um: None,
+        });
+        // Show the image at the chosen focus.
+        if rig.camera.grab(&mut self.frame).is_ok() {
+            let t = rig.clock.now_ns();
+            sink.event(t, &Ce::Frame(&self.frame));
+        }
+        Ok(match best {
+            Some(z) => format!("best z {z:.1} um in {} frames", run.curve.len()),
+            None => format!("no focus found in {} frames", run.curve.len()),
+        })
+    }
+
+    fn image_process(&mut self, out: &dyn Publish) -> anyhow::Result<String> {
+        self.start_action();
+        let finish = Finish::new();
+        let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
+        let rig = self.rig.as_mut().context("the rig is busy")?;
+        let z0 = rig.focus.z_um().ok();
+        self.log
+            .console_event(rig.clock.now_ns(), "action", "Image Process");
+        let start = Start {
+            flags,
+            speed,
+            of,
+            z_um: z0,
+            manip_um,
+        };
+        let mut sink = sink(out, &mut self.log, &finish, start);
+        rig.camera.grab(&mut self.frame)?;
+        let t = rig.clock.now_ns();
+        sink.event(t, &Ce::Frame(&self.frame));
+        let view = self.frame.view()?;
+        // The detection time shown is compute time, measured at the edge.
+        let watch = SystemClock::new();
+        let embryos = self.detector.detect(&view, &self.cfg.detect)?;
+        let detect_ms = watch.now_ns() as f64 * 1e-6;
+        let tip = self.finder.find(&view, self.cfg.tip_min_score)?;
+        let seq = self.frame.seq;
+        sink.event(
+            t,
+            &Ce::Detections {
+                frame_seq: seq,
+                embryos: &embryos,
+            },
+        );
+        sink.event(
+            t,
+            &Ce::Tip {
+                frame_seq: seq,
+                tip: tip.as_ref(),
+            },
+        );
+        let alive: Vec<_> = embryos.iter().filter(|e| !e.dead).collect();
+        out.publish(Event::Detections {
+            embryos: sink_embryos(&embryos),
+            elapsed_ms: detect_ms,
+        });
+        // The target the sequence would aim at first: the nearest live embryo's centre.
+        let target = match tip {
+            Some(m) => control::geometry::visiting_order(&embryos, m.tip)
+                .first()
+                .map(|&i| [embryos[i].center.0, embryos[i].center.1]),
+            None => alive.first().map(|e| [e.center.0, e.center.1]),
+        };
+        out.publish(Event::Target(target));
+        Ok(format!(
+            "{} embryo(s) ({} dead) in {:.0} ms; tip {}",
+            embryos.len(),
+            embryos.len() - alive.len(),
+            detect_ms,
+            match tip {
+                Some(m) => format!("at ({:.1}, {:.1}) px, score {:.3}", m.tip.0, m.tip.1, m.score),
+                None => "not found".into(),
+            }
+        ))
+    }
+
+    fn microinject(&mut self, out: &dyn Publish, finish: &Finish) -> anyhow::Result<String> {
+        self.start_action();
+        let rig = self.rig.take().context("the rig is busy")?;
+        let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
+        let z0 = None;
+        let t = rig.clock.now_ns();
+        self.log.console_event(t, "action", "Cell Auto Microinject");
+        let start = Start {
+            flags,
+            speed,
+            of,
+            z_um: z0,
+            manip_um,
+        };
+        let mut sink = sink(out, &mut self.log, finish, start);
+        let finder = self.finder.clone();
+        let job = control::Job::new(rig, self.cfg.clone(), finder, &mut sink);
+        let mut job = match job {
+            Ok(j) => j.with_stopwatch(Box::new(SystemClock::new())),
+            Err(e) => return Err(e.into()),
+        };
+        let report = job.run();
+        let mut rig = job.into_rig();
+        self.manip_um = sink.manip_um;
+        drop(sink);
+        self.manip_um = rig.manipulator.position_um().ok().or(self.manip_um);
+        let mut wire = Vec::new();
+        rig.manipulator.drain_wire(&mut wire);
+        for w in &wire {
+            self.log.event(w.t_ns, &Ce::Wire(w));
+        }
+        out.publish(Event::Positions {
+            z_um: rig.focus.z_um().ok(),
+            manip_um: self.manip_um,
+        });
+        self.rig = Some(rig);
+        let summary = format!(
+            "{} of {} injected{}",
+            report.injected(),
+            report.rows.len(),
+            report
+                .stop_reason
+                .as_ref()
+                .map(|r| format!("; stopped safely: {r}"))
+                .unwrap_or_default()
+        );
+        let stopped = report.safe_stopped;
+        self.reports.push(report);
+        if stopped {
+            anyhow::bail!("{summary}");
+        }
+        Ok(summary)
+    }
+
+    fn note_saved(&mut self, shot: &Shot, image: &Path) -> anyhow::Result<()> {
+        self.log
+            .console_event(shot.frame.t_ns, "save_image", &image.display().to_string());
+        Ok(())
+    }
+
+    fn finish(mut self: Box<Self>, run_dir: &Path) -> anyhow::Result<PathBuf> {
+        let t = self.rig.as_ref().map(|r| r.clock.now_ns()).unwrap_or(0);
+        self.log.console_event(t, "console_exit", "");
+        let report = run_dir.join("report.json");
+        let runs: Vec<serde_json::Value> = self.reports.iter().map(report_json).collect();
+        let value = serde_json::json!({ "seed": self.seed, "runs": runs });
+        let text = serde_json::to_string_pretty(&value)?;
+        std::fs::write(&report, text).with_context(|| format!("cannot write {}", report.display()))?;
+        self.log.close()?;
+        Ok(report)
+    }
+}
+
+fn sink_embryos(embryos: &[vision::Embryo]) -> Vec<super::state::EmbryoInfo> {
+    embryos
+        .iter()
+        .map(|e| super::state::EmbryoInfo {
+            center: [e.center.0, e.center.1],
+            axes: [e.axes.0, e.axes.1],
+            angle_deg: e.angle_deg,
+            block: e.block,
+            param1: e.param1,
+            dead: e.dead,
+        })
+        .collect()
+}
+
+/// One run of Cell Auto Microinject as the report's JSON: the results table.
+fn report_json(r: &JobReport) -> serde_json::Value {
+    let rows: Vec<serde_json::Value> = r
+        .rows
+        .iter()
+        .map(|row| {
+            serde_json::json!({
+                "embryo": row.index,
+                "field": row.field,
+                "autofocus_ok": row.autofocus_ok,
+                "focus_z_um": row.focus_z_um,
+                "autofocus_frames": row.autofocus_frames,
+                "major_px": row.axes_px.map(|a| a.0),
+                "minor_px": row.axes_px.map(|a| a.1),
+                "block": row.block,
+                "param1": row.param1,
+                "detect_ms": row.detect_ms,
+                "target_px": row.target_px.map(|p| [p.0, p.1]),
+                "tip_px": row.tip_px.map(|p| [p.0, p.1]),
+                "injected": row.injected,
+                "elapsed_s": row.elapsed_s,
+                "outcome": row.outcome.word(),
+                "reason": row.outcome.reason(),
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "rows": rows,
+        "injected": r.injected(),
+        "safe_stopped": r.safe_stopped,
+        "stop_reason": r.stop_reason,
+        "elapsed_s": r.elapsed_ns as f64 * 1e-9,
+    })
 }

@@ -36,6 +36,9 @@ impl Backend for Fake {
     fn stop_handle(&self) -> Arc<dyn StopHandle> {
         self.stops.clone()
     }
+    fn positions(&mut self) -> (Option<f64>, Option<[f64; 3]>) {
+        (Some(100.0), None)
+    }
     fn grab(&mut self) -> anyhow::Result<Shot> {
         let mut frame = Frame::new();
         frame.reshape(8, 4);
@@ -171,10 +174,9 @@ fn buttons_flow_through_server_and_worker() {
     let s = state();
     let png = s["saved"][0]["image"].as_str().expect("path").to_string();
     assert!(rig::imagefile::load_gray(Path::new(&png)).is_ok(), "{png}");
-    let meta: serde_json::Value = serde_json::from_slice(
-        &std::fs::read(&s["saved"][0]["meta"].as_str().expect("meta").to_string()).expect("read"),
-    )
-    .expect("json");
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(s["saved"][0]["meta"].as_str().expect("meta")).expect("read"))
+            .expect("json");
     assert_eq!(meta["z_um"], 100.0);
     assert_eq!(meta["um_per_px"], 2.0);
     assert_eq!(meta["manipulator_um"], serde_json::json!([1.0, 2.0, 3.0]));

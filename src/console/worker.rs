@@ -20,6 +20,8 @@ const IDLE_POLL: Duration = Duration::from_millis(100);
 pub fn run(mut backend: Box<dyn Backend>, shared: Arc<Shared>, rx: Receiver<Action>, finish: Finish) {
     let interval = Duration::from_secs_f64(1.0 / backend.fps().clamp(0.5, 200.0));
     let mut next_grab = Instant::now();
+    let (z_um, manip_um) = backend.positions();
+    shared.publish(Event::Positions { z_um, manip_um });
     loop {
         let live = shared.lock().live;
         let wait = if live {

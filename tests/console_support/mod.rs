@@ -35,10 +35,40 @@ pub fn raw(addr: SocketAddr, request: &[u8]) -> std::io::Result<Reply> {
     let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5))?;
     s.set_read_timeout(Some(Duration::from_secs(60)))?;
     s.write_all(request)?;
+    // Read until the body is complete: some servers (chromedriver) keep the
+    // connection open despite `Connection: close`.
     let mut bytes = Vec::new();
-    s.read_to_end(&mut bytes)?;
+    let mut buf = [0u8; 65536];
+    loop {
+        if complete(&bytes) {
+            break;
+        }
+        let n = s.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        bytes.extend_from_slice(&buf[..n]);
+    }
     parse(&bytes)
         .ok_or_else(|| std::io::Error::other(format!("bad reply: {:?}", String::from_utf8_lossy(&bytes))))
+}
+
+/// Whether `bytes` hold a whole response (headers and the body they announce).
+fn complete(bytes: &[u8]) -> bool {
+    let Some(split) = bytes.windows(4).position(|w| w == b"\r\n\r\n") else {
+        return false;
+    };
+    let head = String::from_utf8_lossy(&bytes[..split]).to_ascii_lowercase();
+    let body = &bytes[split + 4..];
+    for line in head.split("\r\n") {
+        if let Some(v) = line.strip_prefix("content-length:") {
+            return v.trim().parse::<usize>().is_ok_and(|n| body.len() >= n);
+        }
+        if line.starts_with("transfer-encoding:") && line.contains("chunked") {
+            return body.ends_with(b"0\r\n\r\n");
+        }
+    }
+    false
 }
 
 fn parse(bytes: &[u8]) -> Option<Reply> {
