@@ -1,12 +1,149 @@
-//! `microinject mp285` (being written).
+//! `microinject mp285`: bench work on a real MP-285 (or any port that speaks
+//! its protocol, such as `microinject mp285-sim`). Positions are in um.
 
 use std::process::ExitCode;
 
+use anyhow::{bail, Context};
+use mp285::{Config, Resolution, Velocity};
+
 /// Arguments of `microinject mp285`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Serial device of the controller (e.g. /dev/ttyUSB0, or the path printed by mp285-sim).
+    #[arg(long, value_name = "DEV")]
+    pub port: String,
+    /// Baud rate (the MP-285 uses 9600).
+    #[arg(long, default_value_t = 9600)]
+    pub baud: u32,
+    /// Travel envelope: every move target must lie within +/- this many um on each axis (at most 12500).
+    #[arg(long, value_name = "UM", default_value_t = 12_500.0)]
+    pub envelope_um: f64,
+    /// What to do.
+    #[command(subcommand)]
+    pub action: Action,
+}
+
+/// One bench operation.
+#[derive(Debug, clap::Subcommand)]
+pub enum Action {
+    /// Print the position: x y z in um.
+    Position,
+    /// Print the status block, one field per line.
+    Status,
+    /// Move to X Y Z um (absolute), wait until done, print the position reached.
+    Move {
+        /// Target x in um.
+        #[arg(allow_negative_numbers = true)]
+        x: f64,
+        /// Target y in um.
+        #[arg(allow_negative_numbers = true)]
+        y: f64,
+        /// Target z in um.
+        #[arg(allow_negative_numbers = true)]
+        z: f64,
+    },
+    /// Set the velocity to V um/s (coarse resolution unless --fine) and read it back.
+    Velocity {
+        /// Speed in um/s (whole number; at most 3000 coarse, 1310 fine).
+        #[arg(allow_negative_numbers = true)]
+        v: f64,
+        /// Fine resolution (50 microsteps per step).
+        #[arg(long)]
+        fine: bool,
+    },
+}
 
 /// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("'mp285' is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let e = args.envelope_um;
+    if !(e.is_finite() && e > 0.0 && e <= 12_500.0) {
+        bail!("--envelope-um {e}: must be above 0 and at most 12500 (the MP-285's travel)");
+    }
+    let cfg = Config {
+        envelope_um: [(-e, e); 3],
+        ..Config::default()
+    };
+    // Check arguments before touching the port.
+    let velocity = match &args.action {
+        Action::Velocity { v, fine } => Some(parse_velocity(*v, *fine)?),
+        _ => None,
+    };
+    let mut d = mp285::serial::open(&args.port, args.baud, cfg)?;
+    match args.action {
+        Action::Position => print_position(d.position_um()?),
+        Action::Status => {
+            let s = d.status()?;
+            print_status(&s);
+        }
+        Action::Move { x, y, z } => {
+            d.move_to_um([x, y, z])
+                .with_context(|| format!("move to {x} {y} {z} um"))?;
+            print_position(d.position_um()?);
+        }
+        Action::Velocity { .. } => {
+            if let Some(v) = velocity {
+                d.set_velocity(v)?;
+                let res = if v.resolution() == Resolution::Fine {
+                    "fine"
+                } else {
+                    "coarse"
+                };
+                println!(
+                    "velocity {} um/s {res} (XSPEED 0x{:04x} read back)",
+                    v.um_s(),
+                    v.word()
+                );
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn parse_velocity(v: f64, fine: bool) -> anyhow::Result<Velocity> {
+    let res = if fine {
+        Resolution::Fine
+    } else {
+        Resolution::Coarse
+    };
+    let max = if fine {
+        mp285::MAX_FINE_UM_S
+    } else {
+        mp285::MAX_COARSE_UM_S
+    };
+    if !(v.is_finite() && v.fract() == 0.0 && v >= 1.0 && v <= f64::from(max)) {
+        bail!("velocity {v}: must be a whole number of um/s from 1 to {max} ({res:?} resolution)");
+    }
+    // ok: checked to be a whole number within 1..=3000 just above
+    Velocity::new(v as u16, res).with_context(|| format!("velocity {v}"))
+}
+
+fn print_position(p: [f64; 3]) {
+    println!("{:.2} {:.2} {:.2}", p[0], p[1], p[2]);
+}
+
+fn print_status(s: &mp285::Status) {
+    let v = Velocity::from_word(s.xspeed);
+    println!(
+        "FLAGS 0x{:02x} ({} mode)",
+        s.flags,
+        if s.is_relative() { "relative" } else { "absolute" }
+    );
+    println!("UDIRX {}\nUDIRY {}\nUDIRZ {}", s.udirx, s.udiry, s.udirz);
+    println!(
+        "ROE_VARI {}\nUOFFSET {}\nURANGE {}\nPULSE {}\nUSPEED {}",
+        s.roe_vari, s.uoffset, s.urange, s.pulse, s.uspeed
+    );
+    println!("INDEVICE {}\nFLAGS_2 0x{:02x}", s.indevice, s.flags_2);
+    println!(
+        "JUMPSPD {}\nHIGHSPD {}\nDEAD {}\nWATCH_DOG {}",
+        s.jumpspd, s.highspd, s.dead, s.watch_dog
+    );
+    println!("STEP_DIV {}\nSTEP_MUL {}", s.step_div, s.step_mul);
+    println!(
+        "XSPEED 0x{:04x} ({} um/s {:?})",
+        s.xspeed,
+        v.um_s(),
+        v.resolution()
+    );
+    println!("VERSION {} (v{})", s.version, s.version_string());
 }

@@ -313,6 +313,12 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
                 envelope_um: self.cfg.envelope_um,
             })?;
         }
+        let from = match self.last_position {
+            Some(p) => p,
+            None => self.position_steps()?,
+        };
+        let timeout = self.move_timeout_ns(from, steps);
+        // Checked as late as possible: a stop that came during the position read still counts.
         if self.stop.take() {
             let found_um = self.query_position_quietly();
             return Err(Error::Interrupted {
@@ -322,11 +328,6 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
                 }),
             });
         }
-        let from = match self.last_position {
-            Some(p) => p,
-            None => self.position_steps()?,
-        };
-        let timeout = self.move_timeout_ns(from, steps);
         let cmd = Command::Move(steps);
         self.last_position = None;
         self.send(cmd)?;
