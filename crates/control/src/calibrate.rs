@@ -71,7 +71,9 @@ pub struct Calibration {
 
 /// The manipulator x, y positions of a calibration pattern around `centre`:
 /// the centre, then +-`span` on each axis and the four diagonals, so both
-/// axes and their cross terms are seen (9 points).
+/// axes and their cross terms are seen, and the centre again at the end,
+/// reached from another direction (10 points): with backlash or slip the
+/// two sightings of the centre disagree.
 pub fn calibration_pattern(centre: [f64; 2], span_um: f64) -> Vec<[f64; 2]> {
     let s = span_um;
     let offsets = [
@@ -84,6 +86,7 @@ pub fn calibration_pattern(centre: [f64; 2], span_um: f64) -> Vec<[f64; 2]> {
         (-s, -s),
         (s, -s),
         (-s, s),
+        (0.0, 0.0),
     ];
     offsets
         .iter()
@@ -164,6 +167,47 @@ pub fn fit_affine(pairs: &[([f64; 2], [f64; 2])], max_rms_px: f64) -> Result<Cal
     })
 }
 
+/// As [`fit_affine`], but a few mistracked points (the template matched on
+/// a chorion or a shadow) do not sink a good calibration: while the residual
+/// is too large, the worst point is dropped and the map refitted, at most
+/// `max_outliers` times and never below 6 points. Slip or backlash spreads
+/// its error over every point, so it is still refused.
+///
+/// # Errors
+/// As [`fit_affine`], for the last fit tried.
+pub fn fit_affine_robust(
+    pairs: &[([f64; 2], [f64; 2])],
+    max_rms_px: f64,
+    max_outliers: usize,
+) -> Result<Calibration, ControlError> {
+    let mut kept: Vec<([f64; 2], [f64; 2])> = pairs.to_vec();
+    let mut dropped = 0;
+    loop {
+        match fit_affine(&kept, max_rms_px) {
+            Ok(c) => return Ok(c),
+            Err(e) if dropped >= max_outliers || kept.len() <= 6 => return Err(e),
+            Err(e) => {
+                // Refit without the limit to find the worst point.
+                let Ok(c) = fit_affine(&kept, f64::INFINITY) else {
+                    return Err(e);
+                };
+                let resid = |(u, p): &([f64; 2], [f64; 2])| {
+                    let q = c.map.to_px(*u);
+                    (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2)
+                };
+                let worst = (0..kept.len()).max_by(|&i, &j| resid(&kept[i]).total_cmp(&resid(&kept[j])));
+                match worst {
+                    Some(i) => {
+                        kept.remove(i);
+                        dropped += 1;
+                    }
+                    None => return Err(e),
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -191,7 +235,7 @@ mod tests {
             })
             .collect();
         let cal = fit_affine(&pairs, 1.0).expect("fits");
-        assert_eq!(cal.samples, 9);
+        assert_eq!(cal.samples, 10);
         assert!(cal.rms_px < 0.3, "{}", cal.rms_px);
         assert!((cal.map.px_per_um() - 0.515).abs() < 0.002);
         assert!((cal.map.rotation_deg() - 4.0).abs() < 0.2);
@@ -220,6 +264,34 @@ mod tests {
             .collect();
         let err = fit_affine(&pairs, 1.5).expect_err("refused");
         assert!(err.to_string().contains("residual"), "{err}");
+    }
+
+    #[test]
+    fn one_mistracked_point_is_dropped_but_slip_is_not_forgiven() {
+        let m = truth();
+        let mut pairs: Vec<_> = calibration_pattern([0.0, 0.0], 150.0)
+            .into_iter()
+            .map(|u| (u, m.to_px(u)))
+            .collect();
+        pairs[3].1[0] += 14.0; // the template matched something else once
+        assert!(fit_affine(&pairs, 1.5).is_err());
+        let cal = fit_affine_robust(&pairs, 1.5, 2).expect("outlier dropped");
+        assert_eq!(cal.samples, 9);
+        assert!(cal.rms_px < 0.1);
+        let slip: Vec<_> = calibration_pattern([0.0, 0.0], 150.0)
+            .into_iter()
+            .map(|u| {
+                let p = m.to_px(u);
+                (
+                    u,
+                    [
+                        p[0] + if u[0] < 0.0 { 15.0 } else { 0.0 },
+                        p[1] + if u[1] > 0.0 { 12.0 } else { 0.0 },
+                    ],
+                )
+            })
+            .collect();
+        assert!(fit_affine_robust(&slip, 1.5, 2).is_err());
     }
 
     #[test]

@@ -9,7 +9,7 @@ use vision::Embryo;
 
 use crate::fault::{Device, StepError};
 use crate::field::FieldFocus;
-use crate::geometry::{approach_point, dist, in_view, line_points};
+use crate::geometry::{approach_point, dist, line_points};
 use crate::job::Job;
 use crate::report::{EmbryoReport, Outcome};
 use crate::sink::{Event, Level};
@@ -62,11 +62,10 @@ where
             return Ok(());
         }
         let approach = approach_point(e, self.cfg.pipette_axis_deg, self.cfg.approach_margin_px);
-        let size = (self.frame.width, self.frame.height);
-        if !in_view(approach, size, 8.0) {
+        if !self.trackable(e.center) {
             let why = format!(
-                "approach point ({:.0}, {:.0}) px is out of view",
-                approach.0, approach.1
+                "target ({:.0}, {:.0}) px is too near the frame's edge to see the tip there",
+                e.center.0, e.center.1
             );
             self.skip(row, why);
             return Ok(());
@@ -123,15 +122,32 @@ where
             ));
         };
         self.enter(State::LocateTip, Some(index));
-        self.recheck_offset(z).map_err(|e| (State::LocateTip, e))?;
+        let near_edge = !self.trackable(approach);
+        if near_edge {
+            // The approach point is where the tip cannot be seen: check the map
+            // above the embryo instead, raised clear of it with the focus raised alike.
+            self.recheck_raised(target, z)
+                .map_err(|e| (State::LocateTip, e))?;
+        } else {
+            // Beside the embryo, outside its chorion: lowering there is safe.
+            self.travel_to(approach, z).map_err(|e| (State::LocateTip, e))?;
+            self.recheck_offset(z).map_err(|e| (State::LocateTip, e))?;
+        }
         self.budget(t0).map_err(|e| (State::LocateTip, e))?;
 
         self.enter(State::Approach, Some(index));
-        self.travel_to(approach, z).map_err(|e| (State::Approach, e))?;
-        let tip = self
-            .servo(index, approach, z, Accuracy::Closed)
-            .map_err(|e| (State::Approach, e))?;
-        row.tip_px = Some(tip);
+        if near_edge {
+            // The map, re-checked a moment ago, places the tip at the approach
+            // point; the servo takes over once the tip is in view.
+            self.travel_to(approach, z).map_err(|e| (State::Approach, e))?;
+            let msg = format!("embryo {index}: approach point out of view, placed by the map");
+            self.log(Level::Info, &msg);
+        } else {
+            let tip = self
+                .servo(index, approach, z, Accuracy::Closed)
+                .map_err(|e| (State::Approach, e))?;
+            row.tip_px = Some(tip);
+        }
         self.budget(t0).map_err(|e| (State::Approach, e))?;
 
         self.enter(State::Penetrate, Some(index));
@@ -170,6 +186,15 @@ where
         self.enter(State::Withdraw, Some(index));
         self.withdraw_from(approach).map_err(|e| (State::Withdraw, e))?;
         Ok(())
+    }
+
+    /// True when the whole template fits in the frame with the tip at `p`.
+    pub(crate) fn trackable(&self, p: (f64, f64)) -> bool {
+        let t = self.finder.template();
+        let (ox, oy) = t.tip_offset();
+        let (w, h) = (self.frame.width as f64, self.frame.height as f64);
+        let (x0, y0) = (p.0 - ox as f64, p.1 - oy as f64);
+        x0 >= 2.0 && y0 >= 2.0 && x0 + t.width() as f64 <= w - 2.0 && y0 + t.height() as f64 <= h - 2.0
     }
 
     fn budget(&self, t0: Nanos) -> Result<(), StepError> {
@@ -246,6 +271,26 @@ where
             c.map.t[1] += d[1];
         }
         Ok(())
+    }
+
+    /// The map re-checked with the tip raised above pixel `p` (which must be
+    /// in view) and the objective raised by the same height.
+    fn recheck_raised(&mut self, p: (f64, f64), z: f64) -> Result<(), StepError> {
+        let lift = self.cfg.lift_um;
+        let high = z + lift;
+        let um = self.px_to_um(p, high)?;
+        let pos = self.manip_position()?;
+        self.move_manip([pos[0], pos[1], pos[2].max(high)])?;
+        self.move_manip(um)?;
+        let focus0 = self
+            .rig
+            .focus
+            .z_um()
+            .map_err(|e| StepError::device(Device::Focus, &e))?;
+        self.move_focus(focus0 + lift)?;
+        let r = self.recheck_offset(high);
+        self.move_focus(focus0)?;
+        r
     }
 
     /// Raised travel to above `p`, then down into plane `z`.

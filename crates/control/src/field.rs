@@ -7,7 +7,7 @@ use rig::{Camera, FocusDrive, Injector, Manipulator, Stage};
 use vision::Rect;
 
 use crate::autofocus::{AutofocusConfig, AutofocusOutcome, AutofocusSearch, NoFocusReason};
-use crate::calibrate::{calibration_pattern, fit_affine};
+use crate::calibrate::{calibration_pattern, fit_affine_robust};
 use crate::fault::{Device, StepError};
 use crate::geometry::visiting_order;
 use crate::job::Job;
@@ -47,6 +47,7 @@ where
         );
 
         self.enter(State::Autofocus, None);
+        self.park().map_err(|e| (State::Autofocus, e))?;
         let af = self.field_autofocus().map_err(|e| (State::Autofocus, e))?;
         let focus = match af {
             Ok(f) => f,
@@ -120,9 +121,16 @@ where
         cfg.coarse_um = self.cfg.coarse_um;
         cfg.fine_um = self.cfg.fine_um;
         cfg.frame_budget = self.cfg.focus_frame_budget;
-        if let Some(z) = self.focus_z {
-            cfg.start_um = (z - self.cfg.refocus_below_um).clamp(lo, hi);
-        }
+        // Upward from where the drive is (the operator left it below the
+        // dish), or from just below the last field's focus: the dish's tilt
+        // moves the focus little from field to field.
+        let here = self
+            .rig
+            .focus
+            .z_um()
+            .map_err(|e| StepError::device(Device::Focus, &e))?;
+        let start = self.focus_z.map_or(here, |z| z - self.cfg.refocus_below_um);
+        cfg.start_um = start.clamp(lo, hi);
         let (outcome, curve) = self.autofocus_objective(cfg, None)?;
         self.curves.push(curve);
         match outcome {
@@ -146,6 +154,28 @@ where
                 Ok(Err((reason, frames)))
             }
         }
+    }
+
+    /// Moves the raised tip out of the view (calibrated rigs only), so the
+    /// field's autofocus sees the sample and not the pipette.
+    fn park(&mut self) -> Result<(), StepError> {
+        let (Some(cal), Some(z)) = (self.calibration, self.working_z()) else {
+            return Ok(());
+        };
+        let (w, h) = (self.frame.width as f64, self.frame.height as f64);
+        let a = self.cfg.pipette_axis_deg.to_radians();
+        // Back along the pipette, beyond the frame's edge.
+        let out = (w / 2.0 + a.cos() * (w + 200.0), h / 2.0 + a.sin() * (w + 200.0));
+        let Some(xy) = cal.map.to_um([out.0, out.1]) else {
+            return Ok(());
+        };
+        let pos = self.manip_position()?;
+        let high = pos[2].max(z + self.cfg.lift_um);
+        if self.reachable([xy[0], xy[1], high]) {
+            self.move_manip([pos[0], pos[1], high])?;
+            self.move_manip([xy[0], xy[1], high])?;
+        }
+        Ok(())
     }
 
     /// Raises the pipette by the travel lift (clear of every embryo).
@@ -244,9 +274,24 @@ where
     pub(crate) fn calibrate(&mut self) -> Result<(), StepError> {
         let pos = self.manip_position()?;
         let min = self.cfg.tip_min_score;
+        // Calibrate raised, with the focus raised alike: the tip stays sharp,
+        // it cannot touch an embryo, and the blurred embryos cannot be mistaken
+        // for it. The x, y map does not depend on the height.
+        let lift = self.cfg.lift_um;
+        let focus0 = self
+            .rig
+            .focus
+            .z_um()
+            .map_err(|e| StepError::device(Device::Focus, &e))?;
+        let raised = self.reachable([pos[0], pos[1], pos[2] + lift]);
+        let z = if raised { pos[2] + lift } else { pos[2] };
+        if raised {
+            self.move_manip([pos[0], pos[1], z])?;
+            self.move_focus(focus0 + lift)?;
+        }
         let mut pairs = Vec::new();
         for p in calibration_pattern([pos[0], pos[1]], self.cfg.calib_span_um) {
-            self.move_manip([p[0], p[1], pos[2]])?;
+            self.move_manip([p[0], p[1], z])?;
             self.grab()?;
             match self.find_tip(None, 0, min)? {
                 Some(m) => pairs.push((p, [m.tip.0, m.tip.1])),
@@ -256,10 +301,28 @@ where
                 ),
             }
         }
-        self.move_manip(pos)?;
-        let cal = fit_affine(&pairs, self.cfg.calib_max_rms_px).map_err(|e| StepError::Calibration {
-            reason: e.to_string(),
-        })?;
+        self.move_manip([pos[0], pos[1], z])?;
+        if raised {
+            self.move_focus(focus0)?;
+            self.move_manip(pos)?;
+        }
+        // The pattern visits its centre first and last: the tip must come back.
+        if let (Some(first), Some(last)) = (pairs.first(), pairs.last()) {
+            let (a, b) = (first.1, last.1);
+            let gap = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+            if pairs.len() >= 2 && first.0 == last.0 && gap > 2.0 * self.cfg.calib_max_rms_px {
+                return Err(StepError::Calibration {
+                    reason: format!(
+                        "calibration failed: the tip came back {gap:.1} px from where it started at the same \
+                         manipulator position (backlash or slip): too much residual"
+                    ),
+                });
+            }
+        }
+        let cal =
+            fit_affine_robust(&pairs, self.cfg.calib_max_rms_px, 2).map_err(|e| StepError::Calibration {
+                reason: e.to_string(),
+            })?;
         // The optics say how many pixels a micrometre is: a fit far from it tracked something else.
         let expected = 1.0 / self.cfg.um_per_px;
         let ratio = cal.map.px_per_um() / expected;

@@ -274,7 +274,7 @@ where
             .map_err(|e| StepError::device(Device::Focus, &e))
     }
 
-    /// Finds the tip in the current frame: near `near` when given (tracking), else over the whole frame.
+    /// Finds the tip in the current frame: within `radius_px` of `near` when given (tracking), else anywhere.
     pub(crate) fn find_tip(
         &mut self,
         near: Option<(f64, f64)>,
@@ -282,11 +282,10 @@ where
         min_score: f64,
     ) -> Result<Option<TipMatch>, StepError> {
         let view = self.frame.view()?;
+        // Tracking never falls back to the whole frame: a match far from
+        // where the tip must be would steer the pipette somewhere else.
         let found = match near {
-            Some(p) => match self.finder.track(&view, p, radius_px, min_score)? {
-                Some(m) => Some(m),
-                None => self.finder.find(&view, min_score)?,
-            },
+            Some(p) => self.finder.track(&view, p, radius_px, min_score)?,
             None => self.finder.find(&view, min_score)?,
         };
         let seq = self.frame.seq;

@@ -7,6 +7,7 @@
 #![warn(missing_docs)]
 
 mod frame;
+mod lend;
 pub mod imagefile;
 pub mod mp285;
 pub mod zstack;

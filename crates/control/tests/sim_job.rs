@@ -1,0 +1,155 @@
+//! The whole job against the simulated rig (rig::sim): every embryo
+//! injected into its yolk, deterministic commands, and each fault giving
+//! its clear outcome.
+
+use control::{Job, JobConfig, MemorySink, Outcome, Rig, State};
+use rig::sim::{Region, SimFaults, SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
+use vision::{ImageView, TipFinder, TipTemplate};
+
+/// A tip template rendered by the synthetic microscope: the pipette in focus on a blank field.
+fn template() -> TipFinder {
+    let scene = synth::Scene {
+        width: 160,
+        height: 96,
+        um_per_px: UM_PER_PX,
+        embryos: vec![],
+        illumination: synth::Illumination {
+            gradient_ratio: 1.0,
+            gradient_angle_deg: 0.0,
+            vignetting: 0.0,
+            level: 180.0,
+        },
+        glass_edge: None,
+        shadows: vec![],
+        noise_sigma: 0.0,
+        seed: 0,
+        pipette: Some(synth::Pipette::typical((48.0, 48.0), UM_PER_PX)),
+    };
+    let mut px = Vec::new();
+    synth::render(&scene, 0.0, &mut px);
+    let view = ImageView::packed(&px, 160, 96).expect("rendered frame");
+    let cut = view.sub(48 - 24, 48 - 20, 72, 40).expect("inside");
+    TipFinder::new(TipTemplate::new(&cut, (24, 20)).expect("valid template"))
+}
+
+fn config(sim: &SimRig) -> JobConfig {
+    JobConfig {
+        um_per_px: UM_PER_PX,
+        fields_um: sim.fields_um(),
+        focus_range_um: FOCUS_RANGE_UM,
+        ..JobConfig::default()
+    }
+}
+
+fn run(seed: u64, opts: &SimOptions) -> (SimRig, control::JobReport, MemorySink) {
+    let mut sim = SimRig::new(seed, opts).expect("sim opens");
+    let cfg = config(&sim);
+    let mut sink = MemorySink::new();
+    let report = {
+        let rig = Rig {
+            camera: &mut sim.camera,
+            focus: &mut sim.focus,
+            manipulator: &mut sim.manipulator,
+            stage: &mut sim.stage,
+            injector: &mut sim.injector,
+            clock: sim.clock.clone(),
+        };
+        let mut job = Job::new(rig, cfg, template(), &mut sink).expect("valid config");
+        job.run()
+    };
+    (sim, report, sink)
+}
+
+#[test]
+fn every_embryo_is_injected_into_its_yolk() {
+    for seed in [1u64, 3] {
+        let opts = SimOptions {
+            embryos: 3,
+            ..SimOptions::default()
+        };
+        let (sim, report, sink) = run(seed, &opts);
+        assert!(
+            report.all_ok(),
+            "seed {seed}: {:?} {:?}",
+            report.stop_reason,
+            report.rows
+        );
+        // Every target gets a row; the ones the detector calls dead are skipped
+        // (the detector's call, not the sequence's), every other one injected.
+        assert_eq!(report.rows.len(), 3, "seed {seed}: {:?}", report.rows);
+        let skipped = report
+            .rows
+            .iter()
+            .filter(|r| matches!(&r.outcome, Outcome::Skipped { reason } if reason.contains("dead")))
+            .count();
+        assert_eq!(report.injected() + skipped, 3, "seed {seed}: {:?}", report.rows);
+        assert!(report.injected() >= 2, "seed {seed}: {:?}", report.rows);
+        let truth = sim.truth();
+        assert_eq!(truth.injections.len(), report.injected());
+        for inj in &truth.injections {
+            assert_eq!(inj.site, Region::Yolk, "seed {seed}: {inj:?}");
+        }
+        for r in report.rows.iter().filter(|r| r.injected) {
+            let (t, tip) = (r.target_px.expect("target"), r.tip_px.expect("tip"));
+            assert!((t.0 - tip.0).hypot(t.1 - tip.1) <= 3.0, "{r:?}");
+        }
+        assert!(sink.frames() > 0);
+        assert!(!sink.sent_bytes("mp285").is_empty());
+        assert_eq!(sink.states().last(), Some(&State::Done));
+    }
+}
+
+#[test]
+fn same_seed_same_commands_byte_for_byte() {
+    let opts = SimOptions {
+        embryos: 2,
+        ..SimOptions::default()
+    };
+    let (_, a, sa) = run(7, &opts);
+    let (_, b, sb) = run(7, &opts);
+    assert_eq!(a.rows, b.rows);
+    assert_eq!(sa.sent_bytes("mp285"), sb.sent_bytes("mp285"));
+    assert_eq!(sa.events, sb.events);
+}
+
+#[test]
+fn an_unfocusable_field_fails_alone_and_the_run_goes_on() {
+    let opts = SimOptions {
+        embryos: 3,
+        two_per_field: 0.0,
+        faults: SimFaults {
+            unfocusable_field: Some(1),
+            ..SimFaults::default()
+        },
+        ..SimOptions::default()
+    };
+    let (_, report, _) = run(3, &opts);
+    assert!(!report.safe_stopped, "{:?} {:?}", report.stop_reason, report.rows);
+    let failed: Vec<_> = report.rows.iter().filter(|r| r.outcome.is_failure()).collect();
+    assert_eq!(failed.len(), 1, "{:?}", report.rows);
+    assert!(!failed[0].autofocus_ok);
+    assert!(
+        matches!(&failed[0].outcome, Outcome::Failed { step: State::Autofocus, reason } if reason.contains("no focus"))
+    );
+    assert_eq!(report.injected(), 2);
+}
+
+#[test]
+fn a_bad_calibration_stops_safely() {
+    let opts = SimOptions {
+        embryos: 2,
+        faults: SimFaults {
+            bad_calibration: true,
+            ..SimFaults::default()
+        },
+        ..SimOptions::default()
+    };
+    let (sim, report, _) = run(4, &opts);
+    assert!(report.safe_stopped, "{:?}", report.rows);
+    let reason = report.stop_reason.clone().unwrap_or_default();
+    assert!(
+        reason.contains("calibrate") && reason.contains("residual"),
+        "{reason}"
+    );
+    assert!(sim.truth().injections.is_empty());
+}
