@@ -194,11 +194,16 @@ fn embryo_t(p: &Prepared<'_>, x: f64, y: f64, um_per_px: f64) -> f64 {
     if w_in <= 0.0 {
         return ring * halo;
     }
-    let content = if p.spec.dead {
-        dead_content(p, x, y, um_per_px)
-    } else {
-        live_content(p, x, y, um_per_px)
-    };
+    // The chorion is a shell: seen through, its path is longest near the rim,
+    // so the whole disc is a little darker than the medium and darkest at the edge.
+    let q = (r / boundary.max(1.0)).min(1.0);
+    let shell = 0.94 - 0.08 * q.powi(6);
+    let content = shell
+        * if p.spec.dead {
+            dead_content(p, x, y, um_per_px)
+        } else {
+            live_content(p, x, y, um_per_px)
+        };
     ring * halo * (1.0 + (content - 1.0) * w_in)
 }
 
@@ -240,6 +245,11 @@ fn live_content(p: &Prepared<'_>, x: f64, y: f64, um: f64) -> f64 {
         let n2 = value_noise(p.seed ^ 0x702C, xf / s2, yf / s2) as f64;
         let yolk = (0.52 - 0.22 * thick) * (1.0 + 0.16 * n1 + 0.10 * n2);
         c += (yolk - c) * w_yolk;
+    }
+    // The yolk's own membrane: a thin dark outline.
+    let e = (dy - p.yolk_r) / (3.0 / um).max(1.2);
+    if e.abs() < 4.0 {
+        c *= 1.0 - 0.3 * (-e * e).exp();
     }
     // Bolus: a clear drop with a dark rim, inside the yolk.
     if p.spec.injected && p.bolus_r > 0.5 {
@@ -413,7 +423,7 @@ mod tests {
         shade(&s, full, &[dent], &mut dented);
         let ring_x = (200.0 + a).round() as usize;
         let in_x = (200.0 + a - 10.0).round() as usize;
-        assert!(dented[200 * 400 + in_x] < 0.6 && plain[200 * 400 + in_x] > 0.9);
+        assert!(dented[200 * 400 + in_x] < 0.6 && plain[200 * 400 + in_x] > 0.8);
         assert!(dented[200 * 400 + ring_x] > 0.9);
         // Far from the contact the dent changes nothing.
         assert_eq!(
