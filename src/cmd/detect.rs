@@ -25,8 +25,8 @@ pub struct Args {
     #[arg(long, default_value_t = 2.0)]
     pub um_per_px: f64,
     /// Expected embryo diameter range in micrometres, as MIN,MAX.
-    #[arg(long, default_value = "1000,1400", value_parser = parse_range)]
-    pub diameter_um: (f64, f64),
+    #[arg(long, default_value = "1000,1400", value_name = "MIN,MAX")]
+    pub diameter_um: String,
     /// Write DIR/<stem>.png with the detections drawn on each image.
     #[arg(long, value_name = "DIR")]
     pub annotate: Option<PathBuf>,
@@ -47,9 +47,12 @@ fn parse_range(s: &str) -> Result<(f64, f64), String> {
 
 /// Runs the subcommand: every file is tried; a bad one is reported and skipped.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    // Parsed here rather than by clap so that a bad value is one line on stderr.
+    let diameter_um =
+        parse_range(&args.diameter_um).map_err(|e| anyhow::anyhow!("detect: --diameter-um {e}"))?;
     let cfg = DetectConfig {
         um_per_px: args.um_per_px,
-        diameter_um: args.diameter_um,
+        diameter_um,
         ..DetectConfig::default()
     };
     cfg.validate().context("detect: bad options")?;
@@ -87,7 +90,8 @@ fn detect_one(
     cfg: &DetectConfig,
     args: &Args,
 ) -> anyhow::Result<String> {
-    let frame = rig::imagefile::load_gray(path)?;
+    // The file error already names the file and the reason; no chain to repeat.
+    let frame = rig::imagefile::load_gray(path).map_err(|e| anyhow::anyhow!("{e}"))?;
     let view = frame
         .view()
         .with_context(|| format!("{}: bad frame", path.display()))?;
@@ -193,6 +197,7 @@ fn annotate(dir: &Path, path: &Path, view: &ImageView, embryos: &[Embryo]) -> an
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "image".into());
     let out = dir.join(format!("{stem}.png"));
-    rig::imagefile::save_rgb_png(&out, &canvas.rgb, canvas.width, canvas.height)?;
+    rig::imagefile::save_rgb_png(&out, &canvas.rgb, canvas.width, canvas.height)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
 }

@@ -290,7 +290,7 @@ impl Detector {
             let confidence =
                 (0.35 * c.support + 0.35 * r.inliers + 0.15 * quality + 0.15 * round).clamp(0.0, 1.0);
             let o = refine::opacity(view, &fe);
-            let dead = o.darkness < cfg.dead_darkness && o.texture < 0.04;
+            let dead = o.darkness < cfg.dead_darkness && o.clear < 0.2;
             found.push(Embryo {
                 center: fe.center,
                 axes: fe.axes,

@@ -158,57 +158,72 @@ pub(crate) fn refine(
     })
 }
 
-/// Brightness statistics of an embryo against its surroundings.
+/// Brightness statistics of an embryo's interior against its surroundings.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Opacity {
-    /// Mean inside the inner part of the ellipse over the mean of a ring outside it.
+    /// Mean inside 85 % of the ellipse over the mean of a ring just outside it.
     pub darkness: f64,
-    /// Mean absolute difference of horizontal neighbours inside, over the outside mean.
-    pub texture: f64,
+    /// Fraction of the inside at least 3/4 as bright as the outside: a live
+    /// embryo shows its clear perivitelline space, an opaque one does not.
+    pub clear: f64,
 }
 
-/// Compares the inside of `e` (70 % of its size) with a ring just outside it.
+/// Compares the inside of `e` (85 % of its size) with a ring just outside it.
 pub(crate) fn opacity(img: &ImageView, e: &Ellipse) -> Opacity {
     let shrink = |k: f64| Ellipse {
         center: e.center,
         axes: (e.axes.0 * k, e.axes.1 * k),
         angle_deg: e.angle_deg,
     };
-    let (inner, ring_in, ring_out) = (shrink(0.7), shrink(1.08), shrink(1.25));
-    let step = ((e.axes.1 / 120.0).floor() as usize).max(1);
+    let (inner, ring_in, ring_out) = (shrink(0.85), shrink(1.08), shrink(1.25));
+    let step = ((e.axes.1 / 150.0).floor() as usize).max(1);
     let (x0, y0, x1, y1) = ring_out.bounds();
-    let clampx = |v: f64| v.clamp(0.0, img.width() as f64 - 2.0) as usize;
+    let clampx = |v: f64| v.clamp(0.0, img.width() as f64 - 1.0) as usize;
     let clampy = |v: f64| v.clamp(0.0, img.height() as f64 - 1.0) as usize;
-    let (mut sum_in, mut n_in, mut tex, mut sum_out, mut n_out) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    // Two passes: the outside mean first, then the inside against it.
+    let (mut sum_out, mut n_out) = (0u64, 0u64);
     for y in (clampy(y0)..=clampy(y1)).step_by(step) {
         let row = img.row(y);
         for x in (clampx(x0)..=clampx(x1)).step_by(step) {
             let q = (x as f64, y as f64);
-            let v = row[x] as f64;
-            if inner.contains(q) {
-                sum_in += v;
-                n_in += 1.0;
-                tex += (v - row[x + 1] as f64).abs();
-            } else if ring_out.contains(q) && !ring_in.contains(q) {
-                sum_out += v;
-                n_out += 1.0;
+            if ring_out.contains(q) && !ring_in.contains(q) {
+                sum_out += row[x] as u64;
+                n_out += 1;
             }
         }
     }
-    let out_mean = if n_out > 0.0 {
-        (sum_out / n_out).max(1.0)
-    } else {
-        1.0
-    };
-    if n_in == 0.0 {
+    if n_out == 0 {
         return Opacity {
             darkness: 1.0,
-            texture: 1.0,
+            clear: 1.0,
+        };
+    }
+    let out_mean = (sum_out as f64 / n_out as f64).max(1.0);
+    // v >= 0.75 * mean  <=>  4 v n >= 3 sum, in integers.
+    let (mut sum_in, mut n_in, mut n_clear) = (0u64, 0u64, 0u64);
+    for y in (clampy(y0)..=clampy(y1)).step_by(step) {
+        let row = img.row(y);
+        for x in (clampx(x0)..=clampx(x1)).step_by(step) {
+            let q = (x as f64, y as f64);
+            let v = row[x] as u64;
+            if inner.contains(q) {
+                sum_in += v;
+                n_in += 1;
+                if 4 * v * n_out >= 3 * sum_out {
+                    n_clear += 1;
+                }
+            }
+        }
+    }
+    if n_in == 0 {
+        return Opacity {
+            darkness: 1.0,
+            clear: 1.0,
         };
     }
     Opacity {
-        darkness: sum_in / n_in / out_mean,
-        texture: tex / n_in / out_mean,
+        darkness: sum_in as f64 / n_in as f64 / out_mean,
+        clear: n_clear as f64 / n_in as f64,
     }
 }
 
