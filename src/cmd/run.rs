@@ -1,12 +1,157 @@
-//! `microinject run` (being written).
+//! `microinject run`: the whole automatic job, on the simulated rig by
+//! default: a progress line per step on stderr, the paper's Table 4 on
+//! stdout, the MCAP log with `--log`, the table (CSV, JSON), one annotated
+//! PNG per embryo and the focus curves (SVG) with `--out`. The exit status
+//! is 0 when every embryo was injected (or deliberately skipped), 1 when
+//! any failed or the run stopped safely, 2 on bad input.
 
+mod report;
+pub mod sink;
+pub mod template;
+
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::PathBuf;
 use std::process::ExitCode;
+
+use anyhow::Context;
+use control::{Job, JobConfig, JobReport, Rig};
+use rig::sim::{SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
+use rig::SystemClock;
+
+use sink::RunSink;
 
 /// Arguments of `microinject run`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Run on the simulated rig (the default until a real rig is configured).
+    #[arg(long)]
+    pub sim: bool,
+    /// Seed of the simulated dish.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Embryos in the simulated dish.
+    #[arg(long, default_value_t = 4)]
+    pub embryos: usize,
+    /// Write every frame and command to this MCAP file.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// Write the table (CSV, JSON), annotated PNGs and the focus SVG here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// A rig configuration file (real hardware).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// The largest simulated dish accepted.
+const MAX_EMBRYOS: usize = 200;
+
+/// What a simulated run is made from; logged first so `replay` can run it again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimRun {
+    /// Dish seed.
+    pub seed: u64,
+    /// Embryos in the dish.
+    pub embryos: usize,
+}
+
+impl SimRun {
+    /// The header logged at the start of the run.
+    pub fn header(&self) -> serde_json::Value {
+        serde_json::json!({ "rig": "sim", "seed": self.seed, "embryos": self.embryos, "version": env!("CARGO_PKG_VERSION") })
+    }
+
+    /// Reads a header back.
+    pub fn from_header(v: &serde_json::Value) -> Option<SimRun> {
+        if v["rig"] != "sim" {
+            return None;
+        }
+        Some(SimRun {
+            seed: v["seed"].as_u64()?,
+            embryos: usize::try_from(v["embryos"].as_u64()?).ok()?,
+        })
+    }
+}
+
+/// Runs the simulated job into `sink`; `stopwatch` times detection for the table.
+///
+/// # Errors
+/// When the simulated rig or the job cannot be set up.
+pub fn run_sim<W: Write + Seek>(
+    run: SimRun,
+    sink: &mut RunSink<W>,
+    stopwatch: bool,
+) -> anyhow::Result<(JobReport, SimRig)> {
+    let opts = SimOptions {
+        embryos: run.embryos,
+        ..SimOptions::default()
+    };
+    let mut sim = SimRig::new(run.seed, &opts).map_err(|e| anyhow::anyhow!("the simulated rig: {e}"))?;
+    let cfg = JobConfig {
+        um_per_px: UM_PER_PX,
+        fields_um: sim.fields_um(),
+        focus_range_um: FOCUS_RANGE_UM,
+        ..JobConfig::default()
+    };
+    let finder = template::sim_tip_finder()?;
+    sink.header(&run.header());
+    let report = {
+        let rig = Rig {
+            camera: &mut sim.camera,
+            focus: &mut sim.focus,
+            manipulator: &mut sim.manipulator,
+            stage: &mut sim.stage,
+            injector: &mut sim.injector,
+            clock: sim.clock.clone(),
+        };
+        let job = Job::new(rig, cfg, finder, sink).context("job settings")?;
+        let mut job = if stopwatch {
+            job.with_stopwatch(Box::new(SystemClock::new()))
+        } else {
+            job
+        };
+        job.run()
+    };
+    Ok((report, sim))
+}
 
 /// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("'run' is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if let Some(cfg) = &args.config {
+        anyhow::bail!(
+            "--config {}: real-rig configurations are not wired into 'run' yet; run without --config for the simulated rig",
+            cfg.display()
+        );
+    }
+    if args.embryos == 0 || args.embryos > MAX_EMBRYOS {
+        anyhow::bail!("--embryos {}: must be between 1 and {MAX_EMBRYOS}", args.embryos);
+    }
+    if let Some(out) = &args.out {
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create --out {}", out.display()))?;
+    }
+    let rec = match &args.log {
+        Some(p) => Some(record::create_file(p).map_err(|e| anyhow::anyhow!("--log {}: {e}", p.display()))?),
+        None => None,
+    };
+    let tw = template::size_px();
+    let mut sink: RunSink<BufWriter<File>> = RunSink::new(rec, tw, true);
+    let run = SimRun {
+        seed: args.seed,
+        embryos: args.embryos,
+    };
+    let outcome = run_sim(run, &mut sink, true);
+    // Close the log cleanly whatever happened.
+    let closed = sink.finish();
+    let (report, _sim) = outcome?;
+    closed?;
+    print!("{}", report::table(&report));
+    if let Some(out) = &args.out {
+        report::write_out(out, &report, &sink.snapshots, &sink.focus_curves, tw)?;
+    }
+    Ok(if report.all_ok() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }
