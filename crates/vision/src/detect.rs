@@ -126,6 +126,12 @@ struct Candidate {
     param1: f64,
 }
 
+/// Target embryo diameter in the downscaled frame, px.
+const SMALL_DIAMETER: f64 = 50.0;
+
+/// Most distinct downscaled block sizes tried; more add time, not embryos.
+const MAX_SMALL_BLOCKS: usize = 6;
+
 /// Samples along an ellipse for the perimeter-support measure.
 const SUPPORT_SAMPLES: usize = 90;
 
@@ -161,8 +167,10 @@ impl Detector {
         cfg.validate()?;
         let d_min = cfg.diameter_um.0 / cfg.um_per_px;
         let d_max = cfg.diameter_um.1 / cfg.um_per_px;
-        // An embryo about 70 px across after downscaling keeps the ring and loses the noise.
-        let factor = ((d_min / 70.0).floor() as usize).clamp(1, 64);
+        // An embryo about 50 px across after downscaling keeps the ring, loses
+        // the noise, and makes each threshold cheap; precision comes back in
+        // the full-resolution refit.
+        let factor = ((d_min / SMALL_DIAMETER).floor() as usize).clamp(1, 64);
         let (sw, sh) = refine::downscale_into(view, factor, &mut self.small, &mut self.acc);
         let scale = Scale {
             d_min: d_min / factor as f64,
@@ -230,10 +238,11 @@ impl Detector {
             if !strictly_plausible(e, scale, sw, sh) {
                 continue;
             }
+            let pe = e.prepared();
             let (n, d) = members
                 .iter()
                 .flat_map(|&m| &self.arcs[m].points)
-                .fold((0usize, 0.0), |acc, &q| (acc.0 + 1, acc.1 + e.distance(q).abs()));
+                .fold((0usize, 0.0), |acc, &q| (acc.0 + 1, acc.1 + pe.distance(q).abs()));
             if n == 0 || d / n as f64 > 1.5 {
                 continue;
             }
@@ -337,6 +346,13 @@ fn small_blocks(blocks: &[usize], factor: usize, scale: Scale) -> Vec<(usize, us
         if !out.iter().any(|&(s, _)| s == odd) {
             out.push((odd, b));
         }
+    }
+    if out.len() > MAX_SMALL_BLOCKS {
+        // Keep an even spread over the configured range, ends included.
+        let n = out.len();
+        out = (0..MAX_SMALL_BLOCKS)
+            .map(|i| out[i * (n - 1) / (MAX_SMALL_BLOCKS - 1)])
+            .collect();
     }
     out
 }

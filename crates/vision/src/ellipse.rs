@@ -42,35 +42,17 @@ impl Ellipse {
         (gu * c - gv * s, gu * s + gv * c)
     }
 
-    /// A point in the ellipse's own frame, scaled so the outline is the unit circle.
-    fn unit_coords(&self, p: (f64, f64)) -> (f64, f64) {
-        let (a, b) = (self.axes.0 / 2.0, self.axes.1 / 2.0);
-        let (s, c) = self.angle_deg.to_radians().sin_cos();
-        let (dx, dy) = (p.0 - self.center.0, p.1 - self.center.1);
-        ((dx * c + dy * s) / a, (-dx * s + dy * c) / b)
-    }
-
     /// Approximate signed distance from `p` to the outline in pixels (negative inside).
     ///
     /// First-order (Sampson) distance: exact on a circle, within a few
     /// percent near the outline of the moderately eccentric ellipses met here.
     pub fn distance(&self, p: (f64, f64)) -> f64 {
-        let (a, b) = (self.axes.0 / 2.0, self.axes.1 / 2.0);
-        let (u, v) = self.unit_coords(p);
-        let r = u.hypot(v);
-        if r < 1e-12 {
-            return -b;
-        }
-        // Along the ray from the centre, the outline is at 1/r of the way to p.
-        let (su, sv) = (u * a, v * b);
-        let len = su.hypot(sv);
-        len * (1.0 - 1.0 / r)
+        self.prepared().distance(p)
     }
 
     /// True when `p` lies inside the outline.
     pub fn contains(&self, p: (f64, f64)) -> bool {
-        let (u, v) = self.unit_coords(p);
-        u * u + v * v <= 1.0
+        self.prepared().contains(p)
     }
 
     /// Axis-aligned bounding box `(xmin, ymin, xmax, ymax)`.
@@ -87,11 +69,64 @@ impl Ellipse {
         )
     }
 
+    /// The ellipse with its rotation precomputed, for tests of many points.
+    pub fn prepared(&self) -> PreparedEllipse {
+        let (s, c) = self.angle_deg.to_radians().sin_cos();
+        PreparedEllipse {
+            center: self.center,
+            a: self.axes.0 / 2.0,
+            b: self.axes.1 / 2.0,
+            cos: c,
+            sin: s,
+        }
+    }
+
     /// Approximate perimeter (Ramanujan's second formula).
     pub fn perimeter(&self) -> f64 {
         let (a, b) = (self.axes.0 / 2.0, self.axes.1 / 2.0);
         let h = ((a - b) / (a + b)).powi(2);
         std::f64::consts::PI * (a + b) * (1.0 + 3.0 * h / (10.0 + (4.0 - 3.0 * h).sqrt()))
+    }
+}
+
+/// An [`Ellipse`] with its rotation precomputed: the same distance and
+/// containment tests, without a sine and cosine per point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PreparedEllipse {
+    center: (f64, f64),
+    a: f64,
+    b: f64,
+    cos: f64,
+    sin: f64,
+}
+
+impl PreparedEllipse {
+    #[inline]
+    fn unit_coords(&self, p: (f64, f64)) -> (f64, f64) {
+        let (dx, dy) = (p.0 - self.center.0, p.1 - self.center.1);
+        (
+            (dx * self.cos + dy * self.sin) / self.a,
+            (-dx * self.sin + dy * self.cos) / self.b,
+        )
+    }
+
+    /// As [`Ellipse::distance`].
+    #[inline]
+    pub fn distance(&self, p: (f64, f64)) -> f64 {
+        let (u, v) = self.unit_coords(p);
+        let r = (u * u + v * v).sqrt();
+        if r < 1e-12 {
+            return -self.b;
+        }
+        let (su, sv) = (u * self.a, v * self.b);
+        (su * su + sv * sv).sqrt() * (1.0 - 1.0 / r)
+    }
+
+    /// As [`Ellipse::contains`].
+    #[inline]
+    pub fn contains(&self, p: (f64, f64)) -> bool {
+        let (u, v) = self.unit_coords(p);
+        u * u + v * v <= 1.0
     }
 }
 
@@ -160,7 +195,8 @@ pub fn fit_ellipse(points: &[(f64, f64)]) -> Result<Ellipse, VisionError> {
     let e = conic_to_ellipse([a1[0], a1[1], a1[2], a2[0], a2[1], a2[2]], (mx, my), rms)?;
     // The direct fit always returns an ellipse, even for data that follows a
     // hyperbola or a line; such data lies far from the ellipse it gets.
-    let mean_dist = points.iter().map(|&p| e.distance(p).abs()).sum::<f64>() / n;
+    let pe = e.prepared();
+    let mean_dist = points.iter().map(|&p| pe.distance(p).abs()).sum::<f64>() / n;
     if mean_dist > 0.2 * e.axes.1 / 2.0 {
         return degenerate("the points do not lie on an ellipse");
     }

@@ -27,7 +27,7 @@ mod view;
 
 pub use contour::{trace_outer_contours, Contour, ContourTracer};
 pub use detect::{detect_embryos, DetectConfig, Detector, Embryo};
-pub use ellipse::{fit_ellipse, Ellipse};
+pub use ellipse::{fit_ellipse, Ellipse, PreparedEllipse};
 pub use error::VisionError;
 pub use focus::{brenner, focus_score, laplacian_variance, normalized_variance, tenengrad, FocusMetric};
 pub use ncc::{match_map_size, match_template, match_template_into, match_template_zncc_into};

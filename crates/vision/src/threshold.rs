@@ -295,14 +295,17 @@ impl BoxSums {
             });
         }
         let table = bound_table((block * block) as u64, int_delta(param1));
+        let stride = w + 2 * self.pad + 1;
+        let off = self.pad - block / 2;
         for y in 0..h {
+            let (y0, y1) = (y + off, y + off + block);
+            let top = &self.sums[y0 * stride + off..y0 * stride + off + block + w];
+            let bottom = &self.sums[y1 * stride + off..y1 * stride + off + block + w];
             let row = src.row(y);
-            for (x, (d, &v)) in out[y * w..(y + 1) * w].iter_mut().zip(row).enumerate() {
-                *d = if 2 * self.window(x, y, block) < table[v as usize] {
-                    255
-                } else {
-                    0
-                };
+            let dst = &mut out[y * w..(y + 1) * w];
+            for (x, (d, &v)) in dst.iter_mut().zip(row).enumerate() {
+                let s = bottom[x + block] + top[x] - top[x + block] - bottom[x];
+                *d = if 2 * s < table[v as usize] { 255 } else { 0 };
             }
         }
         Ok(())

@@ -155,6 +155,7 @@ pub(crate) fn group_arcs(arcs: &[Arc], scale: Scale, tol: f64, out: &mut Vec<(El
         // Two rounds: gather arcs on the seed's ellipse, refit, gather again.
         for _ in 0..2 {
             members.truncate(1);
+            let pe = e.prepared();
             for (i, arc) in arcs.iter().enumerate() {
                 if i == s {
                     continue;
@@ -163,7 +164,11 @@ pub(crate) fn group_arcs(arcs: &[Arc], scale: Scale, tol: f64, out: &mut Vec<(El
                 if d > e.axes.0 / 2.0 + arc.reach + tol || d + arc.reach < e.axes.1 / 2.0 - tol {
                     continue;
                 }
-                let near = arc.points.iter().filter(|&&q| e.distance(q).abs() <= tol).count();
+                let near = arc
+                    .points
+                    .iter()
+                    .filter(|&&q| pe.distance(q).abs() <= tol)
+                    .count();
                 if near * 10 >= arc.points.len() * 8 {
                     members.push(i);
                 }

@@ -136,20 +136,23 @@ pub(crate) fn refine(
     let mut e = fit_ellipse(pts).ok()?;
     let mut rms = 0.0;
     for _ in 0..3 {
-        let mut d: Vec<f64> = pts.iter().map(|&q| e.distance(q).abs()).collect();
+        let pe = e.prepared();
+        let mut d: Vec<f64> = pts.iter().map(|&q| pe.distance(q).abs()).collect();
         d.sort_by(f64::total_cmp);
         let mad = d[d.len() / 2] * 1.4826;
         let cut = (3.0 * mad).max(1.5);
-        pts.retain(|&q| e.distance(q).abs() <= cut);
+        pts.retain(|&q| pe.distance(q).abs() <= cut);
         if pts.len() < NORMALS / 4 {
             return None;
         }
         e = fit_ellipse(pts).ok()?;
-        rms = (pts.iter().map(|&q| e.distance(q).powi(2)).sum::<f64>() / pts.len() as f64).sqrt();
+        let pe = e.prepared();
+        rms = (pts.iter().map(|&q| pe.distance(q).powi(2)).sum::<f64>() / pts.len() as f64).sqrt();
     }
+    let pe = e.prepared();
     let inliers = pts
         .iter()
-        .filter(|&&q| e.distance(q).abs() <= (2.0 * rms).max(1.5))
+        .filter(|&&q| pe.distance(q).abs() <= (2.0 * rms).max(1.5))
         .count();
     Some(Refined {
         ellipse: e,
@@ -176,8 +179,10 @@ pub(crate) fn opacity(img: &ImageView, e: &Ellipse) -> Opacity {
         angle_deg: e.angle_deg,
     };
     let (inner, ring_in, ring_out) = (shrink(0.85), shrink(1.08), shrink(1.25));
-    let step = ((e.axes.1 / 150.0).floor() as usize).max(1);
+    // About 100 x 100 samples whatever the size.
+    let step = ((e.axes.1 / 100.0).floor() as usize).max(1);
     let (x0, y0, x1, y1) = ring_out.bounds();
+    let (inner, ring_in, ring_out) = (inner.prepared(), ring_in.prepared(), ring_out.prepared());
     let clampx = |v: f64| v.clamp(0.0, img.width() as f64 - 1.0) as usize;
     let clampy = |v: f64| v.clamp(0.0, img.height() as f64 - 1.0) as usize;
     // Two passes: the outside mean first, then the inside against it.
