@@ -281,14 +281,16 @@ impl Renderer {
         let level = il.level.clamp(0.0, 255.0);
         self.illum.clear();
         self.illum.reserve(w * h);
+        // The gradient exp(k (dx ca + dy sa)) is a product of a column and a row factor.
+        let k = 0.5 * ln_g / half_range;
+        let gx: Vec<f64> = (0..w).map(|x| (k * (x as f64 - cx) * ca).exp()).collect();
         for y in 0..h {
             let dy = y as f64 - cy;
-            for x in 0..w {
+            let gy = level * (k * dy * sa).exp();
+            for (x, &g) in gx.iter().enumerate() {
                 let dx = x as f64 - cx;
-                let t = 0.5 * (dx * ca + dy * sa) / half_range;
-                let g = (t * ln_g).exp();
                 let v = 1.0 - vig * (dx * dx + dy * dy) / r2max;
-                self.illum.push((level * g * v) as f32);
+                self.illum.push((gy * g * v) as f32);
             }
         }
     }

@@ -81,12 +81,22 @@ fn lattice(seed: u64, x: i64, y: i64) -> f32 {
     ((h >> 40) as f32) * (2.0 / (1u64 << 24) as f32) - 1.0
 }
 
+/// `x.floor()` as an integer without a libm call (NaN gives 0), for the hot noise loop.
+#[inline]
+fn floor_i64(x: f32) -> i64 {
+    let i = x as i64;
+    if (i as f32) > x {
+        i - 1
+    } else {
+        i
+    }
+}
+
 /// Smooth value noise in [-1, 1] at (x, y) in lattice units: random values on
 /// the integer lattice, blended with a smoothstep so it has no creases.
 pub fn value_noise(seed: u64, x: f32, y: f32) -> f32 {
-    let fx = x.floor();
-    let fy = y.floor();
-    let (ix, iy) = (fx as i64, fy as i64);
+    let (ix, iy) = (floor_i64(x), floor_i64(y));
+    let (fx, fy) = (ix as f32, iy as f32);
     let tx = x - fx;
     let ty = y - fy;
     let sx = tx * tx * (3.0 - 2.0 * tx);
@@ -154,6 +164,10 @@ mod tests {
         }
         assert!(max_step < 0.05, "noise jumps by {max_step}");
         assert_eq!(value_noise(3, 2.0, 5.0), lattice(3, 2, 5));
+        assert_eq!(value_noise(3, -2.0, -5.0), lattice(3, -2, -5));
+        for v in [-3.5f32, -3.0, -0.25, 0.0, 0.75, 7.0] {
+            assert_eq!(floor_i64(v), v.floor() as i64);
+        }
         assert_ne!(value_noise(3, 2.0, 5.0), value_noise(4, 2.0, 5.0));
     }
 }

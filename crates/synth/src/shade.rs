@@ -185,10 +185,14 @@ fn embryo_t(p: &Prepared<'_>, x: f64, y: f64, um_per_px: f64) -> f64 {
     }
     // The membrane: a dark ring a little thinner than its nominal thickness at
     // half depth, with a faint bright halo outside from refraction.
-    let xr = dist / (0.55 * t);
-    let ring = 1.0 - 0.58 * (-xr * xr).exp();
-    let xh = (dist - 1.6 * t) / (1.1 * t);
-    let halo = 1.0 + 0.07 * (-xh * xh).exp();
+    // Deep inside, both are 1 to far below a grey level: skip the exponentials.
+    let (ring, halo) = if dist < -3.0 * t {
+        (1.0, 1.0)
+    } else {
+        let xr = dist / (0.55 * t);
+        let xh = (dist - 1.6 * t) / (1.1 * t);
+        (1.0 - 0.58 * (-xr * xr).exp(), 1.0 + 0.07 * (-xh * xh).exp())
+    };
     // Inside the ring: content fades in over a pixel past the ring's inner edge.
     let w_in = smooth01(-dist - 0.55 * t);
     if w_in <= 0.0 {
@@ -281,7 +285,8 @@ fn background_t(scene: &Scene, glass: Option<(f64, f64, f64, f64, f64)>, x: f64,
         let dx = x - sh.center_px.0;
         let dy = y - sh.center_px.1;
         let r2 = (dx * dx + dy * dy) / sh.radius_px.max(1.0).powi(2);
-        if r2 < 16.0 {
+        // Past three radii a shadow darkens by less than 1e-4.
+        if r2 < 9.0 {
             t *= 1.0 - sh.depth.clamp(0.0, 1.0) * (-r2).exp();
         }
     }
