@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 #[allow(dead_code)] // TODO(coordinator): remove once detect/tip/run draw with it.
 mod annotate;
 mod cmd;
+mod config;
 mod console;
 
 /// Runs a robotic zebrafish-embryo microinjection rig (simulated by default).

@@ -1,12 +1,648 @@
-//! `microinject doctor` (being written).
+//! `microinject doctor [--config FILE]`: checks every configured device and
+//! prints one line per check, with a fix hint where one fails; the exit
+//! status is non-zero when any check failed. Without `--config` it checks
+//! the simulated rig. It never fires the injector unless `--pulse` is given.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Duration;
+
+use rig::{Camera, Clock, FocusDrive, Frame, Injector, Manipulator, SystemClock};
+
+use crate::config::{self, CameraKind, FocusKind, InjectorKind, LineName, ManipulatorKind, RigConfig};
 
 /// Arguments of `microinject doctor`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The rig file to check (default: the simulated rig).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Also fire one injector pulse of the configured duration (ejects sample!).
+    #[arg(long)]
+    pub pulse: bool,
+    /// Frames to grab when measuring the camera's rate.
+    #[arg(long, default_value_t = 10, value_name = "N")]
+    pub frames: usize,
+}
+
+/// The outcome of one check.
+#[derive(Debug, Clone, PartialEq)]
+enum Status {
+    Ok,
+    Warn,
+    Fail,
+}
+
+/// One printed line.
+#[derive(Debug, Clone)]
+struct Line {
+    status: Status,
+    check: String,
+    detail: String,
+    hint: Option<String>,
+}
+
+fn ok(check: &str, detail: impl Into<String>) -> Line {
+    Line {
+        status: Status::Ok,
+        check: check.into(),
+        detail: detail.into(),
+        hint: None,
+    }
+}
+
+fn warn(check: &str, detail: impl Into<String>, hint: impl Into<String>) -> Line {
+    Line {
+        status: Status::Warn,
+        check: check.into(),
+        detail: detail.into(),
+        hint: Some(hint.into()),
+    }
+}
+
+fn fail(check: &str, detail: impl Into<String>, hint: impl Into<String>) -> Line {
+    Line {
+        status: Status::Fail,
+        check: check.into(),
+        detail: detail.into(),
+        hint: Some(hint.into()),
+    }
+}
+
+impl std::fmt::Display for Line {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let tag = match self.status {
+            Status::Ok => "ok  ",
+            Status::Warn => "warn",
+            Status::Fail => "FAIL",
+        };
+        write!(f, "{tag} {}: {}", self.check, self.detail)?;
+        if let Some(h) = &self.hint {
+            write!(f, " -- fix: {h}")?;
+        }
+        Ok(())
+    }
+}
 
 /// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("'doctor' is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let mut out = Report::default();
+    let cfg = match &args.config {
+        None => {
+            out.push(ok("config", "none given: checking the simulated rig"));
+            RigConfig::default()
+        }
+        Some(path) => match RigConfig::load(path) {
+            Ok(cfg) => {
+                out.push(ok("config", format!("{} is valid", path.display())));
+                cfg
+            }
+            Err(e) => {
+                out.push(fail(
+                    "config",
+                    e.to_string(),
+                    "correct the key named above (rig.example.toml documents every key)",
+                ));
+                return out.finish();
+            }
+        },
+    };
+    let mut sim = SimDevices::default();
+    check_manipulator(&cfg, &mut sim, &mut out);
+    check_focus(&cfg, &mut sim, &mut out);
+    check_camera(&cfg, &mut sim, args.frames.max(2), &mut out);
+    check_injector(&cfg, &mut sim, args.pulse, &mut out);
+    check_calibration(&cfg, args.config.is_some(), config::now_unix_s(), &mut out);
+    out.finish()
+}
+
+#[derive(Debug, Default)]
+struct Report {
+    failed: usize,
+}
+
+impl Report {
+    fn push(&mut self, line: Line) {
+        if line.status == Status::Fail {
+            self.failed += 1;
+        }
+        println!("{line}");
+    }
+
+    fn finish(self) -> anyhow::Result<ExitCode> {
+        if self.failed == 0 {
+            println!("doctor: every check passed");
+            Ok(ExitCode::SUCCESS)
+        } else {
+            println!("doctor: {} check(s) failed", self.failed);
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+/// The simulated rig, made on first use for whichever devices are simulated.
+#[derive(Debug, Default)]
+struct SimDevices {
+    rig: Option<Result<rig::sim::SimRig, String>>,
+}
+
+impl SimDevices {
+    fn get(&mut self) -> Result<&mut rig::sim::SimRig, String> {
+        let rig = self.rig.get_or_insert_with(|| {
+            rig::sim::SimRig::new(1, &rig::sim::SimOptions::default()).map_err(|e| e.to_string())
+        });
+        rig.as_mut().map_err(|e| e.clone())
+    }
+}
+
+/// A hint for a serial port that does not open, from the OS's reason.
+fn port_hint(section: &str, reason: &str) -> String {
+    let r = reason.to_ascii_lowercase();
+    if r.contains("permission") {
+        "add your user to the dialout group (sudo usermod -aG dialout $USER) and log in again".into()
+    } else if r.contains("busy") || r.contains("locked") {
+        "another program holds the port open; close it".into()
+    } else {
+        format!("is the cable or USB adapter plugged in? list ports with `ls /dev/ttyUSB* /dev/ttyS*` and set {section}.port")
+    }
+}
+
+fn envelope_text(env: [(f64, f64); 3]) -> String {
+    let a: Vec<String> = env.iter().map(|(lo, hi)| format!("[{lo}, {hi}]")).collect();
+    a.join(" ")
+}
+
+/// The port, status block and position of an MP-285 opened with `mp285::serial::open`.
+fn check_mp285_port(
+    check: &str,
+    section: &str,
+    port: &str,
+    baud: u32,
+    cfg: mp285::Config,
+    out: &mut Report,
+) -> Option<mp285::serial::SerialDriver> {
+    match mp285::serial::open(port, baud, cfg) {
+        Err(mp285::Error::Open { source, .. }) => {
+            let reason = source.to_string();
+            out.push(fail(
+                &format!("{check} port"),
+                format!("{port} does not open: {reason}"),
+                port_hint(section, &reason),
+            ));
+            None
+        }
+        Err(e) => {
+            out.push(ok(&format!("{check} port"), format!("{port} opens ({baud} 8N1)")));
+            out.push(fail(
+                &format!("{check} status"),
+                format!("the MP-285 status block does not read: {e}"),
+                format!(
+                    "is the controller switched on, at {baud} baud, with a straight RS-232 cable, and not in a front-panel menu?"
+                ),
+            ));
+            None
+        }
+        Ok(driver) => {
+            out.push(ok(&format!("{check} port"), format!("{port} opens ({baud} 8N1)")));
+            Some(driver)
+        }
+    }
+}
+
+fn status_line<T: std::io::Read + std::io::Write, C: Clock>(
+    check: &str,
+    driver: &mut mp285::Driver<T, C>,
+) -> Line {
+    match driver.status() {
+        Ok(s) => {
+            let detail = format!(
+                "MP-285 status block read: STEP_DIV {} usteps/um, version {}, STEP_MUL {}, XSPEED {}",
+                s.step_div,
+                s.version_string(),
+                s.step_mul,
+                s.xspeed
+            );
+            if s.step_div == 0 {
+                fail(
+                    check,
+                    detail,
+                    "STEP_DIV 0 cannot convert positions; reset the controller",
+                )
+            } else {
+                ok(check, detail)
+            }
+        }
+        Err(e) => fail(
+            check,
+            format!("the status block does not read: {e}"),
+            "power-cycle the controller and check the cable",
+        ),
+    }
+}
+
+fn check_manipulator(cfg: &RigConfig, sim: &mut SimDevices, out: &mut Report) {
+    let env = cfg.manipulator.envelope_um();
+    match cfg.manipulator.kind {
+        ManipulatorKind::Sim => match sim.get() {
+            Ok(rig) => {
+                let line = status_line("manipulator status", &mut rig.manipulator);
+                out.push(simulated(line));
+                position_line(&mut rig.manipulator, env, out);
+            }
+            Err(e) => out.push(fail(
+                "manipulator",
+                format!("the simulated MP-285 does not open: {e}"),
+                "report this bug",
+            )),
+        },
+        ManipulatorKind::Mp285 => {
+            let port = cfg.manipulator.port.clone().unwrap_or_default();
+            let dcfg = mp285::Config {
+                envelope_um: env,
+                ..mp285::Config::default()
+            };
+            if let Some(mut d) = check_mp285_port(
+                "manipulator",
+                "manipulator",
+                &port,
+                cfg.manipulator.baud,
+                dcfg,
+                out,
+            ) {
+                out.push(status_line("manipulator status", &mut d));
+                position_line(&mut d, env, out);
+            }
+        }
+    }
+}
+
+fn simulated(mut line: Line) -> Line {
+    line.detail = format!("(simulated) {}", line.detail);
+    line
+}
+
+fn position_line<M: Manipulator>(m: &mut M, env: [(f64, f64); 3], out: &mut Report) {
+    match m.position_um() {
+        Ok(p) => {
+            let inside = p.iter().zip(env).all(|(v, (lo, hi))| (lo..=hi).contains(v));
+            let at = format!("at ({:.1}, {:.1}, {:.1}) um", p[0], p[1], p[2]);
+            if inside {
+                out.push(ok(
+                    "manipulator position",
+                    format!("{at}, inside the envelope {}", envelope_text(env)),
+                ));
+            } else {
+                out.push(fail(
+                    "manipulator position",
+                    format!("{at}, outside the envelope {}", envelope_text(env)),
+                    "move the pipette into the envelope by hand, or widen manipulator.envelope_*_um",
+                ));
+            }
+        }
+        Err(e) => out.push(fail(
+            "manipulator position",
+            format!("does not read: {e}"),
+            "check the controller",
+        )),
+    }
+}
+
+fn check_focus(cfg: &RigConfig, sim: &mut SimDevices, out: &mut Report) {
+    let (lo, hi) = cfg.focus.range_um;
+    match cfg.focus.kind {
+        FocusKind::Sim => match sim.get() {
+            Ok(rig) => focus_lines(&mut rig.focus, (lo, hi), true, out),
+            Err(e) => out.push(fail("focus", e, "report this bug")),
+        },
+        FocusKind::Zstack => out.push(ok(
+            "focus",
+            "the z-stack camera answers each focus position (checked with the camera)",
+        )),
+        FocusKind::Mp285 => {
+            let port = cfg.focus.port.clone().unwrap_or_default();
+            let sign = f64::from(cfg.focus.sign);
+            let mut env = mp285::Config::default().envelope_um;
+            let axis = cfg.focus.axis_index();
+            env[axis] = ((lo * sign).min(hi * sign), (lo * sign).max(hi * sign));
+            let dcfg = mp285::Config {
+                envelope_um: env,
+                ..mp285::Config::default()
+            };
+            let Some(mut d) = check_mp285_port("focus", "focus", &port, cfg.focus.baud, dcfg, out) else {
+                return;
+            };
+            out.push(status_line("focus status", &mut d));
+            match rig::focus_mp285::Mp285Focus::new(d, axis, cfg.focus.sign, (lo, hi)) {
+                Ok(mut f) => focus_lines(&mut f, (lo, hi), false, out),
+                Err(e) => out.push(fail(
+                    "focus",
+                    e.to_string(),
+                    "check focus.axis, focus.sign and focus.range_um",
+                )),
+            }
+        }
+    }
+}
+
+fn focus_lines<F: FocusDrive>(f: &mut F, (lo, hi): (f64, f64), simulated_rig: bool, out: &mut Report) {
+    let tag = if simulated_rig { "(simulated) " } else { "" };
+    match f.z_um() {
+        Ok(z) if (lo..=hi).contains(&z) => out.push(ok(
+            "focus position",
+            format!("{tag}z = {z:.1} um, inside the range [{lo}, {hi}]"),
+        )),
+        Ok(z) => out.push(warn(
+            "focus position",
+            format!("{tag}z = {z:.1} um, outside the range [{lo}, {hi}]"),
+            "the first autofocus move will bring it into range; check focus.range_um and focus.sign",
+        )),
+        Err(e) => out.push(fail(
+            "focus position",
+            format!("{tag}does not read: {e}"),
+            "check the focus controller",
+        )),
+    }
+}
+
+fn check_camera(cfg: &RigConfig, sim: &mut SimDevices, frames: usize, out: &mut Report) {
+    let want = (cfg.camera.width, cfg.camera.height);
+    let path = cfg.camera.path.as_ref().map(|p| cfg.resolve(p));
+    match cfg.camera.kind {
+        CameraKind::Sim => match sim.get() {
+            Ok(rig) => {
+                let clock = rig.clock.clone();
+                camera_lines(&mut rig.camera, &clock, want, frames, "(simulated) ", out);
+            }
+            Err(e) => out.push(fail("camera", e, "report this bug")),
+        },
+        CameraKind::Sequence => {
+            let p = path.unwrap_or_default();
+            let clock = SystemClock::new();
+            match rig::sequence::SequenceCamera::open(&p, cfg.camera.fps, true, clock.clone()) {
+                Ok(mut cam) => {
+                    let n = cam.files().len();
+                    camera_lines(
+                        &mut cam,
+                        &clock,
+                        want,
+                        frames.min(n.max(2)),
+                        &format!("({n} files) "),
+                        out,
+                    );
+                }
+                Err(e) => out.push(fail(
+                    "camera",
+                    e.to_string(),
+                    "check camera.path (a directory or a pattern such as frames/*.png)",
+                )),
+            }
+        }
+        CameraKind::Zstack => {
+            let p = path.unwrap_or_default();
+            match rig::zstack::open(&p) {
+                Ok(stack) => {
+                    let n = stack.planes().len();
+                    let (mut cam, _focus) = stack.split();
+                    let clock = SystemClock::new();
+                    camera_lines(
+                        &mut cam,
+                        &clock,
+                        want,
+                        1,
+                        &format!("(z-stack of {n} planes) "),
+                        out,
+                    );
+                }
+                Err(e) => out.push(fail(
+                    "camera",
+                    e.to_string(),
+                    "camera.path must be a directory with stack.csv (file,z_um)",
+                )),
+            }
+        }
+        CameraKind::V4l2 | CameraKind::Mcap => check_camera_other(cfg, want, frames, out),
+    }
+}
+
+/// The V4L2 and MCAP replay cameras (see [`crate::config::open`]).
+fn check_camera_other(cfg: &RigConfig, want: (usize, usize), frames: usize, out: &mut Report) {
+    let clock = SystemClock::new();
+    match config::open::camera(cfg, clock.clone()) {
+        Ok(mut cam) => {
+            let label = cam.label();
+            camera_lines(&mut cam, &clock, want, frames, &label, out);
+        }
+        Err(e) => out.push(fail("camera", e.to_string(), config::open::camera_hint(cfg))),
+    }
+}
+
+fn camera_lines<Cam: Camera, C: Clock>(
+    cam: &mut Cam,
+    clock: &C,
+    want: (usize, usize),
+    frames: usize,
+    tag: &str,
+    out: &mut Report,
+) {
+    let mut frame = Frame::new();
+    let mut times = Vec::with_capacity(frames);
+    for i in 0..frames {
+        if let Err(e) = cam.grab(&mut frame) {
+            out.push(fail(
+                "camera frame",
+                format!("{tag}grab {} of {frames} failed: {e}", i + 1),
+                "check the camera connection and that no other program uses it",
+            ));
+            return;
+        }
+        times.push(frame.t_ns.max(clock.now_ns()));
+    }
+    let got = (frame.width, frame.height);
+    let size = format!("{}x{}", got.0, got.1);
+    if got != want {
+        out.push(fail(
+            "camera frame",
+            format!(
+                "{tag}frames are {size} px but camera.width x height is {}x{}",
+                want.0, want.1
+            ),
+            "set camera.width and camera.height to what the camera gives, or choose a mode it supports",
+        ));
+        return;
+    }
+    let rate = match (times.first(), times.last()) {
+        (Some(a), Some(b)) if times.len() > 1 && b > a => {
+            format!(
+                ", {:.1} fps over {} frames",
+                (times.len() - 1) as f64 * 1e9 / (b - a) as f64,
+                times.len()
+            )
+        }
+        _ => String::new(),
+    };
+    out.push(ok("camera frame", format!("{tag}{size} px as configured{rate}")));
+}
+
+fn check_injector(cfg: &RigConfig, sim: &mut SimDevices, pulse: bool, out: &mut Report) {
+    let (kpa, ms) = (cfg.injection.pressure_kpa, cfg.injection.duration_ms);
+    let i = &cfg.injector;
+    match i.kind {
+        InjectorKind::Sim => match sim.get() {
+            Ok(rig) => match rig.injector.pulse(kpa, ms) {
+                Ok(()) => out.push(ok(
+                    "injector",
+                    format!("(simulated) pulse of {ms} ms at {kpa} kPa"),
+                )),
+                Err(e) => out.push(fail("injector", format!("(simulated) {e}"), "check injection.*")),
+            },
+            Err(e) => out.push(fail("injector", e, "report this bug")),
+        },
+        InjectorKind::Trigger => {
+            let port = i.port.clone().unwrap_or_default();
+            let Some(p) = open_serial("injector", &port, i.baud, out) else {
+                return;
+            };
+            let line = match i.line {
+                Some(LineName::Rts) => rig::injector_serial::Line::Rts,
+                _ => rig::injector_serial::Line::Dtr,
+            };
+            let tcfg = rig::injector_serial::LineTriggerConfig {
+                line,
+                active_high: i.active_high,
+                max_pulse_ms: i.max_pulse_ms,
+            };
+            let mut trig = match rig::injector_serial::LineTrigger::new(p, &port, tcfg, SystemClock::new()) {
+                Ok(t) => t,
+                Err(e) => {
+                    out.push(fail(
+                        "injector line",
+                        e.to_string(),
+                        "use a port with modem lines (a real RS-232 port or an adapter that wires DTR/RTS)",
+                    ));
+                    return;
+                }
+            };
+            let toggled = trig.set_idle().and_then(|()| trig.set_idle());
+            match (toggled, pulse) {
+                (Err(e), _) => out.push(fail(
+                    "injector line",
+                    e.to_string(),
+                    "check the port and the adapter",
+                )),
+                (Ok(()), false) => out.push(ok(
+                    "injector line",
+                    format!("{line} on {port} can be driven (held idle; no pulse fired, --pulse fires one)"),
+                )),
+                (Ok(()), true) => match trig.pulse(kpa, ms) {
+                    Ok(()) => out.push(ok(
+                        "injector line",
+                        format!("{line} on {port} pulsed for {ms} ms"),
+                    )),
+                    Err(e) => out.push(fail(
+                        "injector line",
+                        e.to_string(),
+                        "check the port and the wiring",
+                    )),
+                },
+            }
+        }
+        InjectorKind::Command => {
+            let port = i.port.clone().unwrap_or_default();
+            let Some(p) = open_serial("injector", &port, i.baud, out) else {
+                return;
+            };
+            if !pulse {
+                out.push(ok(
+                    "injector",
+                    "no command sent (--pulse sends one \"P <ms>\" and reads the reply)",
+                ));
+                return;
+            }
+            let ccfg = rig::injector_serial::CommandConfig {
+                reply_timeout_ms: i.reply_timeout_ms,
+                ok_reply: i.ok_reply.clone(),
+                max_pulse_ms: i.max_pulse_ms,
+            };
+            let mut box_ = rig::injector_serial::CommandInjector::new(p, &port, ccfg, SystemClock::new());
+            match box_.pulse(kpa, ms) {
+                Ok(()) => out.push(ok(
+                    "injector",
+                    format!("the box on {port} acknowledged a {ms} ms pulse"),
+                )),
+                Err(e) => out.push(fail(
+                    "injector",
+                    e.to_string(),
+                    format!(
+                        "check the box's baud rate (injector.baud = {}) and its reply (injector.ok_reply)",
+                        i.baud
+                    ),
+                )),
+            }
+        }
+    }
+}
+
+/// Opens a serial port for the injector, reporting whether it opened.
+fn open_serial(
+    check: &str,
+    port: &str,
+    baud: u32,
+    out: &mut Report,
+) -> Option<Box<dyn serialport::SerialPort>> {
+    match serialport::new(port, baud)
+        .timeout(Duration::from_millis(20))
+        .open()
+    {
+        Ok(p) => {
+            out.push(ok(&format!("{check} port"), format!("{port} opens ({baud} 8N1)")));
+            Some(p)
+        }
+        Err(e) => {
+            let reason = e.to_string();
+            out.push(fail(
+                &format!("{check} port"),
+                format!("{port} does not open: {reason}"),
+                port_hint(check, &reason),
+            ));
+            None
+        }
+    }
+}
+
+fn age_text(s: i64) -> String {
+    match s {
+        s if s < 0 => "in the future (is the clock right?)".into(),
+        s if s < 3_600 => format!("{} min old", s / 60),
+        s if s < 172_800 => format!("{} h {} min old", s / 3_600, s % 3_600 / 60),
+        s => format!("{} days old", s / 86_400),
+    }
+}
+
+/// A calibration older than this is worth redoing (the pipette was probably changed).
+const STALE_CALIBRATION_S: i64 = 7 * 86_400;
+
+fn check_calibration(cfg: &RigConfig, from_file: bool, now_unix_s: i64, out: &mut Report) {
+    match &cfg.calibration {
+        None if !from_file => out.push(ok("calibration", "the simulated rig calibrates at the start of every run")),
+        None => out.push(warn(
+            "calibration",
+            "none in the file yet",
+            "`microinject run --config FILE` calibrates before the first embryo and writes [calibration] back",
+        )),
+        Some(c) => {
+            let age = c.age_s(now_unix_s);
+            let detail = format!(
+                "written {} ({}), RMS {:.2} px over {} points",
+                config::format_utc(c.written_unix_s),
+                age_text(age),
+                c.rms_px,
+                c.samples
+            );
+            if !(0..=STALE_CALIBRATION_S).contains(&age) {
+                out.push(warn("calibration", detail, "recalibrate after changing the pipette or moving the rig"));
+            } else {
+                out.push(ok("calibration", detail));
+            }
+        }
+    }
 }

@@ -13,6 +13,8 @@ pub mod mp285;
 pub mod zstack;
 pub mod injector_serial;
 pub mod sequence;
+pub mod focus_mp285;
+pub mod v4l2;
 pub mod sim;
 
 pub use clock::{Clock, Nanos, SimClock, SystemClock};

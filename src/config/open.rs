@@ -1,0 +1,285 @@
+//! Devices opened from a rig file that live in the binary because they join
+//! two crates: the MCAP replay camera (frames of a recorded run, read with
+//! `record`, played through `rig::Camera`) and the V4L2 camera switch.
+
+use std::path::PathBuf;
+use std::sync::mpsc::{sync_channel, Receiver};
+
+use rig::{Camera, Clock, ErrorKind, Frame, Nanos};
+
+use super::{CameraKind, RigConfig};
+
+/// Why a camera from the rig file could not be opened or read.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    /// The MCAP log could not be read.
+    #[error("{}: {reason}", path.display())]
+    Log {
+        /// The log file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// The log has no frames on the topic.
+    #[error("{}: no frames on topic {topic}", path.display())]
+    NoFrames {
+        /// The log file.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+    },
+    /// Every frame of the log was played.
+    #[error("{}: all {frames} frames of {topic} played", path.display())]
+    Ended {
+        /// The log file.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+        /// How many frames were played.
+        frames: u64,
+    },
+    /// The V4L2 camera failed.
+    #[error(transparent)]
+    V4l2(#[from] rig::v4l2::V4l2Error),
+    /// This backend is not in this build, or this kind is opened elsewhere.
+    #[error("camera.kind = {kind}: {reason}")]
+    Unsupported {
+        /// The kind.
+        kind: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+impl rig::Error for OpenError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Log { .. } => ErrorKind::InvalidInput,
+            Self::NoFrames { .. } => ErrorKind::InvalidInput,
+            Self::Ended { .. } => ErrorKind::Disconnected,
+            Self::Unsupported { .. } => ErrorKind::InvalidInput,
+            Self::V4l2(e) => rig::Error::kind(e),
+        }
+    }
+}
+
+/// A recorded frame on its way from the reader thread.
+type Recorded = Result<record::FrameMsg, String>;
+
+/// Plays the frames of one topic of an MCAP log at their recorded pace.
+///
+/// A thread reads and decompresses the log and hands frames over through a
+/// channel two deep, so memory stays at a few frames whatever the log's length.
+#[derive(Debug)]
+pub struct McapCamera<C: Clock> {
+    path: PathBuf,
+    topic: String,
+    frames: Receiver<Recorded>,
+    first: Option<record::FrameMsg>,
+    size: (usize, usize),
+    clock: C,
+    /// (clock time, log time) of the first frame played.
+    origin: Option<(Nanos, u64)>,
+    played: u64,
+}
+
+impl<C: Clock> McapCamera<C> {
+    /// Opens `path` and reads up to its first frame on `topic`.
+    ///
+    /// # Errors
+    /// [`OpenError::Log`] for an unreadable or corrupt log, [`OpenError::NoFrames`].
+    pub fn open(path: PathBuf, topic: &str, clock: C) -> Result<Self, OpenError> {
+        let reader = record::LogReader::open(&path).map_err(|e| OpenError::Log {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+        let (tx, rx) = sync_channel::<Recorded>(2);
+        let want = topic.to_string();
+        std::thread::spawn(move || {
+            for msg in reader.messages() {
+                let item = match msg {
+                    Ok(record::Message::Frame(f)) if f.topic == want => Ok(f),
+                    Ok(_) => continue,
+                    Err(e) => Err(e.to_string()),
+                };
+                let stop = item.is_err();
+                // The camera was dropped: stop reading.
+                if tx.send(item).is_err() || stop {
+                    return;
+                }
+            }
+        });
+        let first = match rx.recv() {
+            Ok(Ok(f)) => f,
+            Ok(Err(reason)) => return Err(OpenError::Log { path, reason }),
+            Err(_) => {
+                return Err(OpenError::NoFrames {
+                    path,
+                    topic: topic.to_string(),
+                })
+            }
+        };
+        Ok(Self {
+            path,
+            topic: topic.to_string(),
+            size: (first.width as usize, first.height as usize),
+            first: Some(first),
+            frames: rx,
+            clock,
+            origin: None,
+            played: 0,
+        })
+    }
+}
+
+impl<C: Clock> Camera for McapCamera<C> {
+    type Error = OpenError;
+
+    fn size(&self) -> (usize, usize) {
+        self.size
+    }
+
+    fn grab(&mut self, frame: &mut Frame) -> Result<(), OpenError> {
+        let msg = match self.first.take() {
+            Some(f) => f,
+            None => match self.frames.recv() {
+                Ok(Ok(f)) => f,
+                Ok(Err(reason)) => {
+                    return Err(OpenError::Log {
+                        path: self.path.clone(),
+                        reason,
+                    })
+                }
+                Err(_) => {
+                    return Err(OpenError::Ended {
+                        path: self.path.clone(),
+                        topic: self.topic.clone(),
+                        frames: self.played,
+                    })
+                }
+            },
+        };
+        let now = self.clock.now_ns();
+        let (c0, l0) = *self.origin.get_or_insert((now, msg.t_ns));
+        let due = c0 + msg.t_ns.saturating_sub(l0);
+        if due > now {
+            self.clock.sleep_ns(due - now);
+        }
+        frame.width = msg.width as usize;
+        frame.height = msg.height as usize;
+        frame.data = msg.data;
+        frame.t_ns = self.clock.now_ns();
+        frame.seq = self.played;
+        self.played += 1;
+        Ok(())
+    }
+}
+
+impl<C: Clock> McapCamera<C> {
+    /// A short description for `doctor`.
+    pub fn label(&self) -> String {
+        format!("(replay of {} on {}) ", self.path.display(), self.topic)
+    }
+}
+
+/// A camera opened here: the MCAP replay or (with the `v4l2` feature) a V4L2 camera.
+#[derive(Debug)]
+pub enum ConfiguredCamera<C: Clock> {
+    /// Frames of a recorded log.
+    Mcap(McapCamera<C>),
+    /// A V4L2 camera.
+    #[cfg(feature = "v4l2")]
+    V4l2(rig::v4l2::V4l2Camera<C>),
+}
+
+impl<C: Clock> ConfiguredCamera<C> {
+    /// A short description for `doctor`.
+    pub fn label(&self) -> String {
+        match self {
+            Self::Mcap(m) => m.label(),
+            #[cfg(feature = "v4l2")]
+            Self::V4l2(v) => format!("({:?}, driver rate {:.1} fps) ", v.format(), v.fps()),
+        }
+    }
+}
+
+impl<C: Clock> Camera for ConfiguredCamera<C> {
+    type Error = OpenError;
+
+    fn size(&self) -> (usize, usize) {
+        match self {
+            Self::Mcap(m) => m.size(),
+            #[cfg(feature = "v4l2")]
+            Self::V4l2(v) => v.size(),
+        }
+    }
+
+    fn grab(&mut self, frame: &mut Frame) -> Result<(), OpenError> {
+        match self {
+            Self::Mcap(m) => m.grab(frame),
+            #[cfg(feature = "v4l2")]
+            Self::V4l2(v) => Ok(v.grab(frame)?),
+        }
+    }
+}
+
+/// Opens the camera of kinds `mcap` and `v4l2` (the others are opened by their crates directly).
+///
+/// # Errors
+/// [`OpenError`] naming the file or device and why.
+pub fn camera<C: Clock>(cfg: &RigConfig, clock: C) -> Result<ConfiguredCamera<C>, OpenError> {
+    match cfg.camera.kind {
+        CameraKind::Mcap => {
+            let path = cfg
+                .camera
+                .path
+                .as_ref()
+                .map(|p| cfg.resolve(p))
+                .unwrap_or_default();
+            let topic = cfg
+                .camera
+                .topic
+                .as_deref()
+                .unwrap_or(record::topics::CAMERA_IMAGE);
+            Ok(ConfiguredCamera::Mcap(McapCamera::open(path, topic, clock)?))
+        }
+        CameraKind::V4l2 => {
+            let device = cfg.camera.device.clone().unwrap_or_default();
+            let vcfg = rig::v4l2::V4l2Config {
+                width: cfg.camera.width,
+                height: cfg.camera.height,
+                fps: cfg.camera.fps,
+                format: match cfg.camera.format {
+                    super::PixelFormat::Auto => None,
+                    super::PixelFormat::Grey => Some(rig::v4l2::PixelFormat::Grey),
+                    super::PixelFormat::Yuyv => Some(rig::v4l2::PixelFormat::Yuyv),
+                    super::PixelFormat::Mjpeg => Some(rig::v4l2::PixelFormat::Mjpeg),
+                },
+            };
+            #[cfg(feature = "v4l2")]
+            {
+                Ok(ConfiguredCamera::V4l2(rig::v4l2::open(&device, &vcfg, clock)?))
+            }
+            #[cfg(not(feature = "v4l2"))]
+            match rig::v4l2::open(&device, &vcfg, clock) {
+                Err(e) => Err(e.into()),
+                Ok(never) => match never {},
+            }
+        }
+        other => Err(OpenError::Unsupported {
+            kind: format!("{other:?}").to_lowercase(),
+            reason: "opened by its own backend".into(),
+        }),
+    }
+}
+
+/// What to try when the configured camera does not open.
+pub fn camera_hint(cfg: &RigConfig) -> String {
+    match cfg.camera.kind {
+        CameraKind::V4l2 => {
+            "is the camera plugged in? list devices with `ls /dev/video*` and set camera.device".into()
+        }
+        CameraKind::Mcap => "camera.path must be a log written by `microinject run --log FILE.mcap`".into(),
+        _ => "check camera.path".into(),
+    }
+}

@@ -1,0 +1,336 @@
+//! Validation cases of the rig file and the calibration write-back.
+
+use super::*;
+
+fn parse(text: &str) -> Result<RigConfig, ConfigError> {
+    RigConfig::from_toml(text, Path::new("rig.toml"))
+}
+
+fn invalid_key(text: &str) -> (String, String) {
+    match parse(text) {
+        Err(ConfigError::Invalid { key, reason, .. }) => (key, reason),
+        other => panic!("expected a validation error for {text:?}, got {other:?}"),
+    }
+}
+
+fn parse_key(text: &str) -> (String, usize, String) {
+    match parse(text) {
+        Err(ConfigError::Parse {
+            key, line, message, ..
+        }) => (key, line, message),
+        other => panic!("expected a parse error for {text:?}, got {other:?}"),
+    }
+}
+
+const REAL_PORTS: &str = "[manipulator]\nkind = \"mp285\"\nport = \"/dev/ttyUSB0\"\n";
+
+#[test]
+fn an_empty_file_is_the_simulated_rig_with_the_published_figures() {
+    let cfg = parse("").expect("empty is valid");
+    assert!(cfg.is_simulated());
+    assert_eq!(cfg.optics.um_per_px, 2.0);
+    assert_eq!((cfg.autofocus.coarse_um, cfg.autofocus.fine_um), (200.0, 50.0));
+    assert_eq!(cfg.camera.width * cfg.camera.height, 1280 * 1024);
+    assert!(cfg.calibration.is_none());
+    assert_eq!(RigConfig::default().optics, cfg.optics);
+    cfg.job_config()
+        .validate()
+        .expect("the defaults make a valid job");
+}
+
+#[test]
+fn the_committed_example_is_valid_and_says_what_it_says() {
+    let cfg = parse(include_str!("../../rig.example.toml")).expect("example valid");
+    assert_eq!(cfg.camera.kind, CameraKind::V4l2);
+    assert_eq!(cfg.camera.device.as_deref(), Some("/dev/video0"));
+    assert_eq!(cfg.manipulator.port.as_deref(), Some("/dev/ttyUSB0"));
+    assert_eq!(cfg.focus.kind, FocusKind::Mp285);
+    assert_eq!(cfg.injector.kind, InjectorKind::Trigger);
+    assert_eq!(cfg.injector.line, Some(LineName::Dtr));
+    assert!(!cfg.is_simulated());
+    let job = cfg.job_config();
+    job.validate().expect("job valid");
+    assert_eq!(job.inject_duration_ms, 100.0);
+    assert_eq!(job.detect.diameter_um, (1000.0, 1400.0));
+    assert_eq!(
+        cfg.manipulator_driver_config().envelope_um,
+        [(-9500.0, 9500.0); 3]
+    );
+}
+
+#[test]
+fn unknown_keys_are_refused_with_the_key_and_line() {
+    let (key, line, msg) = parse_key("[camera]\nwidth = 640\ncolour = true\n");
+    assert_eq!((key.as_str(), line), ("camera.colour", 3), "{msg}");
+    assert!(msg.contains("unknown field"), "{msg}");
+    let (key, _, _) = parse_key("[camra]\nkind = \"sim\"\n");
+    assert_eq!(key, "camra");
+    let (key, line, msg) = parse_key("[optics]\num_per_px = \"two\"\n");
+    assert_eq!((key.as_str(), line), ("optics.um_per_px", 2), "{msg}");
+    let (key, _, msg) = parse_key("[camera]\nkind = \"webcam\"\n");
+    assert_eq!(key, "camera.kind", "{msg}");
+    assert!(msg.contains("webcam"), "{msg}");
+    let (_, line, _) = parse_key("[servo]\ntolerance_px = = 3\n");
+    assert_eq!(line, 2, "syntax errors give their line");
+    let (key, _, _) = parse_key("[calibration]\nwritten_at = 2026-12-14T10:00:00Z\n");
+    assert_eq!(
+        key, "calibration.a",
+        "a half-written calibration names what is missing"
+    );
+}
+
+#[test]
+fn missing_ports_are_refused_per_kind() {
+    let (key, reason) = invalid_key("[manipulator]\nkind = \"mp285\"\n");
+    assert_eq!(key, "manipulator.port");
+    assert!(reason.contains("mp285"), "{reason}");
+    let (key, _) = invalid_key("[manipulator]\nkind = \"mp285\"\nport = \"  \"\n");
+    assert_eq!(key, "manipulator.port");
+    let (key, _) = invalid_key("[focus]\nkind = \"mp285\"\n");
+    assert_eq!(key, "focus.port");
+    let (key, _) = invalid_key("[injector]\nkind = \"trigger\"\nline = \"rts\"\n");
+    assert_eq!(key, "injector.port");
+    let (key, _) = invalid_key("[injector]\nkind = \"trigger\"\nport = \"/dev/ttyS0\"\n");
+    assert_eq!(key, "injector.line");
+    let (key, _) = invalid_key("[camera]\nkind = \"v4l2\"\n");
+    assert_eq!(key, "camera.device");
+    let (key, _) = invalid_key("[camera]\nkind = \"sequence\"\n");
+    assert_eq!(key, "camera.path");
+}
+
+#[test]
+fn impossible_values_are_refused_with_the_reason() {
+    let cases: &[(&str, &str, &str)] = &[
+        ("[optics]\num_per_px = -2.0\n", "optics.um_per_px", "positive"),
+        ("[optics]\num_per_px = nan\n", "optics.um_per_px", "positive"),
+        (
+            "[optics]\nembryo_diameter_um = [1400.0, 1000.0]\n",
+            "optics.embryo_diameter_um",
+            "min <= max",
+        ),
+        (
+            "[manipulator]\nenvelope_x_um = [-13000.0, 9500.0]\n",
+            "manipulator.envelope_x_um",
+            "12500",
+        ),
+        (
+            "[manipulator]\nenvelope_z_um = [100.0, -100.0]\n",
+            "manipulator.envelope_z_um",
+            "low < high",
+        ),
+        (
+            "[manipulator]\naxis_sign = [1, 0, 1]\n",
+            "manipulator.axis_sign",
+            "1 or -1",
+        ),
+        (
+            "[manipulator]\nspeed_um_s = 9000.0\n",
+            "manipulator.speed_um_s",
+            "6550",
+        ),
+        ("[manipulator]\nbaud = 7\n", "manipulator.baud", "baud"),
+        (
+            "[autofocus]\nfine_um = 80.0\n",
+            "autofocus.fine_um",
+            "depth of field",
+        ),
+        ("[autofocus]\ncoarse_um = 40.0\n", "autofocus.fine_um", "coarse"),
+        (
+            "[autofocus]\nframe_budget = 2\n",
+            "autofocus.frame_budget",
+            "at least 3",
+        ),
+        (
+            "[servo]\nmax_iterations = 0\n",
+            "servo.max_iterations",
+            "at least 1",
+        ),
+        (
+            "[injection]\nduration_ms = 5000.0\n",
+            "injection.duration_ms",
+            "max_pulse_ms",
+        ),
+        (
+            "[injection]\npressure_kpa = -5.0\n",
+            "injection.pressure_kpa",
+            "between",
+        ),
+        ("[camera]\nwidth = 0\n", "camera.width", "1..=16384"),
+        (
+            "[camera]\nkind = \"v4l2\"\ndevice = \"/dev/video0\"\nfps = 0.0\n",
+            "camera.fps",
+            "positive",
+        ),
+        (
+            "[camera]\ndevice = \"/dev/video0\"\n",
+            "camera.device",
+            "only for",
+        ),
+        ("[focus]\naxis = \"w\"\n", "focus.axis", "\"x\""),
+        (
+            "[focus]\nrange_um = [10.0, 5.0]\n",
+            "focus.range_um",
+            "low < high",
+        ),
+        ("[focus]\nkind = \"zstack\"\n", "focus.kind", "camera.kind"),
+        (
+            "[camera]\nkind = \"zstack\"\npath = \"stack\"\n",
+            "focus.kind",
+            "zstack",
+        ),
+    ];
+    for (text, want_key, want_reason) in cases {
+        let (key, reason) = invalid_key(text);
+        assert_eq!(&key, want_key, "{text}: {reason}");
+        assert!(
+            reason.contains(want_reason),
+            "{text}: {reason} lacks {want_reason}"
+        );
+    }
+}
+
+#[test]
+fn one_port_serves_one_device() {
+    let text = format!("{REAL_PORTS}[focus]\nkind = \"mp285\"\nport = \"/dev/ttyUSB0\"\n");
+    let (key, reason) = invalid_key(&text);
+    assert_eq!(key, "focus.port");
+    assert!(reason.contains("second controller"), "{reason}");
+    let text = format!("{REAL_PORTS}[injector]\nkind = \"command\"\nport = \"/dev/ttyUSB0\"\n");
+    let (key, _) = invalid_key(&text);
+    assert_eq!(key, "injector.port");
+    let text = "[focus]\nkind = \"mp285\"\nport = \"/dev/ttyUSB1\"\nsign = -1\nrange_um = [0.0, 13000.0]\n";
+    let (key, reason) = invalid_key(text);
+    assert_eq!(key, "focus.range_um", "{reason}");
+}
+
+#[test]
+fn the_error_line_names_file_key_and_reason() {
+    let err =
+        RigConfig::from_toml("[optics]\num_per_px = -1.0\n", Path::new("/etc/rig.toml")).expect_err("bad");
+    assert_eq!(
+        err.to_string(),
+        "/etc/rig.toml: optics.um_per_px: -1 must be a positive number"
+    );
+    let err = RigConfig::load(Path::new("/nonexistent/rig.toml")).expect_err("missing");
+    assert!(
+        err.to_string().starts_with("/nonexistent/rig.toml: cannot read"),
+        "{err}"
+    );
+    let err = parse("[camera]\nfoo = 1\n").expect_err("unknown");
+    assert!(
+        err.to_string()
+            .starts_with("rig.toml:2:1: camera.foo: unknown field"),
+        "{err}"
+    );
+    assert!(!err.to_string().contains('\n'), "one line: {err}");
+}
+
+#[test]
+fn relative_paths_are_taken_from_the_file_directory() {
+    let cfg = RigConfig::from_toml(
+        "[camera]\nkind = \"sequence\"\npath = \"frames/*.png\"\n",
+        Path::new("/data/rig/rig.toml"),
+    )
+    .expect("valid");
+    let p = cfg.camera.path.clone().unwrap_or_default();
+    assert_eq!(cfg.resolve(&p), Path::new("/data/rig/frames/*.png"));
+    assert_eq!(cfg.resolve(Path::new("/abs/x")), Path::new("/abs/x"));
+}
+
+#[test]
+fn utc_time_stamps_round_trip() {
+    assert_eq!(format_utc(0), "1970-01-01T00:00:00Z");
+    assert_eq!(format_utc(951_868_800), "2000-03-01T00:00:00Z");
+    assert_eq!(format_utc(1_709_210_096), "2024-02-29T12:34:56Z");
+    for t in [0, 1, 86_399, 951_782_400, 1_709_210_096, 4_102_444_800] {
+        let dt: Datetime = format_utc(t).parse().expect("toml datetime");
+        assert_eq!(calibration_unix(&dt), Some(t), "{dt}");
+    }
+    let dt: Datetime = "2026-12-14T12:00:00+02:00".parse().expect("offset");
+    let z: Datetime = "2026-12-14T10:00:00Z".parse().expect("utc");
+    assert_eq!(calibration_unix(&dt), calibration_unix(&z));
+    let local: Datetime = "2026-12-14T10:00:00".parse().expect("local");
+    assert_eq!(
+        calibration_unix(&local),
+        None,
+        "no offset: the age would be a guess"
+    );
+}
+
+use toml::value::Datetime;
+
+fn calibration_unix(dt: &Datetime) -> Option<i64> {
+    let text = format!(
+        "[calibration]\nwritten_at = {dt}\na = [[0.5, 0.0], [0.0, 0.5]]\nt = [1.0, 2.0]\nrms_px = 0.1\nmax_px = 0.2\nsamples = 9\n"
+    );
+    parse(&text).ok()?.calibration.map(|c| c.written_unix_s)
+}
+
+#[test]
+fn calibration_write_back_keeps_the_rest_of_the_file() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("rig.toml");
+    let original = "# my rig, do not lose this comment\n[optics]\num_per_px = 2.1  # measured 2026-11\n\n[servo]\ntolerance_px = 2.5\n";
+    std::fs::write(&path, original).expect("write");
+    let cal = control::calibrate::Calibration {
+        map: control::calibrate::Affine {
+            a: [[0.49, 0.01], [-0.01, 0.5]],
+            t: [612.5, 498.0],
+        },
+        rms_px: 0.42,
+        max_px: 0.9,
+        samples: 9,
+    };
+    write_calibration(&path, &CalibrationRecord::new(&cal, 1_765_000_000)).expect("write back");
+    let text = std::fs::read_to_string(&path).expect("read");
+    assert!(
+        text.starts_with(original),
+        "the rest is kept byte for byte:\n{text}"
+    );
+    let cfg = RigConfig::load(&path).expect("still valid");
+    let rec = cfg.calibration.clone().expect("calibration present");
+    assert_eq!(rec.to_control(), cal);
+    assert_eq!(rec.written_unix_s, 1_765_000_000);
+    assert_eq!(rec.age_s(1_765_003_600), 3600);
+    assert_eq!(cfg.optics.um_per_px, 2.1);
+
+    // A second calibration replaces the table instead of adding one.
+    let newer = control::calibrate::Calibration { rms_px: 0.3, ..cal };
+    write_calibration(&path, &CalibrationRecord::new(&newer, 1_765_100_000)).expect("again");
+    let text = std::fs::read_to_string(&path).expect("read");
+    assert_eq!(text.matches("[calibration]").count(), 1, "{text}");
+    assert!(text.starts_with(original));
+    let rec = RigConfig::load(&path)
+        .expect("valid")
+        .calibration
+        .expect("present");
+    assert_eq!((rec.rms_px, rec.written_unix_s), (0.3, 1_765_100_000));
+}
+
+#[test]
+fn a_bad_calibration_is_refused_and_does_not_touch_the_file() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("rig.toml");
+    std::fs::write(&path, "[servo]\ntolerance_px = 2.5\n").expect("write");
+    let singular = control::calibrate::Calibration {
+        map: control::calibrate::Affine {
+            a: [[1.0, 2.0], [2.0, 4.0]],
+            t: [0.0, 0.0],
+        },
+        rms_px: 0.1,
+        max_px: 0.1,
+        samples: 9,
+    };
+    let err = write_calibration(&path, &CalibrationRecord::new(&singular, 0)).expect_err("singular");
+    assert!(err.to_string().contains("calibration.a"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(&path).expect("read"),
+        "[servo]\ntolerance_px = 2.5\n"
+    );
+    let err = write_calibration(
+        &dir.path().join("none.toml"),
+        &CalibrationRecord::new(&singular, 0),
+    )
+    .expect_err("missing file");
+    assert!(matches!(err, ConfigError::Read { .. }), "{err}");
+}
