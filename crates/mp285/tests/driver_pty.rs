@@ -161,3 +161,45 @@ fn pty_faults_give_their_error_kinds() {
         .unwrap_or_else(|| panic!("moved through a disconnect"));
     assert_eq!(e.kind(), ErrorKind::Disconnected, "{e}");
 }
+
+#[test]
+fn pty_reply_faults_on_moves_and_reads() {
+    let cfg = || Config {
+        move_margin_ns: 300_000_000,
+        reply_timeout_ns: 300_000_000,
+        ..quick()
+    };
+    let cases = [
+        (FaultKind::DropReply, ErrorKind::Timeout),
+        (FaultKind::DropByte, ErrorKind::Timeout),
+        (FaultKind::Garbage, ErrorKind::Protocol),
+        (FaultKind::DelayReply { ns: 2_000_000_000 }, ErrorKind::Timeout),
+    ];
+    for (kind, want) in cases {
+        let sim = start(SimConfig::default());
+        let mut d = ok(serial::open(sim.path(), 9600, cfg()));
+        ok(d.set_velocity_um_s(2000.0));
+        ok(d.move_to_um([100.0, 0.0, 0.0]));
+        // The driver knows the position, so the next command is the move.
+        sim.handle().inject(Fault { kind, nth: 1 });
+        let e = d
+            .move_to_um([300.0, 50.0, 0.0])
+            .err()
+            .unwrap_or_else(|| panic!("{kind:?}: no error"));
+        assert_eq!(e.kind(), want, "{kind:?}: {e}");
+        let h = sim.handle();
+        assert_eq!(
+            h.commands().iter().filter(|&&c| c == b'm').count(),
+            2,
+            "{kind:?}: move not repeated"
+        );
+        assert!(!h.is_moving());
+        // Consistent afterwards: the driver reads what the controller holds and moves on.
+        assert_eq!(ok(d.position_um()), h.position_um(), "{kind:?}");
+        ok(d.move_to_um([0.0, 0.0, 0.0]));
+        assert_eq!(h.position_um(), [0.0, 0.0, 0.0]);
+        // The same fault on a read is absorbed by a retry.
+        h.inject(Fault { kind, nth: 1 });
+        assert_eq!(ok(d.position_um()), [0.0, 0.0, 0.0], "{kind:?} on a read");
+    }
+}
