@@ -29,8 +29,8 @@ pub use devices::{
 pub use options::{SimFaults, SimOptions};
 pub use synth::Region;
 pub use world::{
-    Field, Injection, Mapping, TipSource, TrueEmbryo, Truth, FOCUS_RANGE_UM, HEIGHT, STAGE_RANGE_UM,
-    UM_PER_PX, WIDTH,
+    Field, Injection, Mapping, TipSource, TrueEmbryo, Truth, FOCUS_RANGE_UM, HEIGHT, MAX_EMBRYOS,
+    STAGE_RANGE_UM, UM_PER_PX, WIDTH,
 };
 
 use devices::lock;

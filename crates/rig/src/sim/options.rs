@@ -3,7 +3,7 @@
 /// How the simulated rig is built.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimOptions {
-    /// Target embryos in the dish (K); they are spread over fields of 1-2.
+    /// Target embryos in the dish (K, at most `MAX_EMBRYOS`); they are spread over fields of 1-2.
     pub embryos: usize,
     /// Probability that an embryo is dead (opaque).
     pub dead_fraction: f64,

@@ -343,3 +343,26 @@ fn an_empty_dish_works_and_the_rig_can_move_to_a_worker_thread() {
     assert!(r.injector.pulse(10.0, -1.0).is_err());
     assert!(r.truth().injections.is_empty(), "refused pulses are not recorded");
 }
+
+#[test]
+fn a_big_dish_stays_inside_the_stage_travel() {
+    let r = rig(
+        3,
+        &SimOptions {
+            embryos: 10_000,
+            two_per_field: 0.0,
+            ..SimOptions::default()
+        },
+    );
+    let fields = r.fields();
+    assert_eq!(fields.iter().map(|f| f.embryos.len()).sum::<usize>(), MAX_EMBRYOS);
+    for f in &fields {
+        for v in f.center_um {
+            assert!(
+                v >= STAGE_RANGE_UM.0 && v <= STAGE_RANGE_UM.1,
+                "field at {:?}",
+                f.center_um
+            );
+        }
+    }
+}

@@ -24,6 +24,8 @@ pub const UM_PER_PX: f64 = 2.0;
 pub const FOCUS_RANGE_UM: (f64, f64) = (0.0, 12_000.0);
 /// Stage travel per axis, um.
 pub const STAGE_RANGE_UM: (f64, f64) = (-50_000.0, 50_000.0);
+/// Most target embryos a simulated dish holds (its fields must fit the stage travel).
+pub const MAX_EMBRYOS: usize = 400;
 
 /// Where the manipulator is, in um (the MP-285 controller's position now).
 pub type TipSource = Arc<dyn Fn() -> [f64; 3] + Send + Sync>;
@@ -670,10 +672,22 @@ fn clear_start(rng: &mut Rng, embryos: &[DishEmbryo], field_um: [f64; 2]) -> [f6
 fn layout(rng: &mut Rng, opts: &SimOptions) -> (Vec<DishEmbryo>, Vec<Field>) {
     let (w, h) = (WIDTH as f64, HEIGHT as f64);
     let pitch = [3000.0, 2600.0];
-    let cols = 5usize;
+    // Five fields a row keeps the dish compact; big dishes use more columns so
+    // every field stays inside the stage's +/-50 mm.
+    let mut remaining = opts.embryos.min(MAX_EMBRYOS);
+    let cols = if remaining <= 150 { 5usize } else { 16 };
+    // A big dish is centred on the stage's zero, a small one starts there.
+    let origin = if cols == 5 {
+        [0.0, 0.0]
+    } else {
+        let rows = MAX_EMBRYOS.div_ceil(cols) as f64;
+        [
+            -0.5 * (cols as f64 - 1.0) * pitch[0],
+            -0.5 * (rows - 1.0) * pitch[1],
+        ]
+    };
     let mut embryos: Vec<DishEmbryo> = Vec::new();
     let mut fields: Vec<Field> = Vec::new();
-    let mut remaining = opts.embryos;
     let new_embryo = |rng: &mut Rng, target: bool| -> DishEmbryo {
         let spec = synth::random_embryo(rng, (0.0, 0.0), UM_PER_PX, opts.dead_fraction);
         DishEmbryo {
@@ -696,7 +710,10 @@ fn layout(rng: &mut Rng, opts: &SimOptions) -> (Vec<DishEmbryo>, Vec<Field>) {
     };
     while remaining > 0 {
         let i = fields.len();
-        let fc = [(i % cols) as f64 * pitch[0], (i / cols) as f64 * pitch[1]];
+        let fc = [
+            (i % cols) as f64 * pitch[0] + origin[0],
+            (i / cols) as f64 * pitch[1] + origin[1],
+        ];
         let mut first = new_embryo(rng, true);
         // The first field holds one embryo, so the tip starts over clear medium beside it.
         let two = i > 0 && remaining >= 2 && rng.chance(opts.two_per_field);
