@@ -608,6 +608,14 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
 
     /// Writes a command after the inter-command gap.
     fn send(&mut self, cmd: Command) -> Result<(), Error> {
+        // Bytes that came after the last reply are not this command's answer.
+        let mut stale = false;
+        while self.decoder.poll_reply().is_some() {
+            stale = true;
+        }
+        if stale {
+            self.unanswered += 1;
+        }
         if self.unanswered > 0 && cmd != Command::Interrupt {
             // Late replies to earlier commands would be read as this one's:
             // wait for the line to stay quiet for a whole reply timeout first.

@@ -397,3 +397,69 @@ fn in_memory_is_one_call() {
     ok(d.move_to_um([-1.0, -2.0, -3.0]));
     assert_eq!(h.position_um(), [-1.0, -2.0, -3.0]);
 }
+
+/// A port that answers each command with the next scripted bytes, in one read.
+struct Script {
+    replies: std::collections::VecDeque<Vec<u8>>,
+    pending: Vec<u8>,
+    clock: SimClock,
+    written: Vec<u8>,
+}
+
+impl std::io::Write for Script {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        self.written.extend_from_slice(b);
+        if b.last() == Some(&b'\r') {
+            let r = self.replies.pop_front().unwrap_or_default();
+            self.pending.extend(r);
+        }
+        Ok(b.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl std::io::Read for Script {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if self.pending.is_empty() {
+            self.clock.sleep_ns(5_000_000);
+            return Err(std::io::ErrorKind::TimedOut.into());
+        }
+        let n = buf.len().min(self.pending.len());
+        buf[..n].copy_from_slice(&self.pending[..n]);
+        self.pending.drain(..n);
+        Ok(n)
+    }
+}
+
+#[test]
+fn bytes_after_a_reply_are_drained_not_blamed_on_the_next_command() {
+    let mut pos = vec![0u8; 12];
+    pos.push(b'\r');
+    let mut first = pos.clone();
+    first.extend_from_slice(b"\r\r"); // stray bytes in the same read as the reply
+    let clock = SimClock::new();
+    let port = Script {
+        replies: [first, b"\r".to_vec()].into_iter().collect(),
+        pending: Vec::new(),
+        clock: clock.clone(),
+        written: Vec::new(),
+    };
+    let mut d = Driver::new_unopened(port, clock, Config::default());
+    assert_eq!(ok(d.position_um()), [0.0, 0.0, 0.0]);
+    ok(d.refresh_display());
+    let (port, _) = d.into_parts();
+    assert_eq!(port.written, b"c\rn\r", "nothing retried, nothing extra");
+}
+
+#[test]
+fn a_stray_reply_from_the_controller_is_survived() {
+    let (mut d, h, clock) = open();
+    // A stray CR right after the reply to the next position read.
+    ok(d.position_um());
+    h.with_controller(|c| c.handle_bytes(clock.now_ns(), b"n\r"));
+    ok(d.move_to_um([5.0, 5.0, 5.0]));
+    assert_eq!(h.position_um(), [5.0, 5.0, 5.0]);
+    assert_eq!(count(&h, b'm'), 1);
+}
