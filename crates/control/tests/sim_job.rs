@@ -153,3 +153,55 @@ fn a_bad_calibration_stops_safely() {
     );
     assert!(sim.truth().injections.is_empty());
 }
+
+#[test]
+fn an_mp285_timeout_mid_servo_withdraws_and_stops_safely() {
+    let stall = mp285::sim::Fault {
+        kind: mp285::sim::FaultKind::StallMove,
+        nth: 40,
+    };
+    let opts = SimOptions {
+        embryos: 2,
+        faults: SimFaults {
+            mp285: vec![stall],
+            ..SimFaults::default()
+        },
+        ..SimOptions::default()
+    };
+    let (sim, report, sink) = run(5, &opts);
+    assert!(report.safe_stopped, "{:?}", report.rows);
+    let reason = report.stop_reason.clone().unwrap_or_default();
+    assert!(reason.contains("manipulator"), "{reason}");
+    assert_eq!(sink.states().last(), Some(&State::SafeStop));
+    // Whatever was injected went into a yolk; nothing was injected blind.
+    assert!(sim.truth().injections.iter().all(|i| i.site == Region::Yolk));
+    assert!(report.rows.iter().any(|r| r.outcome.is_failure()));
+}
+
+#[test]
+fn a_tip_lost_from_view_fails_its_embryo_without_injecting_blind() {
+    let opts = SimOptions {
+        embryos: 3,
+        two_per_field: 0.0,
+        faults: SimFaults {
+            tip_lost_after_frame: Some(70),
+            ..SimFaults::default()
+        },
+        ..SimOptions::default()
+    };
+    let (sim, report, _) = run(6, &opts);
+    let lost: Vec<_> = report
+        .rows
+        .iter()
+        .filter(|r| matches!(&r.outcome, Outcome::Failed { reason, .. } if reason.contains("tip")))
+        .collect();
+    assert!(!lost.is_empty(), "{:?}", report.rows);
+    assert!(!report.all_ok());
+    let truth = sim.truth();
+    assert!(
+        truth.injections.iter().all(|i| i.site == Region::Yolk),
+        "{:?}",
+        truth.injections
+    );
+    assert!(truth.injections.len() < 3);
+}
