@@ -30,10 +30,8 @@ type SimConsoleRig = Rig<
 >;
 
 /// Where the template's tip sits inside it (L, H) px, and its size.
-const TEMPLATE_TIP: (usize, usize) = (8, 16);
-const TEMPLATE_SIZE: (usize, usize) = (72, 32);
-/// Half the focus search range around the drive's starting z, um.
-const FOCUS_SPAN_UM: f64 = 1000.0;
+const TEMPLATE_TIP: (usize, usize) = (24, 20);
+const TEMPLATE_SIZE: (usize, usize) = (72, 40);
 
 /// The simulated rig behind the console.
 pub struct SimBackend {
@@ -60,14 +58,21 @@ impl std::fmt::Debug for SimBackend {
     }
 }
 
-/// A tip template cut from a rendered pipette on an empty field: the same
-/// optics as the simulated camera, tip in focus.
+/// A tip template cut from the synthetic microscope's own pipette, in focus
+/// on an evenly lit empty field (as `microinject run` makes it).
 fn sim_template() -> anyhow::Result<TipTemplate> {
-    let (w, h) = (256usize, 128usize);
-    let tip = (64.0, 64.0);
+    let (w, h) = (160usize, 96usize);
+    let tip = (48.0, 48.0);
     let scene = synth::Scene {
         width: w,
         height: h,
+        um_per_px: rig::sim::UM_PER_PX,
+        illumination: synth::Illumination {
+            gradient_ratio: 1.0,
+            gradient_angle_deg: 0.0,
+            vignetting: 0.0,
+            level: 180.0,
+        },
         pipette: Some(synth::Pipette::typical(tip, rig::sim::UM_PER_PX)),
         noise_sigma: 0.0,
         ..synth::Scene::default()
@@ -92,15 +97,12 @@ impl SimBackend {
             embryos: embryos.max(1),
             ..SimOptions::default()
         };
-        let mut sim = SimRig::new(seed, &opts).context("the simulated rig did not start")?;
-        // Search the focus around where the drive stands (the dish is known to be
-        // within a millimetre of it), inside the drive's travel.
-        let z0 = sim.focus.z_um().context("the focus drive did not answer")?;
-        let (lo, hi) = rig::sim::FOCUS_RANGE_UM;
+        let sim = SimRig::new(seed, &opts).context("the simulated rig did not start")?;
+        // The same settings as `microinject run` on the simulated rig.
         let cfg = JobConfig {
             um_per_px: rig::sim::UM_PER_PX,
             fields_um: sim.fields_um(),
-            focus_range_um: ((z0 - FOCUS_SPAN_UM).max(lo), (z0 + FOCUS_SPAN_UM).min(hi)),
+            focus_range_um: rig::sim::FOCUS_RANGE_UM,
             ..JobConfig::default()
         };
         cfg.validate()?;
@@ -239,6 +241,10 @@ impl Backend for SimBackend {
         let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
         let rig = self.rig.as_mut().context("the rig is busy")?;
         let z0 = rig.focus.z_um().ok();
+        // Upward from where the drive stands, as the sequence's own field autofocus does.
+        if let Some(z) = z0 {
+            af.start_um = z.clamp(lo, hi);
+        }
         self.log
             .console_event(rig.clock.now_ns(), "action", "Cell Autofocus");
         let start = Start {
