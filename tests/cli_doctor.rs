@@ -237,3 +237,41 @@ fn the_calibration_age_is_reported() {
         "an old calibration warns but does not fail:\n{text}"
     );
 }
+
+#[test]
+fn an_mcap_log_plays_as_the_camera() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("run.mcap");
+    let mut rec = record::create_file(&log).expect("create log");
+    for i in 0..4u64 {
+        rec.frame(
+            record::topics::CAMERA_IMAGE,
+            i * 40_000_000,
+            32,
+            24,
+            &[i as u8; 32 * 24],
+        )
+        .expect("frame");
+    }
+    rec.finish().expect("finish");
+    let cfg = write_config(
+        dir.path(),
+        "[camera]\nkind = \"mcap\"\npath = \"run.mcap\"\nwidth = 32\nheight = 24\n",
+    );
+    let (out, text) = doctor(&["--config", cfg.to_str().expect("utf-8"), "--frames", "4"]);
+    let cam = line(&text, "camera frame");
+    assert!(
+        cam.starts_with("ok") && cam.contains("32x24 px as configured"),
+        "{cam}"
+    );
+    assert!(
+        cam.contains("fps over 4 frames"),
+        "recorded pace, about 25 fps: {cam}"
+    );
+    assert!(out.status.success(), "{text}");
+
+    let cfg = write_config(dir.path(), "[camera]\nkind = \"mcap\"\npath = \"missing.mcap\"\n");
+    let (out, text) = doctor(&["--config", cfg.to_str().expect("utf-8")]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(line(&text, "camera").contains("missing.mcap"), "{text}");
+}

@@ -283,3 +283,69 @@ pub fn camera_hint(cfg: &RigConfig) -> String {
         _ => "check camera.path".into(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rig::{Error as _, SimClock};
+
+    /// Writes a log with frames on two topics and a JSON message in between.
+    fn log_with_frames(path: &std::path::Path) {
+        let mut rec = record::create_file(path).expect("create log");
+        for (i, t) in [1_000_000_000u64, 1_040_000_000, 1_120_000_000]
+            .iter()
+            .enumerate()
+        {
+            rec.frame(record::topics::CAMERA_IMAGE, *t, 4, 2, &[i as u8 * 10; 8])
+                .expect("frame");
+            rec.frame("/other/image", *t, 2, 2, &[200; 4])
+                .expect("other frame");
+            rec.json("/events", *t, &serde_json::json!({"i": i}))
+                .expect("json");
+        }
+        rec.finish().expect("finish");
+    }
+
+    #[test]
+    fn replays_the_frames_of_one_topic_at_their_recorded_pace() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("run.mcap");
+        log_with_frames(&path);
+        let clock = SimClock::new();
+        clock.advance_to(5_000);
+        let mut cam =
+            McapCamera::open(path.clone(), record::topics::CAMERA_IMAGE, clock.clone()).expect("open");
+        assert_eq!(cam.size(), (4, 2));
+        let mut f = Frame::new();
+        let mut seen = Vec::new();
+        for _ in 0..3 {
+            cam.grab(&mut f).expect("grab");
+            seen.push((f.data[0], f.seq, f.t_ns));
+        }
+        assert_eq!(
+            seen,
+            vec![(0, 0, 5_000), (10, 1, 40_005_000), (20, 2, 120_005_000)]
+        );
+        let err = cam.grab(&mut f).expect_err("ended");
+        assert!(matches!(err, OpenError::Ended { frames: 3, .. }), "{err}");
+        assert_eq!(err.kind(), ErrorKind::Disconnected);
+
+        let err = McapCamera::open(path, "/nothing", clock).expect_err("no such topic");
+        assert!(err.to_string().contains("no frames on topic /nothing"), "{err}");
+    }
+
+    #[test]
+    fn a_corrupt_or_missing_log_is_a_clear_error() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("bad.mcap");
+        std::fs::write(&path, b"not an mcap file at all").expect("write");
+        let err = McapCamera::open(path, "/camera/image", SimClock::new()).expect_err("corrupt");
+        assert!(
+            matches!(err, OpenError::Log { .. }) && err.to_string().contains("bad.mcap"),
+            "{err}"
+        );
+        let err = McapCamera::open(dir.path().join("none.mcap"), "/camera/image", SimClock::new())
+            .expect_err("missing");
+        assert!(err.to_string().contains("none.mcap"), "{err}");
+    }
+}
