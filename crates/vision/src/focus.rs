@@ -86,6 +86,10 @@ pub fn brenner(view: &ImageView) -> u64 {
 pub fn tenengrad(view: &ImageView) -> u64 {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::arch::is_x86_feature_detected!("avx512bw") {
+            // SAFETY: the CPU supports AVX-512BW, checked on the line above.
+            return unsafe { x86::tenengrad_avx512(view) };
+        }
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked on the line above.
             return unsafe { x86::tenengrad_avx2(view) };
@@ -132,31 +136,43 @@ pub fn laplacian_variance(view: &ImageView) -> f64 {
 const SQ_DIFF_CHUNK: usize = 32768;
 
 /// `sum (a[i] - b[i])^2` over two equally long slices, exact.
+///
+/// Plain index loops and no closures: a closure is compiled as a function of its own,
+/// without the caller's `target_feature`, which would silently undo the AVX versions.
 #[inline(always)]
 fn sq_diff_sum(a: &[u8], b: &[u8]) -> u64 {
+    let n = a.len().min(b.len());
     let mut total = 0u64;
-    for (ca, cb) in a.chunks(SQ_DIFF_CHUNK).zip(b.chunks(SQ_DIFF_CHUNK)) {
+    let mut start = 0;
+    while start < n {
+        let end = (start + SQ_DIFF_CHUNK).min(n);
+        let ca = &a[start..end];
+        let cb = &b[start..end];
+        let cb = &cb[..ca.len()];
         // i16 differences squared into i32 lanes: the shape that becomes pmaddwd.
-        let s: i32 = ca
-            .iter()
-            .zip(cb)
-            .map(|(&x, &y)| {
-                let d = x as i16 - y as i16;
-                d as i32 * d as i32
-            })
-            .sum();
+        let mut s = 0i32;
+        for i in 0..ca.len() {
+            let d = ca[i] as i16 - cb[i] as i16;
+            s += d as i32 * d as i32;
+        }
         total += s as u64;
+        start = end;
     }
     total
 }
 
 #[inline(always)]
 fn brenner_generic(view: &ImageView) -> u64 {
-    let w = view.width();
+    let (w, h) = (view.width(), view.height());
     if w < 3 {
         return 0;
     }
-    view.rows().map(|r| sq_diff_sum(&r[2..], &r[..w - 2])).sum()
+    let mut total = 0u64;
+    for y in 0..h {
+        let r = view.row(y);
+        total += sq_diff_sum(&r[2..], &r[..w - 2]);
+    }
+    total
 }
 
 /// Largest run of Sobel terms `Gx^2 + Gy^2 <= 2 * 1020^2` whose sum fits a `u32`.
@@ -195,9 +211,11 @@ fn tenengrad_generic(view: &ImageView) -> u64 {
     if w < 3 || h < 3 {
         return 0;
     }
-    (1..h - 1)
-        .map(|y| tenengrad_row(view.row(y - 1), view.row(y), view.row(y + 1)))
-        .sum()
+    let mut total = 0u64;
+    for y in 1..h - 1 {
+        total += tenengrad_row(view.row(y - 1), view.row(y), view.row(y + 1));
+    }
+    total
 }
 
 /// Largest run of Laplacian terms (`|L| <= 1020`) whose squares sum within a `u32`.
@@ -246,6 +264,10 @@ fn laplacian_sums_generic(view: &ImageView) -> (i64, u64) {
 fn laplacian_sums_any(view: &ImageView) -> (i64, u64) {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::arch::is_x86_feature_detected!("avx512bw") {
+            // SAFETY: the CPU supports AVX-512BW, checked on the line above.
+            return unsafe { x86::laplacian_sums_avx512(view) };
+        }
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked on the line above.
             return unsafe { x86::laplacian_sums_avx2(view) };
@@ -260,10 +282,19 @@ const PIXEL_CHUNK: usize = 32768;
 #[inline(always)]
 fn pixel_sums_generic(view: &ImageView) -> (u64, u64) {
     let (mut s1, mut s2) = (0u64, 0u64);
-    for row in view.rows() {
-        for c in row.chunks(PIXEL_CHUNK) {
-            s1 += c.iter().map(|&v| v as u32).sum::<u32>() as u64;
-            s2 += c.iter().map(|&v| v as i16 as i32 * v as i16 as i32).sum::<i32>() as u64;
+    for y in 0..view.height() {
+        let row = view.row(y);
+        let mut start = 0;
+        while start < row.len() {
+            let c = &row[start..(start + PIXEL_CHUNK).min(row.len())];
+            let (mut a, mut b) = (0u32, 0i32);
+            for i in 0..c.len() {
+                a += c[i] as u32;
+                b += c[i] as i16 as i32 * c[i] as i16 as i32;
+            }
+            s1 += a as u64;
+            s2 += b as u64;
+            start += c.len();
         }
     }
     (s1, s2)
@@ -294,6 +325,16 @@ mod x86 {
     #[target_feature(enable = "avx2")]
     pub(super) fn brenner_avx2(view: &ImageView) -> u64 {
         brenner_generic(view)
+    }
+
+    #[target_feature(enable = "avx512bw")]
+    pub(super) fn tenengrad_avx512(view: &ImageView) -> u64 {
+        tenengrad_generic(view)
+    }
+
+    #[target_feature(enable = "avx512bw")]
+    pub(super) fn laplacian_sums_avx512(view: &ImageView) -> (i64, u64) {
+        laplacian_sums_generic(view)
     }
 
     #[target_feature(enable = "avx2")]
