@@ -288,9 +288,9 @@ fn pixel_sums_generic(view: &ImageView) -> (u64, u64) {
         while start < row.len() {
             let c = &row[start..(start + PIXEL_CHUNK).min(row.len())];
             let (mut a, mut b) = (0u32, 0i32);
-            for i in 0..c.len() {
-                a += c[i] as u32;
-                b += c[i] as i16 as i32 * c[i] as i16 as i32;
+            for &v in c {
+                a += v as u32;
+                b += v as i16 as i32 * v as i16 as i32;
             }
             s1 += a as u64;
             s2 += b as u64;
