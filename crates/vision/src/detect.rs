@@ -127,7 +127,7 @@ struct Candidate {
 }
 
 /// Target embryo diameter in the downscaled frame, px.
-const SMALL_DIAMETER: f64 = 50.0;
+const SMALL_DIAMETER: f64 = 60.0;
 
 /// Most distinct downscaled block sizes tried; more add time, not embryos.
 const MAX_SMALL_BLOCKS: usize = 6;
@@ -270,14 +270,20 @@ impl Detector {
         });
         let f = factor as f64;
         let mut found: Vec<Embryo> = Vec::new();
-        let mut kept: Vec<Ellipse> = Vec::new();
+        let mut kept: Vec<Candidate> = Vec::new();
         for c in &self.candidates {
-            let e = c.ellipse;
             // Same embryo seen at another (block, param1), or overlapping a better one.
-            if kept.iter().any(|k| overlaps(k, &e)) {
-                continue;
+            match kept.iter_mut().find(|k| overlaps(&k.ellipse, &c.ellipse)) {
+                None => kept.push(*c),
+                // The chorion is the outermost membrane: an inner one (a dark
+                // yolk, an opaque mass) can be better supported, but a
+                // well-supported ellipse enclosing it is the embryo.
+                Some(k) if encloses(&c.ellipse, &k.ellipse) && c.support >= 0.8 * k.support => *k = *c,
+                Some(_) => {}
             }
-            kept.push(e);
+        }
+        for c in &kept {
+            let e = c.ellipse;
             let guess = Ellipse {
                 center: (e.center.0 * f + (f - 1.0) / 2.0, e.center.1 * f + (f - 1.0) / 2.0),
                 axes: (e.axes.0 * f, e.axes.1 * f),
@@ -385,6 +391,11 @@ fn perimeter_support(e: &Ellipse, edges: &[u8], sw: usize, sh: usize) -> f64 {
         }
     }
     hit as f64 / SUPPORT_SAMPLES as f64
+}
+
+/// True when `outer` is clearly larger than `inner` and holds its centre.
+fn encloses(outer: &Ellipse, inner: &Ellipse) -> bool {
+    outer.axes.1 > 1.04 * inner.axes.0 && outer.contains(inner.center)
 }
 
 /// True when two ellipses are the same embryo or overlap more than touching ones can.
