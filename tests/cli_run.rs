@@ -1,0 +1,209 @@
+//! End-to-end tests of `microinject run --sim` and `microinject replay`:
+//! the table, the files in --out, byte-identical logs for the same seed,
+//! replay passing on a log and failing on a tampered one, the log read back
+//! by the independent Python checker, and bad input.
+
+use std::path::Path;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_microinject"))
+}
+
+fn run(seed: u64, embryos: usize, log: &Path, out: Option<&Path>) -> std::process::Output {
+    let mut c = bin();
+    c.args([
+        "run",
+        "--sim",
+        "--seed",
+        &seed.to_string(),
+        "--embryos",
+        &embryos.to_string(),
+        "--log",
+    ])
+    .arg(log);
+    if let Some(o) = out {
+        c.arg("--out").arg(o);
+    }
+    c.output().expect("runs")
+}
+
+#[test]
+fn a_simulated_run_injects_every_embryo_and_writes_its_files() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    for seed in [1u64, 11] {
+        let log = dir.path().join(format!("run{seed}.mcap"));
+        let out = dir.path().join(format!("out{seed}"));
+        let o = run(seed, 3, &log, Some(&out));
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "seed {seed}: {stdout}\n{stderr}");
+        assert!(stdout.contains("3 of 3 injected"), "{stdout}");
+        let rows: Vec<&str> = stdout
+            .lines()
+            .filter(|l| l.trim_end().ends_with("injected"))
+            .collect();
+        assert_eq!(rows.len(), 3, "{stdout}");
+        // Progress lines per step on stderr.
+        for step in [
+            "autofocus",
+            "tip-to-focus",
+            "calibrate",
+            "detect",
+            "approach",
+            "penetrate",
+            "inject",
+            "withdraw",
+            "done",
+        ] {
+            assert!(stderr.contains(step), "no {step} in {stderr}");
+        }
+        let csv = std::fs::read_to_string(out.join("table.csv")).expect("csv");
+        assert_eq!(csv.lines().count(), 4, "{csv}");
+        assert!(csv.starts_with("embryo,field,autofocus,"), "{csv}");
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("table.json")).expect("json"))
+                .expect("valid json");
+        assert_eq!(json["injected"], 3);
+        for r in json["rows"].as_array().expect("rows") {
+            assert_eq!(r["injected"], true);
+            let major = r["major_px"].as_f64().expect("major");
+            assert!((560.0..=680.0).contains(&major), "{r}");
+        }
+        for k in 1..=3 {
+            let png = rig::imagefile::load_gray(&out.join(format!("embryo{k:02}.png"))).expect("png");
+            assert_eq!((png.width, png.height), (1280, 1024));
+        }
+        let svg = std::fs::read_to_string(out.join("focus.svg")).expect("svg");
+        assert!(svg.starts_with("<svg") && svg.contains("polyline"));
+    }
+}
+
+#[test]
+fn same_seed_gives_byte_identical_logs_and_replay_passes_then_fails_when_tampered() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (a, b) = (dir.path().join("a.mcap"), dir.path().join("b.mcap"));
+    assert!(run(4, 2, &a, None).status.code().is_some());
+    assert!(run(4, 2, &b, None).status.code().is_some());
+    let (ba, bb) = (std::fs::read(&a).expect("a"), std::fs::read(&b).expect("b"));
+    assert!(ba.len() > 1000);
+    assert!(ba == bb, "two runs of seed 4 wrote different logs");
+
+    let ok = bin().arg("replay").arg(&a).output().expect("runs");
+    let text = String::from_utf8_lossy(&ok.stdout);
+    assert!(
+        ok.status.success(),
+        "{text} {}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(text.contains("replay matches"), "{text}");
+
+    // A log whose logged detections were altered (a centre moved by 5 px)
+    // is a divergence, named, found by re-running the vision.
+    let t = dir.path().join("tampered.mcap");
+    {
+        let reader = record::LogReader::open(&a).expect("reads");
+        let mut rec = record::create_file(&t).expect("creates");
+        let mut done = false;
+        for m in reader.messages() {
+            match m.expect("message") {
+                record::Message::Frame(f) => rec
+                    .frame(&f.topic, f.t_ns, f.width, f.height, &f.data)
+                    .expect("frame"),
+                record::Message::Json(mut j) => {
+                    if j.topic == "/vision/detections" && !done {
+                        if let Some(x) = j.value["embryos"][0]["center"][0].as_f64() {
+                            j.value["embryos"][0]["center"][0] = serde_json::json!(x + 5.0);
+                            done = true;
+                        }
+                    }
+                    rec.json(&j.topic, j.t_ns, &j.value).expect("json")
+                }
+                _ => {}
+            }
+        }
+        rec.finish().expect("closes");
+        assert!(done, "the log has detections");
+    }
+    let bad = bin().arg("replay").arg(&t).output().expect("runs");
+    assert!(!bad.status.success());
+    let said = String::from_utf8_lossy(&bad.stdout);
+    assert!(
+        said.contains("divergence") && said.contains("detections"),
+        "{said}"
+    );
+
+    // A flipped byte in the middle of the file is caught too.
+    let mut flipped = ba.clone();
+    let mid = flipped.len() / 2;
+    flipped[mid] ^= 0x5a;
+    let f = dir.path().join("flipped.mcap");
+    std::fs::write(&f, &flipped).expect("write");
+    let bad = bin().arg("replay").arg(&f).output().expect("runs");
+    assert!(!bad.status.success());
+    assert!(!String::from_utf8_lossy(&bad.stderr).contains("panicked"));
+}
+
+#[test]
+fn the_log_reads_back_with_the_independent_python_checker() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("run.mcap");
+    let o = run(2, 2, &log, None);
+    assert!(o.status.code().is_some());
+    // Expected counts from the log's own story: one frame per grab and one
+    // wire message per MP-285 exchange, counted by a second reader (ours).
+    let reader = record::LogReader::open(&log).expect("reads");
+    let mut frames = 0u64;
+    let mut wire = 0u64;
+    for m in reader.messages() {
+        match m.expect("message") {
+            record::Message::Frame(_) => frames += 1,
+            record::Message::Json(j) if j.topic == record::topics::MP285_WIRE => wire += 1,
+            _ => {}
+        }
+    }
+    assert!(frames > 20 && wire > 20, "{frames} frames, {wire} wire");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/check_mcap.py");
+    let out = Command::new("python3")
+        .arg(&script)
+        .arg(&log)
+        .arg("--count")
+        .arg(format!("/camera/image={frames}"))
+        .arg("--count")
+        .arg(format!("/mp285/wire={wire}"))
+        .arg("--schema")
+        .arg("/camera/image=foxglove.RawImage")
+        .arg("--schema")
+        .arg("/log=foxglove.Log")
+        .output()
+        .expect("python3 runs (CI installs it with the mcap package)");
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn bad_input_is_one_clear_line_and_the_log_is_closed() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let o = bin().args(["run", "--embryos", "0"]).output().expect("runs");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--embryos"));
+    let o = bin()
+        .args(["run", "--log", "/nonexistent-dir/x.mcap"])
+        .output()
+        .expect("runs");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("x.mcap"));
+    let missing = dir.path().join("missing.mcap");
+    let o = bin().arg("replay").arg(&missing).output().expect("runs");
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("missing.mcap"));
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"not an mcap file").expect("write");
+    let o = bin().arg("replay").arg(&junk).output().expect("runs");
+    assert!(!o.status.success());
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("panicked"));
+}
