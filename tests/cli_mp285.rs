@@ -145,6 +145,14 @@ fn a_controller_error_code_is_reported() {
 }
 
 #[test]
+fn a_disconnect_mid_move_exits_non_zero() {
+    let sim = Sim::start(&["disconnect:1"]);
+    let o = sim.mp285(&["move", "500", "0", "0"]);
+    assert!(!o.status.success(), "a lost link must not pass for success");
+    assert!(stderr(&o).contains("disconnected"), "{}", stderr(&o));
+}
+
+#[test]
 fn unknown_ports_and_faults_fail_with_one_line() {
     let o = Command::new(BIN)
         .args(["mp285", "--port", "/dev/does-not-exist-mp285", "position"])

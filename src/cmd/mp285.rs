@@ -68,21 +68,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Action::Velocity { v, fine } => Some(parse_velocity(*v, *fine)?),
         _ => None,
     };
-    let mut d = mp285::serial::open(&args.port, args.baud, cfg)?;
+    let mut d = dev(mp285::serial::open(&args.port, args.baud, cfg))?;
     match args.action {
-        Action::Position => print_position(d.position_um()?),
+        Action::Position => print_position(dev(d.position_um())?),
         Action::Status => {
-            let s = d.status()?;
+            let s = dev(d.status())?;
             print_status(&s);
         }
         Action::Move { x, y, z } => {
-            d.move_to_um([x, y, z])
-                .with_context(|| format!("move to {x} {y} {z} um"))?;
-            print_position(d.position_um()?);
+            dev(d.move_to_um([x, y, z])).with_context(|| format!("move to {x} {y} {z} um"))?;
+            print_position(dev(d.position_um())?);
         }
         Action::Velocity { .. } => {
             if let Some(v) = velocity {
-                d.set_velocity(v)?;
+                dev(d.set_velocity(v))?;
                 let res = if v.resolution() == Resolution::Fine {
                     "fine"
                 } else {
@@ -97,6 +96,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// A driver error as one message. Its text already names the cause; keeping
+/// the `io::Error` source out of the chain stops a lost link (which the serial
+/// port reports as a broken pipe) from passing for a closed stdout in `main`.
+fn dev<T>(r: Result<T, mp285::Error>) -> anyhow::Result<T> {
+    r.map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 fn parse_velocity(v: f64, fine: bool) -> anyhow::Result<Velocity> {
