@@ -83,6 +83,7 @@ impl Canvas {
     }
 
     /// An ellipse outline: centre, full axis lengths, angle of the major axis in degrees.
+    #[allow(clippy::too_many_arguments)] // ok: a drawing call reads best with its geometry spelled out
     pub fn ellipse(
         &mut self,
         cx: f64,

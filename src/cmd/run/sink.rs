@@ -248,11 +248,7 @@ impl<W: Write + Seek> RunSink<W> {
     fn observe(&mut self, t_ns: Nanos, event: &Ce<'_>) {
         match *event {
             Ce::Frame(f) => self.last_frame.clone_from(f),
-            Ce::Tip { tip, .. } => {
-                if let Some(m) = tip {
-                    self.last_tip = Some(*m);
-                }
-            }
+            Ce::Tip { tip: Some(m), .. } => self.last_tip = Some(*m),
             Ce::State { state, embryo } => {
                 self.in_focus_run = state == control::State::Autofocus;
                 if self.in_focus_run {
