@@ -140,13 +140,18 @@ fn vertical(src: &[f32], dst: &mut [f32], w: usize, h: usize, k: BoxKernel, acc:
     for y in 0..h as isize {
         let above = row(y - r - 1);
         let below = row(y + r + 1);
-        let out = &mut dst[y as usize * w..(y as usize + 1) * w];
-        for x in 0..w {
-            out[x] = (acc[x] + alpha * (above[x] + below[x])) * norm;
-        }
         let leaving = row(y - r);
-        for x in 0..w {
-            acc[x] += below[x] - leaving[x];
+        let out = &mut dst[y as usize * w..(y as usize + 1) * w];
+        // One sweep per row: emit, then slide the window; zipped slices let it vectorise.
+        for ((((o, a), &up), &down), &gone) in out
+            .iter_mut()
+            .zip(acc.iter_mut())
+            .zip(above)
+            .zip(below)
+            .zip(leaving)
+        {
+            *o = (*a + alpha * (up + down)) * norm;
+            *a += down - gone;
         }
     }
 }
