@@ -683,7 +683,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             Error::Disconnected {
                 command,
                 target_um,
-                source,
+                cause: source,
             }
         } else {
             Error::Io { command, source }

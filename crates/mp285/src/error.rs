@@ -143,14 +143,19 @@ pub enum Error {
         resync: Box<Resync>,
     },
     /// The port went away.
-    #[error("MP-285 disconnected during {command}: {source}; target {}", OptUm(*.target_um))]
+    ///
+    /// The port's error is kept in the message but not exposed as
+    /// `source()`: a serial hang-up is an `io::ErrorKind::BrokenPipe`, and
+    /// callers that treat a broken pipe in an error chain as "stdout was
+    /// closed" must not mistake a lost manipulator for success.
+    #[error("MP-285 disconnected during {command}: {cause}; target {}", OptUm(*.target_um))]
     Disconnected {
         /// The command in flight.
         command: Command,
         /// The move target, if it was a move.
         target_um: Option<[f64; 3]>,
         /// The port's error.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The serial port could not be opened or set up.
     #[error("cannot open MP-285 port {port}: {source}")]

@@ -463,3 +463,15 @@ fn a_stray_reply_from_the_controller_is_survived() {
     assert_eq!(h.position_um(), [5.0, 5.0, 5.0]);
     assert_eq!(count(&h, b'm'), 1);
 }
+
+#[test]
+fn a_disconnect_is_not_a_broken_pipe_in_the_error_chain() {
+    let (r, _d, _h) = with_fault(FaultKind::Disconnect, move_op);
+    let e = r.err().unwrap_or_else(|| panic!("no error"));
+    assert_eq!(e.kind(), ErrorKind::Disconnected);
+    assert!(e.to_string().contains("disconnected"), "{e}");
+    assert!(
+        std::error::Error::source(&e).is_none(),
+        "a hang-up must not read as a closed stdout"
+    );
+}
