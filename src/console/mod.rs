@@ -10,7 +10,6 @@
 pub mod access;
 pub mod backend;
 pub mod guard;
-pub mod log;
 pub mod server;
 pub mod sim;
 pub mod sink;

@@ -1,8 +1,10 @@
 //! The console's backend on the simulated rig (`serve --sim`): the seeded
 //! `rig::sim::SimRig`, driven only through `control` (the autofocus, the
 //! whole sequence) and `vision` (Image Process), every event logged to the
-//! MCAP through [`LogSink`]. The console adds no rig logic of its own.
+//! MCAP through run's own log sink. The console adds no rig logic of its own.
 
+use std::fs::File;
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
@@ -12,13 +14,16 @@ use control::{Event as Ce, JobConfig, JobReport, Rig, Sink};
 use rig::sim::{SimCamera, SimFocusDrive, SimInjector, SimManipulator, SimOptions, SimRig, SimStage};
 use rig::{Camera, FocusDrive, Frame, Manipulator, StopHandle};
 use rig::{Clock, SimClock, SystemClock};
-use vision::{Detector, ImageView, TipFinder, TipTemplate};
+use vision::{Detector, TipFinder};
 
 use super::backend::{Backend, Finish, Publish};
 use super::guard::{Flags, GuardCamera, GuardManipulator, HaltingStop};
-use super::log::LogSink;
 use super::sink::{ConsoleSink, Pace};
 use super::state::{Event, Shot};
+use crate::cmd::run::{sink::RunSink, template};
+
+/// The run's log sink (the same adapter `microinject run` uses).
+type LogSink = RunSink<BufWriter<File>>;
 
 type SimConsoleRig = Rig<
     GuardCamera<SimCamera>,
@@ -29,10 +34,6 @@ type SimConsoleRig = Rig<
     SimClock,
 >;
 
-/// Where the template's tip sits inside it (L, H) px, and its size.
-const TEMPLATE_TIP: (usize, usize) = (24, 20);
-const TEMPLATE_SIZE: (usize, usize) = (72, 40);
-
 /// The simulated rig behind the console.
 pub struct SimBackend {
     rig: Option<SimConsoleRig>,
@@ -40,6 +41,7 @@ pub struct SimBackend {
     finder: TipFinder,
     detector: Detector,
     log: LogSink,
+    template_px: (f64, f64),
     flags: Arc<Flags>,
     stop: Arc<dyn StopHandle>,
     speed: f64,
@@ -56,34 +58,6 @@ impl std::fmt::Debug for SimBackend {
             .field("seed", &self.seed)
             .finish_non_exhaustive()
     }
-}
-
-/// A tip template cut from the synthetic microscope's own pipette, in focus
-/// on an evenly lit empty field (as `microinject run` makes it).
-fn sim_template() -> anyhow::Result<TipTemplate> {
-    let (w, h) = (160usize, 96usize);
-    let tip = (48.0, 48.0);
-    let scene = synth::Scene {
-        width: w,
-        height: h,
-        um_per_px: rig::sim::UM_PER_PX,
-        illumination: synth::Illumination {
-            gradient_ratio: 1.0,
-            gradient_angle_deg: 0.0,
-            vignetting: 0.0,
-            level: 180.0,
-        },
-        pipette: Some(synth::Pipette::typical(tip, rig::sim::UM_PER_PX)),
-        noise_sigma: 0.0,
-        ..synth::Scene::default()
-    };
-    let mut pixels = Vec::new();
-    synth::render(&scene, 0.0, &mut pixels);
-    let view = ImageView::packed(&pixels, w, h)?;
-    let x0 = tip.0 as usize - TEMPLATE_TIP.0;
-    let y0 = tip.1 as usize - TEMPLATE_TIP.1;
-    let sub = view.sub(x0, y0, TEMPLATE_SIZE.0, TEMPLATE_SIZE.1)?;
-    Ok(TipTemplate::new(&sub, TEMPLATE_TIP)?)
 }
 
 impl SimBackend {
@@ -106,9 +80,11 @@ impl SimBackend {
             ..JobConfig::default()
         };
         cfg.validate()?;
-        let template = sim_template().context("cannot build the tip template")?;
-        let mut log = LogSink::create(log_path)?;
-        log.template_px = (template.width() as f64, template.height() as f64);
+        let finder = template::sim_tip_finder().context("cannot build the tip template")?;
+        let template_px = template::size_px();
+        let rec =
+            record::create_file(log_path).with_context(|| format!("cannot create {}", log_path.display()))?;
+        let mut log = RunSink::new(Some(rec), template_px, false);
         let flags = Arc::new(Flags::default());
         let stop: Arc<dyn StopHandle> = Arc::new(HaltingStop {
             inner: sim.manipulator.stop_handle(),
@@ -145,15 +121,16 @@ impl SimBackend {
         for w in &wire {
             log.event(w.t_ns, &Ce::Wire(w));
         }
-        log.console_event(
+        note(
+            &mut log,
             rig.clock.now_ns(),
-            "console_start",
-            &format!("seed {seed}, {embryos} embryos"),
+            &format!("session start: seed {seed}, {embryos} embryos"),
         );
         Ok(SimBackend {
             rig: Some(rig),
             cfg,
-            finder: TipFinder::new(template),
+            finder,
+            template_px,
             detector: Detector::new(),
             log,
             flags,
@@ -184,8 +161,25 @@ struct Start {
     manip_um: Option<[f64; 3]>,
 }
 
-fn sink<'a>(out: &'a dyn Publish, log: &'a mut LogSink, finish: &'a Finish, start: Start) -> ConsoleSink<'a> {
-    let template_px = log.template_px;
+/// Logs an operator action, in the run's log topic.
+fn note(log: &mut LogSink, t_ns: rig::Nanos, what: &str) {
+    let message = format!("console: {what}");
+    log.event(
+        t_ns,
+        &Ce::Log {
+            level: control::Level::Info,
+            message: &message,
+        },
+    );
+}
+
+fn sink<'a>(
+    out: &'a dyn Publish,
+    log: &'a mut LogSink,
+    finish: &'a Finish,
+    template_px: (f64, f64),
+    start: Start,
+) -> ConsoleSink<'a> {
     ConsoleSink {
         out,
         log,
@@ -245,8 +239,7 @@ impl Backend for SimBackend {
         if let Some(z) = z0 {
             af.start_um = z.clamp(lo, hi);
         }
-        self.log
-            .console_event(rig.clock.now_ns(), "action", "Cell Autofocus");
+        note(&mut self.log, rig.clock.now_ns(), "Cell Autofocus");
         let start = Start {
             flags,
             speed,
@@ -254,7 +247,7 @@ impl Backend for SimBackend {
             z_um: z0,
             manip_um,
         };
-        let mut sink = sink(out, &mut self.log, finish, start);
+        let mut sink = sink(out, &mut self.log, finish, self.template_px, start);
         let run = control::run_autofocus(
             &mut rig.camera,
             &mut rig.focus,
@@ -295,8 +288,7 @@ impl Backend for SimBackend {
         let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
         let rig = self.rig.as_mut().context("the rig is busy")?;
         let z0 = rig.focus.z_um().ok();
-        self.log
-            .console_event(rig.clock.now_ns(), "action", "Image Process");
+        note(&mut self.log, rig.clock.now_ns(), "Image Process");
         let start = Start {
             flags,
             speed,
@@ -304,7 +296,7 @@ impl Backend for SimBackend {
             z_um: z0,
             manip_um,
         };
-        let mut sink = sink(out, &mut self.log, &finish, start);
+        let mut sink = sink(out, &mut self.log, &finish, self.template_px, start);
         rig.camera.grab(&mut self.frame)?;
         let t = rig.clock.now_ns();
         sink.event(t, &Ce::Frame(&self.frame));
@@ -360,7 +352,7 @@ impl Backend for SimBackend {
         let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
         let z0 = None;
         let t = rig.clock.now_ns();
-        self.log.console_event(t, "action", "Cell Auto Microinject");
+        note(&mut self.log, t, "Cell Auto Microinject");
         let start = Start {
             flags,
             speed,
@@ -368,7 +360,7 @@ impl Backend for SimBackend {
             z_um: z0,
             manip_um,
         };
-        let mut sink = sink(out, &mut self.log, finish, start);
+        let mut sink = sink(out, &mut self.log, finish, self.template_px, start);
         let finder = self.finder.clone();
         let job = control::Job::new(rig, self.cfg.clone(), finder, &mut sink);
         let mut job = match job {
@@ -409,20 +401,23 @@ impl Backend for SimBackend {
     }
 
     fn note_saved(&mut self, shot: &Shot, image: &Path) -> anyhow::Result<()> {
-        self.log
-            .console_event(shot.frame.t_ns, "save_image", &image.display().to_string());
+        note(
+            &mut self.log,
+            shot.frame.t_ns,
+            &format!("Save Image: {}", image.display()),
+        );
         Ok(())
     }
 
     fn finish(mut self: Box<Self>, run_dir: &Path) -> anyhow::Result<PathBuf> {
         let t = self.rig.as_ref().map(|r| r.clock.now_ns()).unwrap_or(0);
-        self.log.console_event(t, "console_exit", "");
+        note(&mut self.log, t, "Exit");
         let report = run_dir.join("report.json");
         let runs: Vec<serde_json::Value> = self.reports.iter().map(report_json).collect();
         let value = serde_json::json!({ "seed": self.seed, "runs": runs });
         let text = serde_json::to_string_pretty(&value)?;
         std::fs::write(&report, text).with_context(|| format!("cannot write {}", report.display()))?;
-        self.log.close()?;
+        self.log.finish()?;
         Ok(report)
     }
 }
