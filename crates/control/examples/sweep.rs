@@ -1,0 +1,167 @@
+//! Figures over many seeds of the simulated rig: injection success (the
+//! ground truth's injection site), simulated embryos per minute, and the
+//! autofocus frames and error against the true focal plane.
+//!
+//! `cargo run --release -p control --example sweep -- FIRST_SEED COUNT [EMBRYOS]`
+
+use control::{Event, FocusAxis, Job, JobConfig, Rig, Sink, State};
+use rig::sim::{Region, SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
+use vision::{ImageView, TipFinder, TipTemplate};
+
+fn finder() -> Result<TipFinder, vision::VisionError> {
+    let scene = synth::Scene {
+        width: 160,
+        height: 96,
+        um_per_px: UM_PER_PX,
+        embryos: vec![],
+        illumination: synth::Illumination {
+            gradient_ratio: 1.0,
+            gradient_angle_deg: 0.0,
+            vignetting: 0.0,
+            level: 180.0,
+        },
+        glass_edge: None,
+        shadows: vec![],
+        noise_sigma: 0.0,
+        seed: 0,
+        pipette: Some(synth::Pipette::typical((48.0, 48.0), UM_PER_PX)),
+    };
+    let mut px = Vec::new();
+    synth::render(&scene, 0.0, &mut px);
+    let view = ImageView::packed(&px, 160, 96)?;
+    Ok(TipFinder::new(TipTemplate::new(
+        &view.sub(24, 28, 72, 40)?,
+        (24, 20),
+    )?))
+}
+
+/// Counts objective focus frames per autofocus run.
+#[derive(Default)]
+struct Count {
+    in_af: bool,
+    af_frames: Vec<usize>,
+}
+
+impl Sink for Count {
+    fn event(&mut self, _t: u64, e: &Event<'_>) {
+        match *e {
+            Event::State { state, .. } => {
+                self.in_af = state == State::Autofocus;
+                if self.in_af {
+                    self.af_frames.push(0);
+                }
+            }
+            Event::FocusSample {
+                axis: FocusAxis::Objective,
+                ..
+            } if self.in_af => {
+                if let Some(n) = self.af_frames.last_mut() {
+                    *n += 1;
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<u64> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();
+    let first = args.first().copied().unwrap_or(0);
+    let count = args.get(1).copied().unwrap_or(20);
+    let embryos = args.get(2).copied().unwrap_or(4) as usize;
+    let (mut targets, mut yolk, mut fired, mut skipped_dead, mut failed) =
+        (0usize, 0usize, 0usize, 0usize, 0usize);
+    let mut sim_s = 0.0;
+    let (mut af_n, mut af_frames_max, mut af_frames_sum) = (0usize, 0usize, 0usize);
+    let (mut af_err_sum, mut af_err_max) = (0.0f64, 0.0f64);
+    let mut stops = 0;
+    for seed in first..first + count {
+        let opts = SimOptions {
+            embryos,
+            ..SimOptions::default()
+        };
+        let mut sim = SimRig::new(seed, &opts)?;
+        let fields = sim.fields();
+        let cfg = JobConfig {
+            um_per_px: UM_PER_PX,
+            fields_um: sim.fields_um(),
+            focus_range_um: FOCUS_RANGE_UM,
+            ..JobConfig::default()
+        };
+        let mut sink = Count::default();
+        let report = {
+            let rig = Rig {
+                camera: &mut sim.camera,
+                focus: &mut sim.focus,
+                manipulator: &mut sim.manipulator,
+                stage: &mut sim.stage,
+                injector: &mut sim.injector,
+                clock: sim.clock.clone(),
+            };
+            Job::new(rig, cfg, finder()?, &mut sink)?.run()
+        };
+        let truth = sim.truth();
+        targets += embryos;
+        yolk += truth.injections.iter().filter(|i| i.site == Region::Yolk).count();
+        fired += truth.injections.len();
+        skipped_dead += report
+            .rows
+            .iter()
+            .filter(|r| r.outcome.reason().contains("dead"))
+            .count();
+        failed += report.rows.iter().filter(|r| r.outcome.is_failure()).count();
+        stops += usize::from(report.safe_stopped);
+        sim_s += report.elapsed_ns as f64 * 1e-9;
+        for (k, curve_frames) in sink.af_frames.iter().enumerate() {
+            af_n += 1;
+            af_frames_sum += curve_frames;
+            af_frames_max = af_frames_max.max(*curve_frames);
+            let z = report
+                .rows
+                .iter()
+                .find(|r| r.field == k)
+                .and_then(|r| r.focus_z_um);
+            if let (Some(z), Some(f)) = (z, fields.get(k)) {
+                let e = (z - f.focal_z_um).abs();
+                af_err_sum += e;
+                af_err_max = af_err_max.max(e);
+            }
+        }
+        if report.stop_reason.is_some() || truth.injections.iter().any(|i| i.site != Region::Yolk) {
+            eprintln!(
+                "seed {seed}: {:?} {:?}",
+                report.stop_reason,
+                truth.injections.iter().map(|i| i.site).collect::<Vec<_>>()
+            );
+        }
+        for r in report
+            .rows
+            .iter()
+            .filter(|r| r.outcome.is_failure() || r.outcome.reason().contains("dead"))
+        {
+            eprintln!(
+                "seed {seed}: embryo {}: {} {}",
+                r.index,
+                r.outcome.word(),
+                r.outcome.reason()
+            );
+        }
+    }
+    println!(
+        "seeds {first}..{} with {embryos} embryos each: {targets} targets",
+        first + count
+    );
+    println!(
+        "injections fired {fired}, into the yolk {yolk} ({:.1} % of targets, {:.1} % of shots)",
+        100.0 * yolk as f64 / targets.max(1) as f64,
+        100.0 * yolk as f64 / fired.max(1) as f64
+    );
+    println!("skipped as dead by the detector {skipped_dead}, failed {failed}, safe stops {stops}");
+    println!(
+        "simulated time {sim_s:.1} s: {:.1} injected embryos per simulated minute",
+        yolk as f64 / (sim_s / 60.0)
+    );
+    println!("autofocus: {af_n} runs, frames mean {:.1} max {af_frames_max}, |error| vs true focal plane mean {:.1} um max {af_err_max:.1} um",
+        af_frames_sum as f64 / af_n.max(1) as f64, af_err_sum / af_n.max(1) as f64);
+    Ok(())
+}
