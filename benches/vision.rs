@@ -1,0 +1,151 @@
+//! Criterion benchmarks of the vision crate on 1280x1024 frames, one core:
+//! focus metrics, adaptive threshold at three block sizes, the whole
+//! detection loop, and the tip finder (full frame and tracked).
+//!
+//! The frames are rendered by `synth` from fixed seeds and also written as
+//! PNG to `<target>/bench-frames/` (with the template and loop settings), so
+//! that `benches/opencv_peer.py` times OpenCV on exactly the same pixels.
+
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use vision::{DetectConfig, Detector, FocusMetric, ImageView, Thresholder, TipFinder, TipTemplate};
+
+const W: usize = 1280;
+const H: usize = 1024;
+/// Template around the tip: columns tip-TL..tip-TL+TW, rows tip-TH..tip-TH+TT.
+const TEMPLATE: (usize, usize, usize, usize) = (16, 24, 96, 48);
+/// Tracking window half-size in pixels.
+const TRACK_RADIUS: usize = 24;
+
+/// The embryo frame with a pipette, and the tip position.
+fn scene_frame() -> (Vec<u8>, (f64, f64)) {
+    let opts = synth::SceneOptions {
+        embryos: 1,
+        pipette: false,
+        ..synth::SceneOptions::default()
+    };
+    let mut scene = synth::Scene::random(7, &opts);
+    let tip = (1010.0, 380.0);
+    scene.pipette = Some(synth::Pipette {
+        angle_deg: -4.0,
+        ..synth::Pipette::typical(tip, scene.um_per_px)
+    });
+    let mut out = Vec::new();
+    synth::render(&scene, 0.0, &mut out);
+    (out, tip)
+}
+
+/// A template cut from a different rendering (other seed, other place) of the same pipette.
+fn template() -> (Vec<u8>, (usize, usize)) {
+    let mut scene = synth::Scene {
+        seed: 99,
+        ..synth::Scene::default()
+    };
+    let tip = (700usize, 500usize);
+    scene.pipette = Some(synth::Pipette {
+        angle_deg: -4.0,
+        ..synth::Pipette::typical((tip.0 as f64, tip.1 as f64), scene.um_per_px)
+    });
+    let mut frame = Vec::new();
+    synth::render(&scene, 0.0, &mut frame);
+    let (l, h, tw, th) = TEMPLATE;
+    let mut templ = Vec::with_capacity(tw * th);
+    for y in tip.1 - h..tip.1 - h + th {
+        templ.extend_from_slice(&frame[y * W + tip.0 - l..y * W + tip.0 - l + tw]);
+    }
+    (templ, (l, h))
+}
+
+fn frames_dir() -> PathBuf {
+    let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| PathBuf::from("target"), PathBuf::from);
+    target.join("bench-frames")
+}
+
+/// Writes the inputs for the OpenCV peer; a failure only costs the comparison.
+fn write_frames(frame: &[u8], templ: &[u8], offset: (usize, usize), tip: (f64, f64), cfg: &DetectConfig) {
+    let dir = frames_dir();
+    if let Err(e) = std::fs::create_dir_all(&dir) {
+        eprintln!("bench-frames: {}: {e}", dir.display());
+        return;
+    }
+    let save = |name: &str, data: &[u8], w: usize, h: usize| {
+        let path = dir.join(name);
+        let written = ImageView::packed(data, w, h)
+            .map_err(|e| e.to_string())
+            .and_then(|v| rig::imagefile::save_gray_png(&path, &v).map_err(|e| e.to_string()));
+        if let Err(e) = written {
+            eprintln!("bench-frames: {e}");
+        }
+    };
+    save("frame.png", frame, W, H);
+    save("template.png", templ, TEMPLATE.2, TEMPLATE.3);
+    let blocks: Vec<String> = cfg.blocks.iter().map(|b| b.to_string()).collect();
+    let param1s: Vec<String> = cfg.param1s.iter().map(|p| p.to_string()).collect();
+    let info = format!(
+        "tip_offset {} {}\ntip {} {}\ntrack_radius {TRACK_RADIUS}\nblocks {}\nparam1s {}\n",
+        offset.0,
+        offset.1,
+        tip.0,
+        tip.1,
+        blocks.join(" "),
+        param1s.join(" ")
+    );
+    if let Err(e) = std::fs::write(dir.join("settings.txt"), info) {
+        eprintln!("bench-frames: {e}");
+    }
+}
+
+fn benches(c: &mut Criterion) {
+    let (frame, tip) = scene_frame();
+    let (templ, offset) = template();
+    let cfg = DetectConfig::default();
+    write_frames(&frame, &templ, offset, tip, &cfg);
+    let view = ImageView::packed(&frame, W, H).expect("frame fits");
+
+    let mut focus = c.benchmark_group("focus");
+    for metric in FocusMetric::ALL {
+        focus.bench_function(metric.name(), |b| b.iter(|| vision::focus_score(black_box(&view), metric)));
+    }
+    focus.finish();
+
+    let mut threshold = c.benchmark_group("threshold");
+    let mut out = vec![0u8; W * H];
+    let mut th = Thresholder::new();
+    for block in [7usize, 47, 99] {
+        threshold.bench_function(format!("b{block}"), |b| {
+            b.iter(|| th.apply_into(black_box(&view), block, 5.0, &mut out).expect("valid block"))
+        });
+    }
+    threshold.finish();
+
+    let mut detect = c.benchmark_group("detect");
+    let mut detector = Detector::new();
+    detect.bench_function("default", |b| b.iter(|| detector.detect(black_box(&view), &cfg).expect("valid config")));
+    detect.finish();
+
+    let tview = ImageView::packed(&templ, TEMPLATE.2, TEMPLATE.3).expect("template fits");
+    let mut finder = TipFinder::new(TipTemplate::new(&tview, offset).expect("valid template"));
+    let found = finder.find(&view, 0.5).expect("valid").expect("the tip is in the frame");
+    eprintln!("tip at {:?} (rendered at {tip:?}), score {:.4}", found.tip, found.score);
+    let mut ncc = c.benchmark_group("ncc");
+    ncc.bench_function("find_full_frame", |b| b.iter(|| finder.find(black_box(&view), 0.5).expect("valid")));
+    // The last tip a few pixels off, as between two frames of a servo move.
+    let last = (found.tip.0 + 6.0, found.tip.1 - 4.0);
+    ncc.bench_function("track", |b| {
+        b.iter(|| finder.track(black_box(&view), last, TRACK_RADIUS, 0.5).expect("valid"))
+    });
+    ncc.finish();
+}
+
+criterion_group! {
+    name = vision_benches;
+    config = Criterion::default()
+        .sample_size(20)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(2));
+    targets = benches
+}
+criterion_main!(vision_benches);

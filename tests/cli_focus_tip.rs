@@ -1,0 +1,230 @@
+//! End-to-end tests of `microinject focus` and `microinject tip` on files
+//! written to a temporary directory.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use vision::ImageView;
+
+const BIN: &str = env!("CARGO_BIN_EXE_microinject");
+
+fn run(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().expect("the binary runs")
+}
+
+fn stdout_lines(out: &Output) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each line is JSON"))
+        .collect()
+}
+
+fn save(path: &Path, data: &[u8], w: usize, h: usize) {
+    let view = ImageView::packed(data, w, h).expect("fits");
+    rig::imagefile::save_gray_png(path, &view).expect("write png");
+}
+
+/// A seeded textured test picture.
+fn texture(w: usize, h: usize, seed: u32) -> Vec<u8> {
+    let mut s = seed | 1;
+    (0..w * h)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            (s >> 24) as u8
+        })
+        .collect()
+}
+
+fn naive_brenner(data: &[u8], w: usize, rect: (usize, usize, usize, usize)) -> u64 {
+    let (x0, y0, rw, rh) = rect;
+    let mut s = 0u64;
+    for y in y0..y0 + rh {
+        for x in x0..x0 + rw - 2 {
+            let d = data[y * w + x + 2] as i64 - data[y * w + x] as i64;
+            s += (d * d) as u64;
+        }
+    }
+    s
+}
+
+#[test]
+fn focus_prints_exact_brenner_per_file_and_roi() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (w, h) = (64, 40);
+    let data = texture(w, h, 7);
+    let a = dir.path().join("a.png");
+    save(&a, &data, w, h);
+    let a_s = a.to_str().expect("utf-8 path");
+    let out = run(&["focus", a_s, a_s, "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines = stdout_lines(&out);
+    assert_eq!(lines.len(), 2);
+    assert_eq!(lines[0]["file"], a_s);
+    assert_eq!(lines[0]["metric"], "brenner");
+    assert_eq!(lines[0]["score"].as_u64(), Some(naive_brenner(&data, w, (0, 0, w, h))));
+    assert!(lines[0]["elapsed_us"].as_f64().is_some_and(|t| t >= 0.0));
+
+    let out = run(&["focus", a_s, "--json", "--roi", "5,6,20,10"]);
+    assert!(out.status.success());
+    assert_eq!(stdout_lines(&out)[0]["score"].as_u64(), Some(naive_brenner(&data, w, (5, 6, 20, 10))));
+
+    for metric in ["tenengrad", "normvar", "laplacian"] {
+        let out = run(&["focus", a_s, "--json", "--metric", metric]);
+        assert!(out.status.success(), "{metric}");
+        let line = &stdout_lines(&out)[0];
+        assert_eq!(line["metric"], metric);
+        assert!(line["score"].as_f64().is_some_and(|s| s > 0.0), "{metric}: {line}");
+    }
+}
+
+#[test]
+fn focus_reports_bad_files_and_keeps_going() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let good = dir.path().join("good.png");
+    save(&good, &texture(32, 32, 3), 32, 32);
+    let junk = dir.path().join("junk.png");
+    std::fs::write(&junk, b"\x89PNG\r\n\x1a\n not really").expect("write");
+    let missing = dir.path().join("missing.png");
+    let paths: Vec<&str> = [&missing, &junk, &good].iter().map(|p| p.to_str().expect("utf-8")).collect();
+    let out = run(&["focus", paths[0], paths[1], paths[2], "--json"]);
+    assert!(!out.status.success());
+    let lines = stdout_lines(&out);
+    assert_eq!(lines.len(), 1, "the good file is still scored");
+    assert_eq!(lines[0]["file"], paths[2]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.lines().count(), 2, "one line per bad file: {err}");
+    assert!(err.contains("missing.png") && err.contains("junk.png"), "{err}");
+
+    // A region outside the image is that file's error, named.
+    let out = run(&["focus", paths[2], "--roi", "20,20,20,20"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("good.png") && err.contains("does not fit"), "{err}");
+    // A malformed region or metric is a usage error.
+    assert!(!run(&["focus", paths[2], "--roi", "1,2,3"]).status.success());
+    assert!(!run(&["focus", paths[2], "--metric", "sharpness"]).status.success());
+    assert!(!run(&["focus", paths[2], "--roi", "0,0,0,5"]).status.success());
+}
+
+/// A synthetic 640x480 frame with a pipette whose tip is at `tip`.
+fn pipette_frame(tip: Option<(f64, f64)>, seed: u64) -> Vec<u8> {
+    let mut scene = synth::Scene {
+        width: 640,
+        height: 480,
+        seed,
+        ..synth::Scene::default()
+    };
+    scene.pipette = tip.map(|t| synth::Pipette {
+        angle_deg: -3.0,
+        ..synth::Pipette::typical(t, scene.um_per_px)
+    });
+    let mut out = Vec::new();
+    synth::render(&scene, 0.0, &mut out);
+    out
+}
+
+/// Writes the template (cut around a tip at (400, 200)) and returns its path; offset (16, 20).
+fn write_template(dir: &Path) -> PathBuf {
+    let frame = pipette_frame(Some((400.0, 200.0)), 1);
+    let (x0, y0, tw, th) = (400 - 16, 200 - 20, 80, 40);
+    let mut templ = Vec::new();
+    for y in y0..y0 + th {
+        templ.extend_from_slice(&frame[y * 640 + x0..y * 640 + x0 + tw]);
+    }
+    let path = dir.join("template.png");
+    save(&path, &templ, tw, th);
+    path
+}
+
+#[test]
+fn tip_finds_the_tip_and_says_null_when_absent() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let templ = write_template(dir.path());
+    let tips = [(250.3, 320.6), (150.0, 100.0)];
+    let mut files = Vec::new();
+    for (i, &t) in tips.iter().enumerate() {
+        let p = dir.path().join(format!("tip{i}.png"));
+        save(&p, &pipette_frame(Some(t), 10 + i as u64), 640, 480);
+        files.push(p);
+    }
+    let empty = dir.path().join("empty.png");
+    save(&empty, &pipette_frame(None, 20), 640, 480);
+    files.push(empty);
+    let ann = dir.path().join("ann");
+    let mut args: Vec<String> = vec!["tip".into()];
+    args.extend(files.iter().map(|p| p.display().to_string()));
+    args.extend(
+        ["--template", &templ.display().to_string(), "--tip-offset", "16,20", "--json", "--annotate"]
+            .map(String::from),
+    );
+    args.push(ann.display().to_string());
+    let argv: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = run(&argv);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines = stdout_lines(&out);
+    assert_eq!(lines.len(), 3);
+    for (line, t) in lines.iter().zip(tips) {
+        let tip = line["tip"].as_array().expect("a tip");
+        let (x, y) = (tip[0].as_f64().expect("x"), tip[1].as_f64().expect("y"));
+        assert!((x - t.0).hypot(y - t.1) < 1.0, "{line} vs {t:?}");
+        assert!(line["score"].as_f64().is_some_and(|s| s > 0.8), "{line}");
+        assert!(line["elapsed_ms"].as_f64().is_some());
+    }
+    assert!(lines[2]["tip"].is_null(), "{}", lines[2]);
+    // The annotated picture has the red rectangle and the green dot.
+    let pic = image::open(ann.join("tip1.png")).expect("annotation written").into_rgb8();
+    let (tx, ty) = (150u32, 100u32);
+    assert_eq!(pic.get_pixel(tx, ty).0, [0, 220, 0], "green dot on the tip");
+    assert_eq!(pic.get_pixel(tx - 16, ty).0, [230, 0, 0], "red template edge");
+
+    // --min-score above the best score turns the tip into null.
+    let out = run(&[
+        "tip",
+        &files[1].display().to_string(),
+        "--template",
+        &templ.display().to_string(),
+        "--tip-offset",
+        "16,20",
+        "--json",
+        "--min-score",
+        "0.9999",
+    ]);
+    assert!(out.status.success());
+    assert!(stdout_lines(&out)[0]["tip"].is_null());
+}
+
+#[test]
+fn tip_reports_bad_input_clearly() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let templ = write_template(dir.path());
+    let t = templ.display().to_string();
+    let small = dir.path().join("small.png");
+    save(&small, &texture(40, 30, 5), 40, 30);
+    let good = dir.path().join("good.png");
+    save(&good, &pipette_frame(Some((300.0, 240.0)), 3), 640, 480);
+    let missing = dir.path().join("missing.png");
+    let (s, g, m) = (small.display().to_string(), good.display().to_string(), missing.display().to_string());
+    let out = run(&["tip", &s, &m, &g, "--template", &t, "--tip-offset", "16,20", "--json"]);
+    assert!(!out.status.success());
+    let lines = stdout_lines(&out);
+    assert_eq!(lines.len(), 1, "the good file is still searched");
+    assert_eq!(lines[0]["file"], g.as_str());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let err_lines: Vec<&str> = err.lines().collect();
+    assert_eq!(err_lines.len(), 2, "{err}");
+    assert!(err_lines[0].contains("small.png") && err_lines[0].contains("smaller than the template"), "{err}");
+    assert!(err_lines[1].contains("missing.png"), "{err}");
+
+    // An offset outside the template, or a template that is not an image: one line, non-zero.
+    let out = run(&["tip", &g, "--template", &t, "--tip-offset", "80,5"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("template.png") && err.contains("outside"), "{err}");
+    assert_eq!(err.lines().count(), 1);
+    let out = run(&["tip", &g, "--template", &m, "--tip-offset", "1,1"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.png"));
+    assert!(!run(&["tip", &g, "--template", &t, "--tip-offset", "1"]).status.success());
+}
