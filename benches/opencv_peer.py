@@ -23,6 +23,9 @@ import time
 import cv2
 import numpy as np
 
+# Shortest contour handed to fitEllipseDirect in the detection loop, in points.
+MIN_CONTOUR = 50
+
 
 def target_dir(arg):
     if arg:
@@ -92,7 +95,9 @@ def main():
                 binary = cv2.adaptiveThreshold(img, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, b, p)
                 contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
                 for c in contours:
-                    if len(c) >= 6:
+                    # Contours too short to be an embryo outline (>= 1500 px at 2 um/px) are
+                    # noise specks; fitting all of them would time the specks, not the loop.
+                    if len(c) >= MIN_CONTOUR:
                         cv2.fitEllipseDirect(c)
                         fits += 1
         return fits
@@ -119,7 +124,8 @@ def main():
                      None, f"adaptiveThreshold MEAN_C block {b}"))
     rows += [
         ("detect", "default", detect_loop, 0.1,
-         f"adaptiveThreshold + findContours + fitEllipseDirect, {len(blocks)} blocks x {len(param1s)} param1"),
+         f"adaptiveThreshold + findContours + fitEllipseDirect (contours >= {MIN_CONTOUR} points), "
+         f"{len(blocks)} blocks x {len(param1s)} param1"),
         ("ncc", "find_full_frame", lambda: cv2.minMaxLoc(cv2.matchTemplate(img, templ, cv2.TM_CCORR_NORMED)), 1.0,
          "matchTemplate TM_CCORR_NORMED + minMaxLoc"),
         ("ncc", "track", lambda: cv2.minMaxLoc(cv2.matchTemplate(window, templ, cv2.TM_CCOEFF_NORMED)), None,

@@ -604,6 +604,65 @@ mod tests {
         );
     }
 
+    /// A 640x480 synth frame of clear medium with the pipette's tip at `tip`.
+    fn synth_frame(tip: Option<(f64, f64)>, seed: u64, light: synth::Illumination) -> Vec<u8> {
+        let mut scene = synth::Scene {
+            width: 640,
+            height: 480,
+            seed,
+            illumination: light,
+            ..synth::Scene::default()
+        };
+        scene.pipette = tip.map(|t| synth::Pipette {
+            angle_deg: -3.0,
+            ..synth::Pipette::typical(t, scene.um_per_px)
+        });
+        let mut out = Vec::new();
+        synth::render(&scene, 0.0, &mut out);
+        out
+    }
+
+    #[test]
+    fn finds_synth_pipettes_under_other_light() {
+        let first = synth_frame(Some((400.0, 200.0)), 1, synth::Illumination::default());
+        let view = ImageView::packed(&first, 640, 480).expect("fits");
+        let templ = view.sub(400 - 16, 200 - 20, 80, 40).expect("inside");
+        let mut f = TipFinder::new(TipTemplate::new(&templ, (16, 20)).expect("valid"));
+        let lights = [
+            synth::Illumination {
+                gradient_ratio: 2.5,
+                gradient_angle_deg: 30.0,
+                ..Default::default()
+            },
+            synth::Illumination {
+                level: 120.0,
+                vignetting: 0.3,
+                ..Default::default()
+            },
+            synth::Illumination {
+                gradient_ratio: 3.0,
+                gradient_angle_deg: 200.0,
+                level: 200.0,
+                vignetting: 0.2,
+            },
+        ];
+        let tips = [(250.3, 320.6), (120.75, 90.25), (560.5, 400.5)];
+        for (i, (light, tip)) in lights.into_iter().zip(tips).enumerate() {
+            let data = synth_frame(Some(tip), 10 + i as u64, light);
+            let view = ImageView::packed(&data, 640, 480).expect("fits");
+            let m = f.find(&view, 0.8).expect("valid").expect("tip present");
+            assert!(dist(m.tip, tip) < 1.0, "{tip:?} found at {:?}", m.tip);
+            let t = f
+                .track(&view, (tip.0 + 5.0, tip.1 - 3.0), 10, 0.8)
+                .expect("valid")
+                .expect("tracked");
+            assert!(dist(t.tip, tip) < 1.0, "{tip:?} tracked at {:?}", t.tip);
+        }
+        let empty = synth_frame(None, 30, synth::Illumination::default());
+        let view = ImageView::packed(&empty, 640, 480).expect("fits");
+        assert_eq!(f.find(&view, 0.5).expect("valid"), None);
+    }
+
     #[test]
     fn no_pipette_means_none() {
         let mut f = finder();
