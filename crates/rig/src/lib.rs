@@ -15,6 +15,7 @@ pub mod injector_serial;
 pub mod sequence;
 pub mod focus_mp285;
 pub mod v4l2;
+pub mod oriented;
 pub mod sim;
 
 pub use clock::{Clock, Nanos, SimClock, SystemClock};

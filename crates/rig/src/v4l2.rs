@@ -231,7 +231,7 @@ pub struct V4l2Config {
 #[cfg(feature = "v4l2")]
 mod capture;
 #[cfg(feature = "v4l2")]
-pub use capture::V4l2Camera;
+pub use capture::{open, V4l2Camera};
 
 /// Opens a V4L2 camera; without the `v4l2` feature this says so.
 ///
