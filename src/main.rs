@@ -76,9 +76,11 @@ fn main() -> ExitCode {
 }
 
 /// A reader that closed our stdout early (`| head`) is not an error.
+///
+/// Only a bare `BrokenPipe` counts: the stdout writes in `cmd` use `?` without
+/// context, while a device error (a serial port hung up, which the OS also
+/// reports as a broken pipe) always carries context and must stay an error.
 fn is_broken_pipe(e: &anyhow::Error) -> bool {
-    e.chain().any(|c| {
-        c.downcast_ref::<std::io::Error>()
-            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
-    })
+    e.chain().count() == 1
+        && e.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
 }
