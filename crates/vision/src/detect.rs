@@ -49,7 +49,7 @@ impl Default for DetectConfig {
             blocks: (7..=101).step_by(2).collect(),
             param1s: vec![5.0, 2.0, 9.0],
             min_support: 0.6,
-            dead_darkness: 0.6,
+            dead_darkness: 0.55,
         }
     }
 }
@@ -305,7 +305,9 @@ impl Detector {
             let confidence =
                 (0.35 * c.support + 0.35 * r.inliers + 0.15 * quality + 0.15 * round).clamp(0.0, 1.0);
             let o = refine::opacity(view, &fe);
-            let dead = o.darkness < cfg.dead_darkness && o.clear < 0.2;
+            // Opaque: dark on average, no clear perivitelline space, and a deep
+            // dark tail (a live yolk filling the chorion is less dark than that).
+            let dead = o.darkness < cfg.dead_darkness && o.clear < 0.2 && o.low < 0.35;
             found.push(Embryo {
                 center: fe.center,
                 axes: fe.axes,

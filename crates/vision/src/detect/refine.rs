@@ -169,6 +169,8 @@ pub(crate) struct Opacity {
     /// Fraction of the inside at least 3/4 as bright as the outside: a live
     /// embryo shows its clear perivitelline space, an opaque one does not.
     pub clear: f64,
+    /// The darkest tenth of the inside (its upper bound), over the outside mean.
+    pub low: f64,
 }
 
 /// Compares the inside of `e` (85 % of its size) with a ring just outside it.
@@ -201,11 +203,13 @@ pub(crate) fn opacity(img: &ImageView, e: &Ellipse) -> Opacity {
         return Opacity {
             darkness: 1.0,
             clear: 1.0,
+            low: 1.0,
         };
     }
     let out_mean = (sum_out as f64 / n_out as f64).max(1.0);
     // v >= 0.75 * mean  <=>  4 v n >= 3 sum, in integers.
     let (mut sum_in, mut n_in, mut n_clear) = (0u64, 0u64, 0u64);
+    let mut hist = [0u32; 256];
     for y in (clampy(y0)..=clampy(y1)).step_by(step) {
         let row = img.row(y);
         for x in (clampx(x0)..=clampx(x1)).step_by(step) {
@@ -214,6 +218,7 @@ pub(crate) fn opacity(img: &ImageView, e: &Ellipse) -> Opacity {
             if inner.contains(q) {
                 sum_in += v;
                 n_in += 1;
+                hist[v as usize] += 1;
                 if 4 * v * n_out >= 3 * sum_out {
                     n_clear += 1;
                 }
@@ -224,11 +229,22 @@ pub(crate) fn opacity(img: &ImageView, e: &Ellipse) -> Opacity {
         return Opacity {
             darkness: 1.0,
             clear: 1.0,
+            low: 1.0,
         };
+    }
+    let mut below = 0u64;
+    let mut low = 255usize;
+    for (v, &c) in hist.iter().enumerate() {
+        below += c as u64;
+        if 10 * below >= n_in {
+            low = v;
+            break;
+        }
     }
     Opacity {
         darkness: sum_in as f64 / n_in as f64 / out_mean,
         clear: n_clear as f64 / n_in as f64,
+        low: low as f64 / out_mean,
     }
 }
 
