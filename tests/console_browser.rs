@@ -203,6 +203,7 @@ fn every_button_in_a_real_browser() {
     assert_eq!(cells[1], "yes", "autofocus column: {cells:?}");
     assert!(numbers(&cells[2])[0] > 100.0, "major axis: {cells:?}");
     assert_eq!(cells[8], "yes", "injected: {cells:?}");
+    std::fs::write(dir.join("after-microinject.png"), b.screenshot()).expect("write the screenshot");
 
     // Exit: the page says it closed, the process ends cleanly, the MCAP is whole.
     b.click("#btn-exit");

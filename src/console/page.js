@@ -142,6 +142,7 @@ function drawFocus(f) {
 
 function fillResults(rows) {
   const tb = $("results").tBodies[0];
+  $("no-results").hidden = rows.length > 0;
   if (tb.rows.length === rows.length) return;
   while (tb.firstChild) tb.removeChild(tb.firstChild);
   for (const r of rows) {
@@ -227,10 +228,11 @@ function render(s) {
   const p = s.progress;
   $("progress").hidden = !p;
   if (p) {
-    $("progress-text").textContent = "Embryo " + p.embryo + " of " + (p.of || "?") + " · step " + (p.step_index + 1)
-      + "/" + p.steps + ": " + p.step + " · " + s.results.length + " done";
+    const step = p.step_index === null ? p.step : "step " + (p.step_index + 1) + "/" + p.steps + ": " + p.step;
+    $("progress-text").textContent = "Embryo " + p.embryo + " of " + (p.of || "?") + " · " + step
+      + " · " + s.results.length + " done";
     $("progress-embryos").style.width = (p.of ? 100 * s.results.length / p.of : 0) + "%";
-    $("progress-steps").style.width = (p.steps ? 100 * p.step_index / p.steps : 0) + "%";
+    $("progress-steps").style.width = (p.step_index === null ? 0 : 100 * (p.step_index + 1) / p.steps) + "%";
   }
   drawFocus(s.focus);
   drawOverlay(s);

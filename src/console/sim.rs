@@ -324,7 +324,7 @@ impl Backend for SimBackend {
         let alive: Vec<_> = embryos.iter().filter(|e| !e.dead).collect();
         out.publish(Event::Detections {
             embryos: sink_embryos(&embryos),
-            elapsed_ms: detect_ms,
+            elapsed_ms: Some(detect_ms),
         });
         // The target the sequence would aim at first: the nearest live embryo's centre.
         let target = match tip {

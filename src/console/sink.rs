@@ -104,6 +104,10 @@ impl Sink for ConsoleSink<'_> {
                 if let Some(e) = embryo {
                     self.embryo = e;
                 }
+                if state == State::Autofocus {
+                    // Each field's focus search draws its own curve.
+                    self.out.publish(Event::FocusStart);
+                }
                 let step_index = EMBRYO_STEPS.iter().position(|s| *s == state);
                 let next = match state {
                     State::Done | State::SafeStop => self.rows.max(1),
@@ -113,7 +117,7 @@ impl Sink for ConsoleSink<'_> {
                     embryo: embryo.unwrap_or(next),
                     of: self.of.max(self.rows),
                     step: state.name().to_string(),
-                    step_index: step_index.unwrap_or(0),
+                    step_index,
                     steps: EMBRYO_STEPS.len(),
                 }));
             }
@@ -148,7 +152,7 @@ impl Sink for ConsoleSink<'_> {
                     .collect();
                 self.out.publish(Event::Detections {
                     embryos,
-                    elapsed_ms: 0.0,
+                    elapsed_ms: None,
                 });
             }
             Ce::Tip { tip, .. } => {

@@ -139,8 +139,8 @@ pub struct Progress {
     pub of: usize,
     /// The step's name ("autofocus", "servo", "inject", ...).
     pub step: String,
-    /// Steps finished on this embryo.
-    pub step_index: usize,
+    /// Which of the embryo's steps this is, from 0 (none for field steps).
+    pub step_index: Option<usize>,
     /// Steps per embryo.
     pub steps: usize,
 }
@@ -213,8 +213,8 @@ pub enum Event {
     Detections {
         /// Embryos found.
         embryos: Vec<EmbryoInfo>,
-        /// Detection time, ms.
-        elapsed_ms: f64,
+        /// Detection compute time, ms, when it was measured.
+        elapsed_ms: Option<f64>,
     },
     /// The tip, or lost.
     Tip(Option<TipInfo>),
@@ -359,7 +359,7 @@ impl ConsoleState {
             }
             Event::Detections { embryos, elapsed_ms } => {
                 self.embryos = embryos;
-                self.detect_ms = Some(elapsed_ms);
+                self.detect_ms = elapsed_ms;
             }
             Event::Tip(t) => self.tip = t,
             Event::Target(t) => self.target = t,
@@ -368,6 +368,9 @@ impl ConsoleState {
                 self.progress = Some(p);
             }
             Event::Row(r) => {
+                if r.detect_s.is_some() {
+                    self.detect_ms = r.detect_s.map(|s| s * 1e3);
+                }
                 self.push_message(format!("embryo {}: {}", r.embryo, r.outcome));
                 self.results.push(r);
             }

@@ -75,7 +75,7 @@ impl Backend for Fake {
         };
         out.publish(Event::Detections {
             embryos: vec![e],
-            elapsed_ms: 1.0,
+            elapsed_ms: Some(1.0),
         });
         Ok("1 embryo".into())
     }

@@ -294,7 +294,7 @@ impl Browser {
                 "args": [
                     "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run",
                     "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                    "--disable-dev-shm-usage", "--window-size=1600,1250",
+                    "--disable-dev-shm-usage", "--window-size=1600,1500",
                     format!("--user-data-dir={}", b._profile.path().display()),
                 ],
             },
