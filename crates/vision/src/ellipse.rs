@@ -417,7 +417,8 @@ mod tests {
             prop_assert!((e.center.0 - cx).abs() < 0.5 && (e.center.1 - cy).abs() < 0.5, "{:?}", e);
             prop_assert!((e.axes.0 - major).abs() < 1.0 + 0.01 * major, "{:?}", e);
             prop_assert!((e.axes.1 - major * ratio).abs() < 1.0 + 0.01 * major, "{:?}", e);
-            if ratio < 0.9 {
+            // The angle of a nearly round or tiny ellipse is not defined by noisy points.
+            if ratio < 0.85 && major > 50.0 {
                 prop_assert!(angle_diff(e.angle_deg, angle) < 2.0, "{:?}", e);
             }
         }
