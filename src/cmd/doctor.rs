@@ -3,6 +3,7 @@
 //! status is non-zero when any check failed. Without `--config` it checks
 //! the simulated rig. It never fires the injector unless `--pulse` is given.
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -119,6 +120,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 #[derive(Debug, Default)]
 struct Report {
     failed: usize,
+    /// The first failure to print (a closed pipe): the checks still run, `finish` reports it.
+    write_error: Option<std::io::Error>,
 }
 
 impl Report {
@@ -126,17 +129,32 @@ impl Report {
         if line.status == Status::Fail {
             self.failed += 1;
         }
-        println!("{line}");
+        self.say(&line.to_string());
     }
 
-    fn finish(self) -> anyhow::Result<ExitCode> {
-        if self.failed == 0 {
-            println!("doctor: every check passed");
-            Ok(ExitCode::SUCCESS)
-        } else {
-            println!("doctor: {} check(s) failed", self.failed);
-            Ok(ExitCode::from(1))
+    fn say(&mut self, text: &str) {
+        if self.write_error.is_none() {
+            if let Err(e) = writeln!(std::io::stdout(), "{text}") {
+                self.write_error = Some(e);
+            }
         }
+    }
+
+    fn finish(mut self) -> anyhow::Result<ExitCode> {
+        let summary = if self.failed == 0 {
+            "doctor: every check passed".to_string()
+        } else {
+            format!("doctor: {} check(s) failed", self.failed)
+        };
+        self.say(&summary);
+        if let Some(e) = self.write_error {
+            return Err(e.into());
+        }
+        Ok(if self.failed == 0 {
+            ExitCode::SUCCESS
+        } else {
+            ExitCode::from(1)
+        })
     }
 }
 
@@ -310,8 +328,9 @@ fn position_line<M: Manipulator>(m: &mut M, env: [(f64, f64); 3], out: &mut Repo
 fn check_focus(cfg: &RigConfig, sim: &mut SimDevices, out: &mut Report) {
     let (lo, hi) = cfg.focus.range_um;
     match cfg.focus.kind {
+        // The simulated drive's own travel: the autofocus range is a setting of the run.
         FocusKind::Sim => match sim.get() {
-            Ok(rig) => focus_lines(&mut rig.focus, (lo, hi), true, out),
+            Ok(rig) => focus_lines(&mut rig.focus, rig::sim::FOCUS_RANGE_UM, true, out),
             Err(e) => out.push(fail("focus", e, "report this bug")),
         },
         FocusKind::Zstack => out.push(ok(

@@ -404,7 +404,7 @@ pub fn injector(cfg: &RigConfig) -> Result<Option<ConfiguredInjector>, OpenError
 pub fn camera_hint(cfg: &RigConfig) -> String {
     match cfg.camera.kind {
         CameraKind::V4l2 => {
-            "is the camera plugged in? list devices with `ls /dev/video*` and set camera.device".into()
+            "`v4l2-ctl --list-devices` names the camera's node; set camera.device to it".into()
         }
         CameraKind::Mcap => "camera.path must be a log written by `microinject run --log FILE.mcap`".into(),
         _ => "check camera.path".into(),
