@@ -99,7 +99,7 @@ function drawOverlay(s) {
   }
 }
 
-function drawFocus(f) {
+function drawFocus(f, searching) {
   const g = $("focus-curve");
   while (g.firstChild) g.removeChild(g.firstChild);
   const W = 320, H = 170, L = 44, R = 8, T = 8, B = 26;
@@ -136,8 +136,9 @@ function drawFocus(f) {
   lab(L, H - 8, z0.toFixed(0), "start");
   lab(W - R, H - 8, z1.toFixed(0) + " µm", "end");
   lab(L - 4, T + 10, "score", "end");
-  const best = f.best_z_um === null ? (f.done ? "no focus found" : "searching…") : "best z " + f.best_z_um.toFixed(1) + " µm";
-  $("focus-text").textContent = pts.length + " frames · " + best;
+  const best = f.best_z_um !== null ? "best z " + f.best_z_um.toFixed(1) + " µm"
+    : f.done ? "no focus found" : searching ? "searching…" : "";
+  $("focus-text").textContent = pts.length + " frames" + (best ? " · " + best : "");
 }
 
 function fillResults(rows) {
@@ -234,7 +235,7 @@ function render(s) {
     $("progress-embryos").style.width = (p.of ? 100 * s.results.length / p.of : 0) + "%";
     $("progress-steps").style.width = (p.step_index === null ? 0 : 100 * (p.step_index + 1) / p.steps) + "%";
   }
-  drawFocus(s.focus);
+  drawFocus(s.focus, s.busy === "autofocus" || (s.progress !== null && s.progress.step === "autofocus"));
   drawOverlay(s);
   fillResults(s.results);
   const files = s.saved.map(f => f.image + "  (+ " + f.meta.split("/").pop() + ")");

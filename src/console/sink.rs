@@ -177,6 +177,11 @@ impl Sink for ConsoleSink<'_> {
             ))),
             Ce::Row(r) => {
                 self.rows += 1;
+                if r.autofocus_ok {
+                    self.out.publish(Event::FocusDone {
+                        best_z_um: r.focus_z_um,
+                    });
+                }
                 let outcome = match r.outcome.reason() {
                     reason if reason.is_empty() => r.outcome.word().to_string(),
                     reason => format!("{}: {reason}", r.outcome.word()),
