@@ -260,3 +260,31 @@ fn same_frame_same_answer() {
     assert_eq!(a, b);
     assert_eq!(a, detect_embryos(&view, &cfg).expect("ok"));
 }
+
+#[test]
+fn a_region_of_interest_gives_coordinates_in_the_region() {
+    let s = coarse(15, 3, false, 0.0);
+    let mut px = Vec::new();
+    render(&s, 0.0, &mut px);
+    let view = ImageView::packed(&px, s.width, s.height).expect("fits");
+    let cfg = DetectConfig {
+        um_per_px: 4.0,
+        ..DetectConfig::default()
+    };
+    let t = &s.embryos[0];
+    let half = t.chorion_diameter_px * 0.75;
+    let x0 = (t.center_px.0 - half).max(0.0) as usize;
+    let y0 = (t.center_px.1 - half).max(0.0) as usize;
+    let w = ((2.0 * half) as usize).min(s.width - x0);
+    let h = ((2.0 * half) as usize).min(s.height - y0);
+    let roi = view.sub(x0, y0, w, h).expect("inside");
+    let found = detect_embryos(&roi, &cfg).expect("ok");
+    // Neighbours are cut by the region's border, so only this embryo is whole.
+    let near: Vec<_> = found
+        .iter()
+        .filter(|e| {
+            (e.center.0 + x0 as f64 - t.center_px.0).hypot(e.center.1 + y0 as f64 - t.center_px.1) < 5.0
+        })
+        .collect();
+    assert_eq!(near.len(), 1, "{found:?}");
+}
