@@ -203,7 +203,9 @@ where
         self.grab()?;
         let loose = self.cfg.tip_min_score * 0.8;
         let tip = self.find_tip(None, 0, loose)?.map(|m| m.tip);
-        let roi = tip.map(|t| self.tip_roi(t));
+        // Without a sighting, score the side of the frame the pipette enters
+        // from: its shaft dominates there, whatever its tip looks like.
+        let roi = Some(tip.map_or_else(|| self.side_roi(), |t| self.tip_roi(t)));
         let (down, up) = self.cfg.tip_search_um;
         let env = self.rig.manipulator.envelope_um()[2];
         let (zlo, zhi) = ((pos[2] - down).max(env.0), (pos[2] + up).min(env.1));
@@ -212,8 +214,9 @@ where
         cfg.coarse_um = self.cfg.tip_coarse_um;
         cfg.fine_um = self.cfg.tip_fine_um;
         cfg.frame_budget = self.cfg.focus_frame_budget;
-        // The embryos add a constant to the score: a smaller rise still means the tip.
-        cfg.min_rise = if roi.is_some() { 0.05 } else { 0.01 };
+        // The background adds a constant to the score (the thin tip is a small
+        // part of its region): a smaller rise than the objective's still means the tip.
+        cfg.min_rise = 0.02;
         let mut search = AutofocusSearch::new(cfg).map_err(|e| StepError::Config {
             reason: e.to_string(),
         })?;
@@ -256,6 +259,17 @@ where
             &format!("pipette tip in focus at manipulator z {z:.1} um"),
         );
         Ok(())
+    }
+
+    /// The part of the frame on the pipette's side (the 45 % nearest its entry edge).
+    fn side_roi(&self) -> Rect {
+        let (w, h) = (self.frame.width, self.frame.height);
+        let part = w * 45 / 100;
+        if self.cfg.pipette_axis_deg.to_radians().cos() >= 0.0 {
+            Rect::new(w - part, 0, part, h)
+        } else {
+            Rect::new(0, 0, part, h)
+        }
     }
 
     /// The region scored for the tip's sharpness: a square reaching back up the pipette.
