@@ -731,6 +731,20 @@ mod tests {
     }
 
     #[test]
+    fn a_frame_the_size_of_the_template_has_one_position() {
+        let data = frame(W, H, Some((150.0, 120.0)), 1, 1.0);
+        let view = ImageView::packed(&data, W, H).expect("fits");
+        let mut f = finder();
+        let exact = view.sub(126, 104, 48, 32).expect("inside");
+        let m = f.find(&exact, 0.5).expect("valid").expect("found");
+        assert_eq!(m.top_left, (0.0, 0.0));
+        assert!((m.score - 1.0).abs() < 1e-6);
+        let one_more = view.sub(125, 104, 49, 33).expect("inside");
+        let m = f.find(&one_more, 0.5).expect("valid").expect("found");
+        assert!(dist(m.tip, (25.0, 16.0)) < 0.5, "{m:?}");
+    }
+
+    #[test]
     fn same_frame_same_answer() {
         let mut a = finder();
         let mut b = finder();
