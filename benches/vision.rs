@@ -107,7 +107,9 @@ fn benches(c: &mut Criterion) {
 
     let mut focus = c.benchmark_group("focus");
     for metric in FocusMetric::ALL {
-        focus.bench_function(metric.name(), |b| b.iter(|| vision::focus_score(black_box(&view), metric)));
+        focus.bench_function(metric.name(), |b| {
+            b.iter(|| vision::focus_score(black_box(&view), metric))
+        });
     }
     focus.finish();
 
@@ -116,26 +118,43 @@ fn benches(c: &mut Criterion) {
     let mut th = Thresholder::new();
     for block in [7usize, 47, 99] {
         threshold.bench_function(format!("b{block}"), |b| {
-            b.iter(|| th.apply_into(black_box(&view), block, 5.0, &mut out).expect("valid block"))
+            b.iter(|| {
+                th.apply_into(black_box(&view), block, 5.0, &mut out)
+                    .expect("valid block")
+            })
         });
     }
     threshold.finish();
 
     let mut detect = c.benchmark_group("detect");
     let mut detector = Detector::new();
-    detect.bench_function("default", |b| b.iter(|| detector.detect(black_box(&view), &cfg).expect("valid config")));
+    detect.bench_function("default", |b| {
+        b.iter(|| detector.detect(black_box(&view), &cfg).expect("valid config"))
+    });
     detect.finish();
 
     let tview = ImageView::packed(&templ, TEMPLATE.2, TEMPLATE.3).expect("template fits");
     let mut finder = TipFinder::new(TipTemplate::new(&tview, offset).expect("valid template"));
-    let found = finder.find(&view, 0.5).expect("valid").expect("the tip is in the frame");
-    eprintln!("tip at {:?} (rendered at {tip:?}), score {:.4}", found.tip, found.score);
+    let found = finder
+        .find(&view, 0.5)
+        .expect("valid")
+        .expect("the tip is in the frame");
+    eprintln!(
+        "tip at {:?} (rendered at {tip:?}), score {:.4}",
+        found.tip, found.score
+    );
     let mut ncc = c.benchmark_group("ncc");
-    ncc.bench_function("find_full_frame", |b| b.iter(|| finder.find(black_box(&view), 0.5).expect("valid")));
+    ncc.bench_function("find_full_frame", |b| {
+        b.iter(|| finder.find(black_box(&view), 0.5).expect("valid"))
+    });
     // The last tip a few pixels off, as between two frames of a servo move.
     let last = (found.tip.0 + 6.0, found.tip.1 - 4.0);
     ncc.bench_function("track", |b| {
-        b.iter(|| finder.track(black_box(&view), last, TRACK_RADIUS, 0.5).expect("valid"))
+        b.iter(|| {
+            finder
+                .track(black_box(&view), last, TRACK_RADIUS, 0.5)
+                .expect("valid")
+        })
     });
     ncc.finish();
 }

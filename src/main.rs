@@ -82,5 +82,6 @@ fn main() -> ExitCode {
 /// reports as a broken pipe) always carries context and must stay an error.
 fn is_broken_pipe(e: &anyhow::Error) -> bool {
     e.chain().count() == 1
-        && e.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+        && e.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
 }

@@ -63,19 +63,28 @@ fn focus_prints_exact_brenner_per_file_and_roi() {
     assert_eq!(lines.len(), 2);
     assert_eq!(lines[0]["file"], a_s);
     assert_eq!(lines[0]["metric"], "brenner");
-    assert_eq!(lines[0]["score"].as_u64(), Some(naive_brenner(&data, w, (0, 0, w, h))));
+    assert_eq!(
+        lines[0]["score"].as_u64(),
+        Some(naive_brenner(&data, w, (0, 0, w, h)))
+    );
     assert!(lines[0]["elapsed_us"].as_f64().is_some_and(|t| t >= 0.0));
 
     let out = run(&["focus", a_s, "--json", "--roi", "5,6,20,10"]);
     assert!(out.status.success());
-    assert_eq!(stdout_lines(&out)[0]["score"].as_u64(), Some(naive_brenner(&data, w, (5, 6, 20, 10))));
+    assert_eq!(
+        stdout_lines(&out)[0]["score"].as_u64(),
+        Some(naive_brenner(&data, w, (5, 6, 20, 10)))
+    );
 
     for metric in ["tenengrad", "normvar", "laplacian"] {
         let out = run(&["focus", a_s, "--json", "--metric", metric]);
         assert!(out.status.success(), "{metric}");
         let line = &stdout_lines(&out)[0];
         assert_eq!(line["metric"], metric);
-        assert!(line["score"].as_f64().is_some_and(|s| s > 0.0), "{metric}: {line}");
+        assert!(
+            line["score"].as_f64().is_some_and(|s| s > 0.0),
+            "{metric}: {line}"
+        );
     }
 }
 
@@ -87,7 +96,10 @@ fn focus_reports_bad_files_and_keeps_going() {
     let junk = dir.path().join("junk.png");
     std::fs::write(&junk, b"\x89PNG\r\n\x1a\n not really").expect("write");
     let missing = dir.path().join("missing.png");
-    let paths: Vec<&str> = [&missing, &junk, &good].iter().map(|p| p.to_str().expect("utf-8")).collect();
+    let paths: Vec<&str> = [&missing, &junk, &good]
+        .iter()
+        .map(|p| p.to_str().expect("utf-8"))
+        .collect();
     let out = run(&["focus", paths[0], paths[1], paths[2], "--json"]);
     assert!(!out.status.success());
     let lines = stdout_lines(&out);
@@ -104,7 +116,9 @@ fn focus_reports_bad_files_and_keeps_going() {
     assert!(err.contains("good.png") && err.contains("does not fit"), "{err}");
     // A malformed region or metric is a usage error.
     assert!(!run(&["focus", paths[2], "--roi", "1,2,3"]).status.success());
-    assert!(!run(&["focus", paths[2], "--metric", "sharpness"]).status.success());
+    assert!(!run(&["focus", paths[2], "--metric", "sharpness"])
+        .status
+        .success());
     assert!(!run(&["focus", paths[2], "--roi", "0,0,0,5"]).status.success());
 }
 
@@ -156,8 +170,15 @@ fn tip_finds_the_tip_and_says_null_when_absent() {
     let mut args: Vec<String> = vec!["tip".into()];
     args.extend(files.iter().map(|p| p.display().to_string()));
     args.extend(
-        ["--template", &templ.display().to_string(), "--tip-offset", "16,20", "--json", "--annotate"]
-            .map(String::from),
+        [
+            "--template",
+            &templ.display().to_string(),
+            "--tip-offset",
+            "16,20",
+            "--json",
+            "--annotate",
+        ]
+        .map(String::from),
     );
     args.push(ann.display().to_string());
     let argv: Vec<&str> = args.iter().map(String::as_str).collect();
@@ -174,7 +195,9 @@ fn tip_finds_the_tip_and_says_null_when_absent() {
     }
     assert!(lines[2]["tip"].is_null(), "{}", lines[2]);
     // The annotated picture has the red rectangle and the green dot.
-    let pic = image::open(ann.join("tip1.png")).expect("annotation written").into_rgb8();
+    let pic = image::open(ann.join("tip1.png"))
+        .expect("annotation written")
+        .into_rgb8();
     let (tx, ty) = (150u32, 100u32);
     assert_eq!(pic.get_pixel(tx, ty).0, [0, 220, 0], "green dot on the tip");
     assert_eq!(pic.get_pixel(tx - 16, ty).0, [230, 0, 0], "red template edge");
@@ -205,8 +228,22 @@ fn tip_reports_bad_input_clearly() {
     let good = dir.path().join("good.png");
     save(&good, &pipette_frame(Some((300.0, 240.0)), 3), 640, 480);
     let missing = dir.path().join("missing.png");
-    let (s, g, m) = (small.display().to_string(), good.display().to_string(), missing.display().to_string());
-    let out = run(&["tip", &s, &m, &g, "--template", &t, "--tip-offset", "16,20", "--json"]);
+    let (s, g, m) = (
+        small.display().to_string(),
+        good.display().to_string(),
+        missing.display().to_string(),
+    );
+    let out = run(&[
+        "tip",
+        &s,
+        &m,
+        &g,
+        "--template",
+        &t,
+        "--tip-offset",
+        "16,20",
+        "--json",
+    ]);
     assert!(!out.status.success());
     let lines = stdout_lines(&out);
     assert_eq!(lines.len(), 1, "the good file is still searched");
@@ -214,7 +251,10 @@ fn tip_reports_bad_input_clearly() {
     let err = String::from_utf8_lossy(&out.stderr);
     let err_lines: Vec<&str> = err.lines().collect();
     assert_eq!(err_lines.len(), 2, "{err}");
-    assert!(err_lines[0].contains("small.png") && err_lines[0].contains("smaller than the template"), "{err}");
+    assert!(
+        err_lines[0].contains("small.png") && err_lines[0].contains("smaller than the template"),
+        "{err}"
+    );
     assert!(err_lines[1].contains("missing.png"), "{err}");
 
     // An offset outside the template, or a template that is not an image: one line, non-zero.
@@ -226,5 +266,7 @@ fn tip_reports_bad_input_clearly() {
     let out = run(&["tip", &g, "--template", &m, "--tip-offset", "1,1"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("missing.png"));
-    assert!(!run(&["tip", &g, "--template", &t, "--tip-offset", "1"]).status.success());
+    assert!(!run(&["tip", &g, "--template", &t, "--tip-offset", "1"])
+        .status
+        .success());
 }

@@ -242,7 +242,10 @@ mod tests {
             len: 1,
             ..w.clone()
         };
-        assert!(bad.bytes().expect_err("must fail").contains("not a hex digit 'g' at 1"));
+        assert!(bad
+            .bytes()
+            .expect_err("must fail")
+            .contains("not a hex digit 'g' at 1"));
         let odd = Wire {
             hex: "abc".into(),
             ..w.clone()

@@ -31,6 +31,6 @@ pub use ellipse::{fit_ellipse, Ellipse, PreparedEllipse};
 pub use error::VisionError;
 pub use focus::{brenner, focus_score, laplacian_variance, normalized_variance, tenengrad, FocusMetric};
 pub use ncc::{match_map_size, match_template, match_template_into, match_template_zncc_into};
-pub use tip::{TipFinder, TipMatch, TipTemplate};
 pub use threshold::{adaptive_threshold, adaptive_threshold_into, BoxSums, Thresholder};
+pub use tip::{TipFinder, TipMatch, TipTemplate};
 pub use view::{ImageView, Rect};

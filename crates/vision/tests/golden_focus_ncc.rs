@@ -27,7 +27,10 @@ fn read_pgm(name: &str) -> (usize, usize, Vec<u8>) {
     }
     assert_eq!(fields[0], "P5");
     assert_eq!(fields[3], "255");
-    let (w, h): (usize, usize) = (fields[1].parse().expect("width"), fields[2].parse().expect("height"));
+    let (w, h): (usize, usize) = (
+        fields[1].parse().expect("width"),
+        fields[2].parse().expect("height"),
+    );
     let data = bytes[pos + 1..].to_vec();
     assert_eq!(data.len(), w * h, "{name}");
     (w, h, data)
@@ -42,7 +45,10 @@ fn read_map(name: &str) -> (usize, usize, Vec<f32>) {
         .split_whitespace()
         .map(|v| v.parse().expect("size"))
         .collect();
-    let values: Vec<f32> = lines.flat_map(|l| l.split_whitespace()).map(|v| v.parse().expect("score")).collect();
+    let values: Vec<f32> = lines
+        .flat_map(|l| l.split_whitespace())
+        .map(|v| v.parse().expect("score"))
+        .collect();
     assert_eq!(values.len(), dims[0] * dims[1]);
     (dims[0], dims[1], values)
 }
@@ -64,7 +70,10 @@ fn focus_values_match_opencv() {
             FocusMetric::Tenengrad => assert_eq!(vision::tenengrad(&roi) as f64, want, "{line}"),
             _ => {
                 let got = vision::focus_score(&roi, metric);
-                assert!((got - want).abs() <= 1e-9 * want.abs().max(1.0), "{line}: got {got}");
+                assert!(
+                    (got - want).abs() <= 1e-9 * want.abs().max(1.0),
+                    "{line}: got {got}"
+                );
             }
         }
         checked += 1;
@@ -88,7 +97,11 @@ fn ncc_maps_match_opencv_within_1e4() {
             } else {
                 vision::match_template_into(&view, &tview, &mut got).expect("ok");
             }
-            let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            let worst = got
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max);
             assert!(worst < 1e-4, "{kind} on {image}: worst difference {worst}");
         }
     }
@@ -101,12 +114,20 @@ fn tip_finder_lands_on_opencvs_peak() {
     let view = ImageView::packed(&data, w, h).expect("fits");
     let tview = ImageView::packed(&tdata, tw, th).expect("fits");
     let (mw, _, want) = read_map("ncc_ccoeff_wedge.txt");
-    let best = (0..want.len()).max_by(|&a, &b| want[a].total_cmp(&want[b])).expect("non-empty");
+    let best = (0..want.len())
+        .max_by(|&a, &b| want[a].total_cmp(&want[b]))
+        .expect("non-empty");
     let peak = ((best % mw) as f64, (best / mw) as f64);
     // The template was cut at (22, 18) with the wedge's apex at column 30, row 30.
     let mut finder = TipFinder::new(TipTemplate::new(&tview, (8, 12)).expect("valid"));
     let m = finder.find(&view, 0.5).expect("valid").expect("found");
-    assert!((m.top_left.0 - peak.0).abs() < 1.0 && (m.top_left.1 - peak.1).abs() < 1.0, "{m:?} vs {peak:?}");
+    assert!(
+        (m.top_left.0 - peak.0).abs() < 1.0 && (m.top_left.1 - peak.1).abs() < 1.0,
+        "{m:?} vs {peak:?}"
+    );
     assert!((m.score - want[best] as f64).abs() < 1e-4);
-    assert!((m.tip.0 - 30.0).abs() < 1.0 && (m.tip.1 - 30.0).abs() < 1.0, "{m:?}");
+    assert!(
+        (m.tip.0 - 30.0).abs() < 1.0 && (m.tip.1 - 30.0).abs() < 1.0,
+        "{m:?}"
+    );
 }
