@@ -299,7 +299,10 @@ where
         let pos = self.manip_position()?;
         let high = z + self.cfg.lift_um;
         if self.reachable([pos[0], pos[1], high]) && self.reachable([um[0], um[1], high]) {
-            self.move_manip([pos[0], pos[1], high])?;
+            // Already raised (after parking): no need to ask for the same place again.
+            if (pos[2] - high).abs() > 1e-6 {
+                self.move_manip([pos[0], pos[1], high])?;
+            }
             self.move_manip([um[0], um[1], high])?;
         }
         self.move_manip(um)

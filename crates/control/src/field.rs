@@ -157,22 +157,32 @@ where
     }
 
     /// Moves the raised tip out of the view (calibrated rigs only), so the
-    /// field's autofocus sees the sample and not the pipette.
+    /// field's autofocus sees the sample and not the pipette. The tip goes
+    /// back along the pipette's axis only as far as it takes to leave the
+    /// frame by a margin (its shaft lies further out still): every
+    /// micrometre of this trip is made twice, out now and back for the next
+    /// embryo.
     fn park(&mut self) -> Result<(), StepError> {
         let (Some(cal), Some(z)) = (self.calibration, self.working_z()) else {
             return Ok(());
         };
-        let (w, h) = (self.frame.width as f64, self.frame.height as f64);
+        let pos = self.manip_position()?;
+        let tip = cal.map.to_px([pos[0], pos[1]]);
+        let size = (self.frame.width as f64, self.frame.height as f64);
+        // The raised tip is blurred: keep its halo clear of the frame too.
+        let margin = self.cfg.tip_roi_px as f64;
         let a = self.cfg.pipette_axis_deg.to_radians();
-        // Back along the pipette, beyond the frame's edge.
-        let out = (w / 2.0 + a.cos() * (w + 200.0), h / 2.0 + a.sin() * (w + 200.0));
-        let Some(xy) = cal.map.to_um([out.0, out.1]) else {
+        let Some(out) = exit_along(tip, (a.cos(), a.sin()), size, margin) else {
             return Ok(());
         };
-        let pos = self.manip_position()?;
+        let Some(xy) = cal.map.to_um(out) else {
+            return Ok(());
+        };
         let high = pos[2].max(z + self.cfg.lift_um);
         if self.reachable([xy[0], xy[1], high]) {
-            self.move_manip([pos[0], pos[1], high])?;
+            if (high - pos[2]).abs() > 1e-6 {
+                self.move_manip([pos[0], pos[1], high])?;
+            }
             self.move_manip([xy[0], xy[1], high])?;
         }
         Ok(())
@@ -368,5 +378,55 @@ where
         self.log(Level::Info, &format!("embryo {}: skipped: {reason}", row.index));
         row.outcome = Outcome::Skipped { reason };
         self.push_row(row);
+    }
+}
+
+/// Where a point leaving `p` along the unit direction `d` first lies `margin`
+/// px outside a `size` (w, h) frame; `None` when `p` is out that far already
+/// (or `d` is not a direction).
+fn exit_along(p: [f64; 2], d: (f64, f64), size: (f64, f64), margin: f64) -> Option<[f64; 2]> {
+    let (lo, hi) = ((-margin, -margin), (size.0 + margin, size.1 + margin));
+    if !(p[0] > lo.0 && p[0] < hi.0 && p[1] > lo.1 && p[1] < hi.1) {
+        return None;
+    }
+    // Inside the widened frame the ray leaves through the nearest side ahead of it.
+    let ahead = |v: f64, from: f64, low: f64, high: f64| {
+        if v > 1e-9 {
+            (high - from) / v
+        } else if v < -1e-9 {
+            (low - from) / v
+        } else {
+            f64::INFINITY
+        }
+    };
+    let t = ahead(d.0, p[0], lo.0, hi.0).min(ahead(d.1, p[1], lo.1, hi.1));
+    t.is_finite().then(|| [p[0] + d.0 * t, p[1] + d.1 * t])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::exit_along;
+
+    #[test]
+    fn the_parking_point_is_just_outside_the_frame_along_the_axis() {
+        let size = (1280.0, 1024.0);
+        let right = exit_along([800.0, 500.0], (1.0, 0.0), size, 100.0).expect("inside");
+        assert!((right[0] - 1380.0).abs() < 1e-9 && (right[1] - 500.0).abs() < 1e-9);
+        let s = std::f64::consts::FRAC_1_SQRT_2;
+        // Leaves through the top before the right side.
+        let up = exit_along([1000.0, 50.0], (s, -s), size, 10.0).expect("inside");
+        assert!((up[1] + 10.0).abs() < 1e-9 && (up[0] - 1060.0).abs() < 1e-9);
+        let left = exit_along([300.0, 500.0], (-1.0, 0.0), size, 50.0).expect("inside");
+        assert!((left[0] + 50.0).abs() < 1e-9);
+        assert_eq!(
+            exit_along([1500.0, 500.0], (1.0, 0.0), size, 100.0),
+            None,
+            "out already"
+        );
+        assert_eq!(
+            exit_along([500.0, 500.0], (0.0, 0.0), size, 100.0),
+            None,
+            "no direction"
+        );
     }
 }
