@@ -3,8 +3,11 @@
 //! stdout, the MCAP log with `--log`, the table (CSV, JSON), one annotated
 //! PNG per embryo and the focus curves (SVG) with `--out`. The exit status
 //! is 0 when every embryo was injected (or deliberately skipped), 1 when
-//! any failed or the run stopped safely, 2 on bad input.
+//! any failed or the run stopped safely, 2 on bad input. With `--config
+//! FILE` the rig file's settings drive the job, on its real devices unless
+//! every device is `sim`, and an accepted calibration is written back to it.
 
+mod real;
 mod report;
 pub mod sink;
 pub mod template;
@@ -15,10 +18,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
+use control::calibrate::Calibration;
 use control::{Job, JobConfig, JobReport, Rig};
 use rig::sim::{SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
 use rig::SystemClock;
 
+use crate::config::{now_unix_s, write_calibration, CalibrationRecord, RigConfig};
 use sink::RunSink;
 
 /// Arguments of `microinject run`.
@@ -64,7 +69,8 @@ impl SimRun {
 
     /// Reads a header back.
     pub fn from_header(v: &serde_json::Value) -> Option<SimRun> {
-        if v["rig"] != "sim" {
+        // A run with a rig file's settings cannot be re-derived from seed and size alone.
+        if v["rig"] != "sim" || !v["config"].is_null() {
             return None;
         }
         Some(SimRun {
@@ -83,20 +89,53 @@ pub fn run_sim<W: Write + Seek>(
     sink: &mut RunSink<W>,
     stopwatch: bool,
 ) -> anyhow::Result<(JobReport, SimRig)> {
+    let (report, sim, _) = run_sim_with(run, None, sink, stopwatch)?;
+    Ok((report, sim))
+}
+
+/// As [`run_sim`], with the job settings of a rig file (`None`: the
+/// simulator's own); the fields always come from the simulated dish. Also
+/// returns the calibration the job accepted.
+///
+/// # Errors
+/// When the simulated rig or the job cannot be set up.
+fn run_sim_with<W: Write + Seek>(
+    run: SimRun,
+    rig_cfg: Option<&RigConfig>,
+    sink: &mut RunSink<W>,
+    stopwatch: bool,
+) -> anyhow::Result<(JobReport, SimRig, Option<Calibration>)> {
     let opts = SimOptions {
         embryos: run.embryos,
         ..SimOptions::default()
     };
     let mut sim = SimRig::new(run.seed, &opts).map_err(|e| anyhow::anyhow!("the simulated rig: {e}"))?;
-    let cfg = JobConfig {
-        um_per_px: UM_PER_PX,
-        fields_um: sim.fields_um(),
-        focus_range_um: FOCUS_RANGE_UM,
-        ..JobConfig::default()
+    let cfg = match rig_cfg {
+        // focus.range_um describes a real drive's travel (RIG.md's by default);
+        // the simulated drive searches its own, where the simulated dish is.
+        Some(c) => JobConfig {
+            fields_um: sim.fields_um(),
+            focus_range_um: FOCUS_RANGE_UM,
+            ..c.job_config()
+        },
+        None => JobConfig {
+            um_per_px: UM_PER_PX,
+            fields_um: sim.fields_um(),
+            focus_range_um: FOCUS_RANGE_UM,
+            ..JobConfig::default()
+        },
     };
     let finder = template::sim_tip_finder()?;
-    sink.header(&run.header());
-    let report = {
+    let mut header = run.header();
+    if let Some(c) = rig_cfg {
+        let file = c
+            .path
+            .as_ref()
+            .map_or_else(|| "built-in".into(), |p| p.display().to_string());
+        header["config"] = serde_json::json!(file);
+    }
+    sink.header(&header);
+    let (report, calibration) = {
         let rig = Rig {
             camera: &mut sim.camera,
             focus: &mut sim.focus,
@@ -111,18 +150,21 @@ pub fn run_sim<W: Write + Seek>(
         } else {
             job
         };
-        job.run()
+        let report = job.run();
+        (report, job.calibration().cloned())
     };
-    Ok((report, sim))
+    Ok((report, sim, calibration))
 }
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    if let Some(cfg) = &args.config {
-        anyhow::bail!(
-            "--config {}: real-rig configurations are not wired into 'run' yet; run without --config for the simulated rig",
-            cfg.display()
-        );
+    // Refused before the log is created, so a bad file leaves nothing half-written.
+    let rig_cfg = match &args.config {
+        Some(p) => Some(RigConfig::load(p).map_err(|e| anyhow::anyhow!("--config {e}"))?),
+        None => None,
+    };
+    if args.sim && rig_cfg.as_ref().is_some_and(|c| !c.is_simulated()) {
+        anyhow::bail!("--sim with --config naming real devices: drop one of them");
     }
     if args.embryos == 0 || args.embryos > MAX_EMBRYOS {
         anyhow::bail!("--embryos {}: must be between 1 and {MAX_EMBRYOS}", args.embryos);
@@ -140,11 +182,22 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         seed: args.seed,
         embryos: args.embryos,
     };
-    let outcome = run_sim(run, &mut sink, true);
+    let outcome = match &rig_cfg {
+        Some(c) if !c.is_simulated() => real::run_real(c, &mut sink),
+        _ => run_sim_with(run, rig_cfg.as_ref(), &mut sink, true).map(|(r, _sim, cal)| (r, cal)),
+    };
     // Close the log cleanly whatever happened.
     let closed = sink.finish();
-    let (report, _sim) = outcome?;
+    let (report, calibration) = outcome?;
     closed?;
+    if let (Some(c), Some(cal)) = (&rig_cfg, calibration) {
+        if let Some(path) = &c.path {
+            let rec = CalibrationRecord::new(&cal, now_unix_s());
+            write_calibration(path, &rec)
+                .map_err(|e| anyhow::anyhow!("writing the calibration back: {e}"))?;
+            eprintln!("calibration written to [calibration] of {}", path.display());
+        }
+    }
     print!("{}", report::table(&report));
     if let Some(out) = &args.out {
         report::write_out(out, &report, &sink.snapshots, &sink.focus_curves, tw)?;

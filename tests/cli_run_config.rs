@@ -1,0 +1,146 @@
+//! End-to-end tests of `microinject run --config FILE`: a rig file of the
+//! simulated rig runs the job with the file's settings and writes the
+//! calibration back (keeping the rest of the file); bad files and missing
+//! ports are refused with one line naming the key or the port, exit 2,
+//! before any log is written.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn run_config(cfg: &Path, extra: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_microinject"))
+        .arg("run")
+        .arg("--config")
+        .arg(cfg)
+        .args(extra)
+        .output()
+        .expect("runs")
+}
+
+fn text(o: &Output) -> (String, String) {
+    (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn a_simulated_rig_file_runs_injects_and_gets_its_calibration_written_back() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let cfg = dir.path().join("rig.toml");
+    let original = "# the bench rig\n[servo]\ntolerance_px = 3.0 # arrived within 3 px\n\n[injection]\nduration_ms = 80.0\n";
+    std::fs::write(&cfg, original).expect("write config");
+    let log = dir.path().join("run.mcap");
+    let o = run_config(
+        &cfg,
+        &[
+            "--seed",
+            "3",
+            "--embryos",
+            "2",
+            "--log",
+            log.to_str().expect("utf-8"),
+        ],
+    );
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("2 of 2 injected"), "{stdout}");
+    assert!(stderr.contains("inject"), "{stderr}");
+    assert!(std::fs::metadata(&log).expect("log written").len() > 1000);
+
+    // The log is whole; replay checks its vision but does not re-derive the
+    // commands, which came from the file's settings, not the seed alone.
+    let r = Command::new(env!("CARGO_BIN_EXE_microinject"))
+        .arg("replay")
+        .arg(&log)
+        .output()
+        .expect("replay runs");
+    let (rout, rerr) = text(&r);
+    assert!(r.status.success(), "{rout}\n{rerr}");
+    assert!(rout.contains("not re-derived"), "{rout}");
+
+    let written = std::fs::read_to_string(&cfg).expect("read back");
+    assert!(
+        written.starts_with(original),
+        "the rest of the file is kept:\n{written}"
+    );
+    assert!(written.contains("[calibration]"), "{written}");
+    assert!(written.contains("written_at = "), "{written}");
+    assert!(written.contains("rms_px = "), "{written}");
+
+    // The file with its calibration is still a valid rig file and runs again.
+    let o = run_config(&cfg, &["--seed", "4", "--embryos", "1"]);
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("1 of 1 injected"), "{stdout}");
+}
+
+/// Runs a bad file with --log and checks the refusal: exit 2, one line naming `want`, no log.
+fn refused(body: &str, want: &[&str]) -> String {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let cfg = dir.path().join("rig.toml");
+    std::fs::write(&cfg, body).expect("write config");
+    let log = dir.path().join("run.mcap");
+    let o = run_config(&cfg, &["--log", log.to_str().expect("utf-8")]);
+    let (stdout, stderr) = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{stdout}\n{stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "one line: {stderr}");
+    for w in want {
+        assert!(stderr.contains(w), "no {w} in {stderr}");
+    }
+    assert!(stdout.is_empty(), "{stdout}");
+    stderr
+}
+
+#[test]
+fn an_unknown_key_or_a_negative_pixel_size_is_refused_with_the_key_named() {
+    let e = refused("[optics]\num_per_pix = 2.0\n", &["optics.um_per_pix", "unknown"]);
+    assert!(e.contains("rig.toml"), "{e}");
+    refused("[optics]\num_per_px = -2.0\n", &["optics.um_per_px", "positive"]);
+    refused(
+        "[servo]\ntolerance_px = 3.0\n[stage]\nkind = \"sim\"\n",
+        &["stage"],
+    );
+}
+
+#[test]
+fn a_missing_serial_port_fails_with_a_clear_error_naming_the_port() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).expect("dir");
+    let body = format!(
+        "[camera]\nkind = \"sequence\"\npath = \"{}\"\n\n[manipulator]\nkind = \"mp285\"\nport = \"/dev/ttyGONE41\"\n\n\
+         [focus]\nkind = \"mp285\"\nport = \"/dev/ttyGONE42\"\n\n[injector]\nkind = \"command\"\nport = \"/dev/ttyGONE43\"\n",
+        frames.display()
+    );
+    let cfg = dir.path().join("rig.toml");
+    std::fs::write(&cfg, &body).expect("write config");
+    let o = run_config(&cfg, &[]);
+    let (stdout, stderr) = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{stdout}\n{stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "one line: {stderr}");
+    assert!(stderr.contains("manipulator.port"), "{stderr}");
+    assert!(stderr.contains("/dev/ttyGONE41"), "{stderr}");
+    assert_eq!(
+        stderr.matches("/dev/ttyGONE41").count(),
+        1,
+        "named once: {stderr}"
+    );
+    // The file is left as it was: nothing was calibrated.
+    assert_eq!(std::fs::read_to_string(&cfg).expect("read back"), body);
+}
+
+#[test]
+fn a_simulated_device_among_real_ones_is_refused_naming_its_key() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let cfg = dir.path().join("rig.toml");
+    std::fs::write(
+        &cfg,
+        "[injector]\nkind = \"command\"\nport = \"/dev/ttyGONE44\"\n",
+    )
+    .expect("write");
+    let o = run_config(&cfg, &[]);
+    let (_, stderr) = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("manipulator.kind = \"sim\""), "{stderr}");
+}
