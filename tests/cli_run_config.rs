@@ -144,3 +144,46 @@ fn a_simulated_device_among_real_ones_is_refused_naming_its_key() {
     assert_eq!(o.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("manipulator.kind = \"sim\""), "{stderr}");
 }
+
+#[test]
+fn a_real_rig_file_opens_its_devices_and_runs_the_job_on_them() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    // Camera and focus: a z-stack of three featureless planes (nothing to focus on).
+    let stack = dir.path().join("stack");
+    std::fs::create_dir(&stack).expect("dir");
+    let (w, h) = (64usize, 48usize);
+    let mut csv = String::from("file,z_um\n");
+    for (i, z) in [0.0f64, 100.0, 200.0].iter().enumerate() {
+        let px = vec![90 + 10 * i as u8; w * h];
+        let view = vision::ImageView::new(&px, w, h, w).expect("view");
+        let name = format!("p{i}.png");
+        rig::imagefile::save_gray_png(&stack.join(&name), &view).expect("png");
+        csv.push_str(&format!("{name},{z}\n"));
+    }
+    std::fs::write(stack.join("stack.csv"), csv).expect("csv");
+    // Manipulator: the simulated MP-285 behind a pseudo-terminal; injector: a command box on a pty.
+    let arm = mp285::sim::PtySim::start(mp285::sim::SimConfig::default()).expect("pty sim");
+    let (_master, slave) = serialport::TTYPort::pair().expect("pty");
+    let inj = serialport::SerialPort::name(&slave).expect("pty name");
+    let body = format!(
+        "[camera]\nkind = \"zstack\"\npath = \"stack\"\nwidth = {w}\nheight = {h}\n\n\
+         [focus]\nkind = \"zstack\"\nrange_um = [0.0, 200.0]\n\n\
+         [manipulator]\nkind = \"mp285\"\nport = \"{}\"\n\n\
+         [injector]\nkind = \"command\"\nport = \"{inj}\"\n",
+        arm.path()
+    );
+    let cfg = dir.path().join("rig.toml");
+    std::fs::write(&cfg, &body).expect("write config");
+    let log = dir.path().join("run.mcap");
+    let o = run_config(&cfg, &["--log", log.to_str().expect("utf-8")]);
+    let (stdout, stderr) = text(&o);
+    // The job ran on these devices and failed honestly: nothing to focus on.
+    assert_eq!(o.status.code(), Some(1), "{stdout}\n{stderr}");
+    assert!(stdout.contains("0 of "), "{stdout}");
+    assert!(stdout.contains("autofocus"), "{stdout}");
+    assert!(!arm.handle().commands().is_empty(), "the MP-285 was spoken to");
+    assert!(std::fs::metadata(&log).expect("log").len() > 0);
+    // No calibration was accepted, so the file is unchanged.
+    assert_eq!(std::fs::read_to_string(&cfg).expect("read back"), body);
+    let _ = arm.shutdown();
+}
