@@ -12,8 +12,6 @@ pub const GREEN: Rgb = [0, 220, 0];
 pub const RED: Rgb = [230, 0, 0];
 /// Yellow, for targets.
 pub const YELLOW: Rgb = [255, 220, 0];
-/// Cyan, for rejected or secondary marks.
-pub const CYAN: Rgb = [0, 200, 230];
 
 /// A packed RGB picture to draw on.
 #[derive(Debug, Clone)]

@@ -7,7 +7,6 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-#[allow(dead_code)] // TODO(coordinator): remove once detect/tip/run draw with it.
 mod annotate;
 mod cmd;
 mod config;

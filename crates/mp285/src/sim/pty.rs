@@ -109,7 +109,7 @@ fn serve(mut master: TTYPort, shared: &Shared, clock: &SystemClock, quit: &Atomi
             Ok(n) => shared.ctl().handle_bytes(clock.now_ns(), &buf[..n]),
             Err(e) if e.kind() == io::ErrorKind::TimedOut => {}
             // No client has the slave open (hang-up): wait for one.
-            Err(_) => std::thread::sleep(Duration::from_millis(5)),
+            Err(_) => clock.sleep(Duration::from_millis(5)),
         }
         out.clear();
         let dead = {
