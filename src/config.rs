@@ -16,6 +16,7 @@
 mod calibration;
 mod file;
 pub mod open;
+mod tip;
 
 use std::path::{Path, PathBuf};
 
@@ -25,6 +26,7 @@ pub use file::{
     CameraKind, CameraSection, FocusKind, FocusSection, InjectorKind, InjectorSection, LineName,
     ManipulatorKind, ManipulatorSection, PixelFormat,
 };
+pub use tip::TipConfig;
 
 /// Half the MP-285's travel per axis in um (about +-12.5 mm, RIG.md).
 pub const MP285_TRAVEL_UM: f64 = 12_500.0;
@@ -143,6 +145,8 @@ pub struct RigConfig {
     pub injection: Injection,
     /// The last calibration written back, if any.
     pub calibration: Option<CalibrationRecord>,
+    /// This rig's pipette-tip template (required on a real rig; the simulator renders its own).
+    pub tip: Option<TipConfig>,
 }
 
 impl Default for RigConfig {
@@ -210,6 +214,9 @@ impl RigConfig {
             manipulator_speed_um_s: self.manipulator.speed_um_s,
             ..control::JobConfig::default()
         };
+        if let Some(s) = self.tip.as_ref().and_then(|t| t.min_score) {
+            job.tip_min_score = s;
+        }
         job.detect.um_per_px = self.optics.um_per_px;
         job.detect.diameter_um = self.optics.embryo_diameter_um;
         job

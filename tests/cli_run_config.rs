@@ -24,6 +24,24 @@ fn text(o: &Output) -> (String, String) {
     )
 }
 
+/// Writes `tip.png` (a dark wedge on a light field, 16 x 12 px) into `dir`
+/// and returns the `[tip]` table naming it, the tip at (8, 6).
+fn tip_table(dir: &Path) -> String {
+    let (w, h) = (16usize, 12usize);
+    let px: Vec<u8> = (0..w * h)
+        .map(|i| {
+            if i % w <= 8 && (i / w).abs_diff(6) * 2 <= 8 - i % w {
+                40
+            } else {
+                200
+            }
+        })
+        .collect();
+    let view = vision::ImageView::new(&px, w, h, w).expect("view");
+    rig::imagefile::save_gray_png(&dir.join("tip.png"), &view).expect("png");
+    "[tip]\ntemplate = \"tip.png\"\noffset = [8, 6]\n".into()
+}
+
 #[test]
 fn a_simulated_rig_file_runs_injects_and_gets_its_calibration_written_back() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -110,8 +128,9 @@ fn a_missing_serial_port_fails_with_a_clear_error_naming_the_port() {
     std::fs::create_dir(&frames).expect("dir");
     let body = format!(
         "[camera]\nkind = \"sequence\"\npath = \"{}\"\n\n[manipulator]\nkind = \"mp285\"\nport = \"/dev/ttyGONE41\"\n\n\
-         [focus]\nkind = \"mp285\"\nport = \"/dev/ttyGONE42\"\n\n[injector]\nkind = \"command\"\nport = \"/dev/ttyGONE43\"\n",
-        frames.display()
+         [focus]\nkind = \"mp285\"\nport = \"/dev/ttyGONE42\"\n\n[injector]\nkind = \"command\"\nport = \"/dev/ttyGONE43\"\n\n{}",
+        frames.display(),
+        tip_table(dir.path())
     );
     let cfg = dir.path().join("rig.toml");
     std::fs::write(&cfg, &body).expect("write config");
@@ -169,8 +188,9 @@ fn a_real_rig_file_opens_its_devices_and_runs_the_job_on_them() {
         "[camera]\nkind = \"zstack\"\npath = \"stack\"\nwidth = {w}\nheight = {h}\n\n\
          [focus]\nkind = \"zstack\"\nrange_um = [0.0, 200.0]\n\n\
          [manipulator]\nkind = \"mp285\"\nport = \"{}\"\n\n\
-         [injector]\nkind = \"command\"\nport = \"{inj}\"\n",
-        arm.path()
+         [injector]\nkind = \"command\"\nport = \"{inj}\"\n\n{}",
+        arm.path(),
+        tip_table(dir.path())
     );
     let cfg = dir.path().join("rig.toml");
     std::fs::write(&cfg, &body).expect("write config");
@@ -186,4 +206,45 @@ fn a_real_rig_file_opens_its_devices_and_runs_the_job_on_them() {
     // No calibration was accepted, so the file is unchanged.
     assert_eq!(std::fs::read_to_string(&cfg).expect("read back"), body);
     let _ = arm.shutdown();
+}
+
+/// A real rig with every device named but `tip_section` for its `[tip]`:
+/// exit 2, one line, naming `want`, no port opened; `at_load`: refused with
+/// the file, before the log is created.
+fn real_rig_refused(tip_section: &str, want: &[&str], at_load: bool) -> String {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).expect("dir");
+    let body = format!(
+        "[camera]\nkind = \"sequence\"\npath = \"frames\"\n\n[manipulator]\nkind = \"mp285\"\nport = \"/dev/ttyGONE45\"\n\n\
+         [focus]\nkind = \"mp285\"\nport = \"/dev/ttyGONE46\"\n\n[injector]\nkind = \"command\"\nport = \"/dev/ttyGONE47\"\n\n{tip_section}"
+    );
+    let cfg = dir.path().join("rig.toml");
+    std::fs::write(&cfg, &body).expect("write config");
+    let log = dir.path().join("run.mcap");
+    let o = run_config(&cfg, &["--log", log.to_str().expect("utf-8")]);
+    let (stdout, stderr) = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{stdout}\n{stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "one line: {stderr}");
+    for w in want {
+        assert!(stderr.contains(w), "no {w} in {stderr}");
+    }
+    // Refused before any device is opened: no port is named.
+    assert!(!stderr.contains("ttyGONE"), "{stderr}");
+    assert_eq!(log.exists(), !at_load, "a log only once the file was accepted");
+    stderr
+}
+
+#[test]
+fn a_real_rig_without_a_tip_template_is_refused_naming_tip_template() {
+    real_rig_refused("", &["tip.template", "[tip]"], false);
+}
+
+#[test]
+fn a_tip_template_that_does_not_exist_is_refused_naming_tip_template() {
+    real_rig_refused(
+        "[tip]\ntemplate = \"no-such-tip.png\"\noffset = [8, 6]\n",
+        &["tip.template", "no-such-tip.png"],
+        true,
+    );
 }

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use super::calibration::CalibrationTable;
+use super::tip::TipTable;
 use super::{
     Autofocus, ConfigError, Injection, Optics, RigConfig, Servo, MP285_MAX_SPEED_UM_S, MP285_TRAVEL_UM,
 };
@@ -346,6 +347,7 @@ pub(super) struct RigFile {
     servo: ServoTable,
     injection: InjectionTable,
     calibration: Option<CalibrationTable>,
+    tip: Option<TipTable>,
 }
 
 /// Collects the first refusal with its key.
@@ -486,6 +488,10 @@ impl RigFile {
             Some(t) => Some(t.validate(c.path)?),
             None => None,
         };
+        let tip = match self.tip {
+            Some(t) => Some(t.validate(c.path, path.is_some())?),
+            None => None,
+        };
         Ok(RigConfig {
             path: path.map(Path::to_path_buf),
             camera: self.camera,
@@ -513,6 +519,7 @@ impl RigFile {
                 duration_ms: i.duration_ms,
             },
             calibration,
+            tip,
         })
     }
 

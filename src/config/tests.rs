@@ -334,3 +334,63 @@ fn a_bad_calibration_is_refused_and_does_not_touch_the_file() {
     .expect_err("missing file");
     assert!(matches!(err, ConfigError::Read { .. }), "{err}");
 }
+
+/// A rig file in a temp dir with `tip.png` (a dark wedge, 16 x 12 px) beside it.
+fn with_tip_png(body: &str) -> (tempfile::TempDir, Result<RigConfig, ConfigError>) {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (w, h) = (16usize, 12usize);
+    let px: Vec<u8> = (0..w * h)
+        .map(|i| {
+            if i % w <= 8 && (i / w).abs_diff(6) * 2 <= 8 - i % w {
+                40
+            } else {
+                200
+            }
+        })
+        .collect();
+    let view = vision::ImageView::new(&px, w, h, w).expect("view");
+    rig::imagefile::save_gray_png(&dir.path().join("tip.png"), &view).expect("png");
+    let cfg = dir.path().join("rig.toml");
+    let parsed = RigConfig::from_toml(body, &cfg);
+    (dir, parsed)
+}
+
+#[test]
+fn a_tip_table_reads_its_template_beside_the_file() {
+    let (_dir, cfg) = with_tip_png("[tip]\ntemplate = \"tip.png\"\noffset = [8, 6]\nmin_score = 0.7\n");
+    let cfg = cfg.expect("valid [tip]");
+    let tip = cfg.tip.as_ref().expect("tip");
+    assert_eq!((tip.image.width, tip.image.height), (16, 12));
+    assert_eq!(tip.offset, (8, 6));
+    assert_eq!(tip.template().expect("template").tip_offset(), (8, 6));
+    assert_eq!(cfg.job_config().tip_min_score, 0.7);
+}
+
+#[test]
+fn a_tip_table_with_a_missing_file_or_a_bad_offset_is_refused_naming_the_key() {
+    let key = |body: &str| match with_tip_png(body).1 {
+        Err(ConfigError::Invalid { key, reason, .. }) => (key, reason),
+        other => panic!("expected a refusal for {body:?}, got {other:?}"),
+    };
+    let (k, why) = key("[tip]\ntemplate = \"gone.png\"\noffset = [8, 6]\n");
+    assert_eq!(k, "tip.template");
+    assert!(why.contains("gone.png"), "{why}");
+    let (k, why) = key("[tip]\ntemplate = \"tip.png\"\noffset = [16, 6]\n");
+    assert_eq!(k, "tip.offset");
+    assert!(why.contains("outside"), "{why}");
+    assert_eq!(
+        key("[tip]\ntemplate = \"tip.png\"\noffset = [8, 6]\nmin_score = 1.5\n").0,
+        "tip.min_score"
+    );
+    // An undecodable file.
+    let (dir, _) = with_tip_png("");
+    std::fs::write(dir.path().join("junk.png"), b"not a png").expect("write");
+    let junk = RigConfig::from_toml(
+        "[tip]\ntemplate = \"junk.png\"\noffset = [1, 1]\n",
+        &dir.path().join("rig.toml"),
+    );
+    assert!(
+        matches!(&junk, Err(ConfigError::Invalid { key, .. }) if key == "tip.template"),
+        "{junk:?}"
+    );
+}

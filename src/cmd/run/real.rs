@@ -1,7 +1,9 @@
 //! `run --config FILE` on real devices: each section of the rig file opened
 //! by its backend (`config::open`, `rig::sequence`, `rig::zstack`), wrapped
 //! in one enum per device so the job is built once whatever the mix, and
-//! run by the same `control::Job` as the simulated rig.
+//! run by the same `control::Job` as the simulated rig. The tip finder
+//! matches the file's `[tip]` template (the picture of this rig's pipette),
+//! never the simulator's rendered one.
 //!
 //! A rig file has no dish stage section (the rigs of RIG.md move the dish by
 //! hand), so the job gets [`FixedStage`]: one field of view at (0, 0) that
@@ -18,7 +20,6 @@ use rig::{Camera, ErrorKind, FocusDrive, Frame, Stage, SystemClock};
 use crate::config::{open, CameraKind, FocusKind, InjectorKind, ManipulatorKind, RigConfig};
 
 use super::sink::RunSink;
-use super::template;
 
 /// A device failure, kept as its kind and its backend's message.
 #[derive(Debug, thiserror::Error)]
@@ -192,16 +193,48 @@ fn camera_and_focus(cfg: &RigConfig) -> anyhow::Result<(RealCamera, RealFocus)> 
     Ok((camera, focus))
 }
 
+/// The tip finder for this rig's pipette, from the file's `[tip]` table.
+fn tip_finder(cfg: &RigConfig) -> anyhow::Result<vision::TipFinder> {
+    let tip = cfg.tip.as_ref().ok_or_else(|| {
+        anyhow::anyhow!(
+            "tip.template: missing: a real rig needs a [tip] table with a picture of its own pipette tip \
+             (template = \"tip.png\", offset = [column, row] of the tip in it; see rig.example.toml)"
+        )
+    })?;
+    let template = tip
+        .template()
+        .map_err(|e| anyhow::anyhow!("tip.template {}: {e}", tip.template_path.display()))?;
+    Ok(vision::TipFinder::new(template))
+}
+
+/// Refuses a simulated device among real ones before anything is opened.
+fn refuse_sim_kinds(cfg: &RigConfig) -> anyhow::Result<()> {
+    let sims = [
+        ("manipulator.kind", cfg.manipulator.kind == ManipulatorKind::Sim),
+        ("injector.kind", cfg.injector.kind == InjectorKind::Sim),
+        ("camera.kind", cfg.camera.kind == CameraKind::Sim),
+        ("focus.kind", cfg.focus.kind == FocusKind::Sim),
+    ];
+    match sims.iter().find(|(_, sim)| *sim) {
+        Some((key, _)) => Err(sim_kind_refused(key)),
+        None => Ok(()),
+    }
+}
+
 /// Opens every device of `cfg` and runs the job into `sink`; returns the
 /// report and the calibration the job accepted, if any.
 ///
 /// # Errors
-/// When a device does not open (naming the key and port) or the job settings are refused.
+/// When a device is simulated, `[tip]` is missing, a device does not open
+/// (naming the key and port) or the job settings are refused.
 pub fn run_real<W: Write + Seek>(
     cfg: &RigConfig,
     sink: &mut RunSink<W>,
 ) -> anyhow::Result<(JobReport, Option<Calibration>)> {
-    // Ports first: a missing port is the commonest mistake and the cheapest to find.
+    // Checks that need no device come first, so a mistake costs no port.
+    refuse_sim_kinds(cfg)?;
+    let finder = tip_finder(cfg)?;
+    // Then the ports: a missing port is the commonest mistake and the cheapest to find.
     let manipulator = match cfg.manipulator.kind {
         ManipulatorKind::Sim => return Err(sim_kind_refused("manipulator.kind")),
         _ => open::manipulator(cfg)
@@ -215,7 +248,6 @@ pub fn run_real<W: Write + Seek>(
         },
     };
     let (camera, focus) = camera_and_focus(cfg)?;
-    let finder = template::sim_tip_finder()?;
     sink.header(&serde_json::json!({
         "rig": "real",
         "config": cfg.path.as_ref().map(|p| p.display().to_string()),

@@ -35,7 +35,8 @@ pub fn table(report: &JobReport) -> String {
         "target px",
         "tip px",
         "injected",
-        "sim s"
+        // The rig's clock: simulated time on the simulator, wall time on a real rig.
+        "time s"
     );
     for r in &report.rows {
         let bp = match (r.block, r.param1) {
@@ -64,7 +65,7 @@ pub fn table(report: &JobReport) -> String {
     }
     let _ = writeln!(
         s,
-        "{} of {} injected in {:.1} s simulated{}",
+        "{} of {} injected in {:.1} s on the rig clock{}",
         report.injected(),
         report.rows.len(),
         report.elapsed_ns as f64 * 1e-9,
