@@ -10,32 +10,12 @@ use std::time::Duration;
 
 use control::calibrate::Affine;
 use criterion::{criterion_group, criterion_main, Criterion};
-use rig::sim::{SimOptions, SimRig, UM_PER_PX};
+use rig::sim::{SimOptions, SimRig};
 use rig::{Camera, FocusDrive, Frame, Stage};
-use vision::{ImageView, TipFinder, TipTemplate};
+use vision::TipFinder;
 
 fn finder() -> TipFinder {
-    let scene = synth::Scene {
-        width: 160,
-        height: 96,
-        um_per_px: UM_PER_PX,
-        embryos: vec![],
-        illumination: synth::Illumination {
-            gradient_ratio: 1.0,
-            gradient_angle_deg: 0.0,
-            vignetting: 0.0,
-            level: 180.0,
-        },
-        glass_edge: None,
-        shadows: vec![],
-        noise_sigma: 0.0,
-        seed: 0,
-        pipette: Some(synth::Pipette::typical((48.0, 48.0), UM_PER_PX)),
-    };
-    let mut px = Vec::new();
-    synth::render(&scene, 0.0, &mut px);
-    let view = ImageView::packed(&px, 160, 96).expect("rendered");
-    TipFinder::new(TipTemplate::new(&view.sub(24, 28, 72, 40).expect("inside"), (24, 20)).expect("template"))
+    TipFinder::new(rig::sim::tip_template().expect("the simulated tip template renders"))
 }
 
 fn bench_loop(c: &mut Criterion) {

@@ -6,33 +6,10 @@
 
 use control::{Event, FocusAxis, Job, JobConfig, Rig, Sink, State};
 use rig::sim::{Region, SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
-use vision::{ImageView, TipFinder, TipTemplate};
+use vision::TipFinder;
 
 fn finder() -> Result<TipFinder, vision::VisionError> {
-    let scene = synth::Scene {
-        width: 160,
-        height: 96,
-        um_per_px: UM_PER_PX,
-        embryos: vec![],
-        illumination: synth::Illumination {
-            gradient_ratio: 1.0,
-            gradient_angle_deg: 0.0,
-            vignetting: 0.0,
-            level: 180.0,
-        },
-        glass_edge: None,
-        shadows: vec![],
-        noise_sigma: 0.0,
-        seed: 0,
-        pipette: Some(synth::Pipette::typical((48.0, 48.0), UM_PER_PX)),
-    };
-    let mut px = Vec::new();
-    synth::render(&scene, 0.0, &mut px);
-    let view = ImageView::packed(&px, 160, 96)?;
-    Ok(TipFinder::new(TipTemplate::new(
-        &view.sub(24, 28, 72, 40)?,
-        (24, 20),
-    )?))
+    Ok(TipFinder::new(rig::sim::tip_template()?))
 }
 
 /// Counts objective focus frames per autofocus run.

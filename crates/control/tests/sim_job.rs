@@ -4,32 +4,11 @@
 
 use control::{Job, JobConfig, MemorySink, Outcome, Rig, State};
 use rig::sim::{Region, SimFaults, SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
-use vision::{ImageView, TipFinder, TipTemplate};
+use vision::TipFinder;
 
 /// A tip template rendered by the synthetic microscope: the pipette in focus on a blank field.
 fn template() -> TipFinder {
-    let scene = synth::Scene {
-        width: 160,
-        height: 96,
-        um_per_px: UM_PER_PX,
-        embryos: vec![],
-        illumination: synth::Illumination {
-            gradient_ratio: 1.0,
-            gradient_angle_deg: 0.0,
-            vignetting: 0.0,
-            level: 180.0,
-        },
-        glass_edge: None,
-        shadows: vec![],
-        noise_sigma: 0.0,
-        seed: 0,
-        pipette: Some(synth::Pipette::typical((48.0, 48.0), UM_PER_PX)),
-    };
-    let mut px = Vec::new();
-    synth::render(&scene, 0.0, &mut px);
-    let view = ImageView::packed(&px, 160, 96).expect("rendered frame");
-    let cut = view.sub(48 - 24, 48 - 20, 72, 40).expect("inside");
-    TipFinder::new(TipTemplate::new(&cut, (24, 20)).expect("valid template"))
+    TipFinder::new(rig::sim::tip_template().expect("the simulated tip template renders"))
 }
 
 fn config(sim: &SimRig) -> JobConfig {

@@ -16,6 +16,7 @@
 
 mod devices;
 mod options;
+mod template;
 mod world;
 
 use std::sync::{Arc, Mutex};
@@ -28,6 +29,7 @@ pub use devices::{
 };
 pub use options::{SimFaults, SimOptions};
 pub use synth::Region;
+pub use template::{tip_template, TIP_OFFSET, TIP_TEMPLATE_SIZE};
 pub use world::{
     Field, Injection, Mapping, TipSource, TrueEmbryo, Truth, FOCUS_RANGE_UM, HEIGHT, MAX_EMBRYOS,
     STAGE_RANGE_UM, UM_PER_PX, WIDTH,
