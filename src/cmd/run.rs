@@ -8,7 +8,7 @@
 //! every device is `sim`, and an accepted calibration is written back to it.
 
 mod real;
-mod report;
+pub(crate) mod report;
 pub mod sink;
 pub mod template;
 

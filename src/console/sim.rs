@@ -438,30 +438,7 @@ fn sink_embryos(embryos: &[vision::Embryo]) -> Vec<super::state::EmbryoInfo> {
 
 /// One run of Cell Auto Microinject as the report's JSON: the results table.
 fn report_json(r: &JobReport) -> serde_json::Value {
-    let rows: Vec<serde_json::Value> = r
-        .rows
-        .iter()
-        .map(|row| {
-            serde_json::json!({
-                "embryo": row.index,
-                "field": row.field,
-                "autofocus_ok": row.autofocus_ok,
-                "focus_z_um": row.focus_z_um,
-                "autofocus_frames": row.autofocus_frames,
-                "major_px": row.axes_px.map(|a| a.0),
-                "minor_px": row.axes_px.map(|a| a.1),
-                "block": row.block,
-                "param1": row.param1,
-                "detect_ms": row.detect_ms,
-                "target_px": row.target_px.map(|p| [p.0, p.1]),
-                "tip_px": row.tip_px.map(|p| [p.0, p.1]),
-                "injected": row.injected,
-                "elapsed_s": row.elapsed_s,
-                "outcome": row.outcome.word(),
-                "reason": row.outcome.reason(),
-            })
-        })
-        .collect();
+    let rows: Vec<serde_json::Value> = r.rows.iter().map(crate::cmd::run::report::row_json).collect();
     serde_json::json!({
         "rows": rows,
         "injected": r.injected(),

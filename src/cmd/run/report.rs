@@ -78,7 +78,8 @@ pub fn table(report: &JobReport) -> String {
     s
 }
 
-fn row_json(r: &EmbryoReport) -> serde_json::Value {
+/// One results row as JSON (the `--out` table and the console's report).
+pub(crate) fn row_json(r: &EmbryoReport) -> serde_json::Value {
     serde_json::json!({
         "embryo": r.index,
         "field": r.field,
