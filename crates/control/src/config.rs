@@ -1,6 +1,7 @@
 //! Every setting of the sequence, with the rig's defaults (RIG.md), in one
 //! validated struct the binary fills from the command line or a rig file.
 
+use numfmt::Num;
 use vision::DetectConfig;
 
 use crate::error::ControlError;
@@ -126,7 +127,7 @@ impl JobConfig {
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return bad(format!("{name} must be a positive number, got {v}"));
+                return bad(format!("{name} must be a positive number, got {}", Num(v)));
             }
         }
         let finite = [
@@ -140,13 +141,15 @@ impl JobConfig {
         ];
         for (name, v) in finite {
             if !v.is_finite() || v < 0.0 && name != "pipette_axis_deg" {
-                return bad(format!("{name} must be a finite number >= 0, got {v}"));
+                return bad(format!("{name} must be a finite number >= 0, got {}", Num(v)));
             }
         }
         let (lo, hi) = self.focus_range_um;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
             return bad(format!(
-                "focus_range_um must be (low, high) with low < high, got ({lo}, {hi})"
+                "focus_range_um must be (low, high) with low < high, got ({}, {})",
+                Num(lo),
+                Num(hi)
             ));
         }
         if self.fine_um > self.coarse_um || self.tip_fine_um > self.tip_coarse_um {
@@ -161,7 +164,7 @@ impl JobConfig {
         if !(0.0..=1.0).contains(&self.tip_min_score) {
             return bad(format!(
                 "tip_min_score must be in [0, 1], got {}",
-                self.tip_min_score
+                Num(self.tip_min_score)
             ));
         }
         if self.tip_roi_px < 16 || self.tip_track_radius_px == 0 {
@@ -238,6 +241,45 @@ mod tests {
         for (cfg, word) in cases {
             let err = cfg.validate().expect_err("invalid");
             assert!(err.to_string().contains(word), "{err} lacks {word}");
+        }
+    }
+
+    #[test]
+    fn huge_and_tiny_values_are_echoed_in_a_few_characters() {
+        let cases: Vec<(JobConfig, &str)> = vec![
+            (
+                JobConfig {
+                    fine_um: -1e-300,
+                    ..JobConfig::default()
+                },
+                "fine_um must be a positive number, got -1e-300",
+            ),
+            (
+                JobConfig {
+                    lift_um: -1e308,
+                    ..JobConfig::default()
+                },
+                "lift_um must be a finite number >= 0, got -1e308",
+            ),
+            (
+                JobConfig {
+                    focus_range_um: (1e300, 1e-300),
+                    ..JobConfig::default()
+                },
+                "got (1e300, 1e-300)",
+            ),
+            (
+                JobConfig {
+                    tip_min_score: 1e200,
+                    ..JobConfig::default()
+                },
+                "got 1e200",
+            ),
+        ];
+        for (cfg, want) in cases {
+            let err = cfg.validate().expect_err("invalid").to_string();
+            assert!(err.contains(want), "{err} lacks {want}");
+            assert!(err.len() < 120, "{} characters: {err}", err.len());
         }
     }
 }

@@ -55,7 +55,7 @@ impl Optics {
         for (name, v, lo, hi) in ranges {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err(ControlError::InvalidConfig {
-                    what: format!("{name} must be in [{lo}, {hi}], got {v:.6}"),
+                    what: format!("{name} must be in [{lo}, {hi}], got {}", numfmt::Num(v)),
                 });
             }
         }

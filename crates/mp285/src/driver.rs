@@ -3,10 +3,14 @@
 //!
 //! Safety rules it enforces, in this order, on every move:
 //! 1. the target is checked against the per-axis envelope before any byte is
-//!    sent ([`Error::OutOfEnvelope`]);
-//! 2. a latched e-stop refuses the move ([`Error::Interrupted`]);
-//! 3. the move's timeout comes from the distance and velocity plus a margin;
-//! 4. a timeout, a garbled reply or a controller error is never answered by
+//!    sent ([`Error::OutOfEnvelope`]), and so is the whole microstep actually
+//!    commanded (rounding never carries it outside);
+//! 2. the microsteps are computed with the controller's own STEP_DIV and sent
+//!    in absolute mode: a driver that has not read the status block or set
+//!    absolute mode yet does so first, so `m` never means something else;
+//! 3. a latched e-stop refuses the move ([`Error::Interrupted`]);
+//! 4. the move's timeout comes from the distance and velocity plus a margin;
+//! 5. a timeout, a garbled reply or a controller error is never answered by
 //!    sending the move again: the driver sends an interrupt, drains the line,
 //!    reads the position and reports target and position found.
 //!
@@ -57,6 +61,39 @@ pub struct Config {
     pub drain_max_ns: u64,
     /// Wire records kept until [`Driver::drain_wire`]; older ones are dropped.
     pub wire_capacity: usize,
+}
+
+impl Config {
+    /// Checks `target` against the envelope; sends nothing, so callers can
+    /// refuse a target before they even open the port.
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] for an envelope that is not finite or has
+    /// min > max on some axis; [`Error::OutOfEnvelope`] for a target outside
+    /// it or not a number.
+    pub fn check_envelope(&self, target: [f64; 3]) -> Result<(), Error> {
+        for (axis, (&t, &(lo, hi))) in target.iter().zip(self.envelope_um.iter()).enumerate() {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(Error::InvalidArgument {
+                    what: "travel envelope (um)",
+                    value: format!(
+                        "axis {} is {}..{}",
+                        ["x", "y", "z"][axis],
+                        numfmt::Num(lo),
+                        numfmt::Num(hi)
+                    ),
+                });
+            }
+            if !(t.is_finite() && t >= lo && t <= hi) {
+                return Err(Error::OutOfEnvelope {
+                    target_um: target,
+                    axis,
+                    envelope_um: self.envelope_um,
+                });
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Default for Config {
@@ -132,6 +169,8 @@ pub struct Driver<T, C> {
     status: Option<Status>,
     velocity: Option<Velocity>,
     last_position: Option<[i32; 3]>,
+    /// Absolute mode confirmed by the controller (`a` answered).
+    absolute: bool,
     stop: Interrupt,
     decoder: Decoder,
     last_io_ns: Option<u64>,
@@ -163,6 +202,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             status: None,
             velocity: None,
             last_position: None,
+            absolute: false,
             stop: Interrupt::default(),
             decoder: Decoder::new(),
             last_io_ns: None,
@@ -200,6 +240,10 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
     pub fn clock(&self) -> &C {
         &self.clock
     }
+    /// The port, for the fuzz harness to look at what was written.
+    pub(crate) fn port_ref(&self) -> &T {
+        &self.port
+    }
     /// Gives back the port and the clock.
     pub fn into_parts(self) -> (T, C) {
         (self.port, self.clock)
@@ -234,10 +278,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             return Err(Error::Protocol {
                 exchange: self.exchange_record(Command::Status),
                 reason: "status block has STEP_DIV 0".into(),
-                resync: Box::new(Resync {
-                    target_um: None,
-                    found_um: None,
-                }),
+                resync: Box::default(),
             });
         };
         self.scale = scale;
@@ -248,7 +289,10 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
 
     /// Sets absolute mode (`a`); the driver only ever moves in absolute mode.
     pub fn set_absolute(&mut self) -> Result<(), Error> {
-        self.exchange(Command::Absolute, None).map(|_| ())
+        self.absolute = false;
+        self.exchange(Command::Absolute, None)?;
+        self.absolute = true;
+        Ok(())
     }
 
     /// Refreshes the front-panel display (`n`).
@@ -270,10 +314,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
                     st.xspeed,
                     v.word()
                 ),
-                resync: Box::new(Resync {
-                    target_um: None,
-                    found_um: None,
-                }),
+                resync: Box::default(),
             });
         }
         Ok(())
@@ -283,36 +324,46 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
     pub fn set_velocity_um_s(&mut self, v: f64) -> Result<(), Error> {
         let vel = Velocity::from_um_s(v).ok_or_else(|| Error::InvalidArgument {
             what: "velocity (um/s)",
-            value: v.to_string(),
+            value: numfmt::Num(v).to_string(),
         })?;
         self.set_velocity(vel)
     }
 
-    /// Checks `target` against the envelope without sending anything.
+    /// Checks `target` against the envelope without sending anything
+    /// (see [`Config::check_envelope`]).
     pub fn check_envelope(&self, target: [f64; 3]) -> Result<(), Error> {
-        for (axis, (&t, &(lo, hi))) in target.iter().zip(self.cfg.envelope_um.iter()).enumerate() {
-            if !(t.is_finite() && t >= lo && t <= hi) {
-                return Err(Error::OutOfEnvelope {
+        self.cfg.check_envelope(target)
+    }
+
+    /// The microsteps to command for `target`, each inside the envelope.
+    fn target_steps(&self, target: [f64; 3]) -> Result<[i32; 3], Error> {
+        let mut steps = [0i32; 3];
+        for (axis, s) in steps.iter_mut().enumerate() {
+            let (lo, hi) = self.cfg.envelope_um[axis];
+            *s = self
+                .scale
+                .to_steps_within(target[axis], lo, hi)
+                .ok_or(Error::OutOfEnvelope {
                     target_um: target,
                     axis,
                     envelope_um: self.cfg.envelope_um,
-                });
-            }
+                })?;
         }
-        Ok(())
+        Ok(steps)
     }
 
     /// Moves to `target` um (absolute) and returns when the controller reports it done.
     pub fn move_to_um(&mut self, target: [f64; 3]) -> Result<(), Error> {
         self.check_envelope(target)?;
-        let mut steps = [0i32; 3];
-        for (s, &t) in steps.iter_mut().zip(target.iter()) {
-            *s = self.scale.to_steps(t).ok_or(Error::OutOfEnvelope {
-                target_um: target,
-                axis: 0,
-                envelope_um: self.cfg.envelope_um,
-            })?;
+        // Microsteps mean micrometres only with the controller's STEP_DIV, and
+        // an absolute position only in absolute mode: make sure of both first.
+        if self.status.is_none() {
+            self.status()?;
         }
+        if !self.absolute {
+            self.set_absolute()?;
+        }
+        let steps = self.target_steps(target)?;
         let from = match self.last_position {
             Some(p) => p,
             None => self.position_steps()?,
@@ -324,6 +375,8 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             return Err(Error::Interrupted {
                 resync: Box::new(Resync {
                     target_um: Some(target),
+                    interrupt_sent: false,
+                    position_read: true,
                     found_um,
                 }),
             });
@@ -332,12 +385,6 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         self.last_position = None;
         self.send(cmd)?;
         let wait = self.wait_reply(cmd, timeout, true);
-        let res = |found_um| {
-            Box::new(Resync {
-                target_um: Some(target),
-                found_um,
-            })
-        };
         match wait {
             Wait::Reply(Reply::Done) => {
                 self.log_received(cmd, "move done");
@@ -350,7 +397,12 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
                         return Err(Error::Protocol {
                             exchange: self.exchange_record(cmd),
                             reason: format!("move reported done but the position is {off:.2} um off target"),
-                            resync: res(Some(found)),
+                            resync: Box::new(Resync {
+                                target_um: Some(target),
+                                interrupt_sent: false,
+                                position_read: true,
+                                found_um: Some(found),
+                            }),
                         });
                     }
                 } else {
@@ -361,45 +413,45 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             Wait::Reply(Reply::Error(code)) => {
                 self.log_received(cmd, &format!("error {code}"));
                 let exchange = self.exchange_record(cmd);
-                let found = self.resync(true);
+                let resync = self.resync(target);
                 Err(Error::Controller {
                     code,
                     exchange,
-                    resync: res(found),
+                    resync,
                 })
             }
             Wait::Reply(other) => {
                 self.log_received(cmd, "unexpected reply");
                 let exchange = self.exchange_record(cmd);
-                let found = self.resync(true);
+                let resync = self.resync(target);
                 Err(Error::Protocol {
                     exchange,
                     reason: format!("unexpected reply {other:?}"),
-                    resync: res(found),
+                    resync,
                 })
             }
             Wait::Garbled(e) => {
                 self.log_received(cmd, &format!("garbled: {}", e.reason));
                 let exchange = self.exchange_record(cmd);
-                let found = self.resync(true);
-                Err(Error::from_decode(e, exchange, res(found)))
+                let resync = self.resync(target);
+                Err(Error::from_decode(e, exchange, resync))
             }
             Wait::TimedOut { waited_ns } => {
                 self.log_received(cmd, "timeout");
                 self.unanswered += 1;
                 let exchange = self.exchange_record(cmd);
-                let found = self.resync(true);
+                let resync = self.resync(target);
                 Err(Error::Timeout {
                     exchange,
                     waited_ms: waited_ns / 1_000_000,
-                    resync: res(found),
+                    resync,
                 })
             }
             Wait::Stopped => {
                 self.log_received(cmd, "e-stop requested");
                 self.stop.take();
-                let found = self.estop();
-                Err(Error::Interrupted { resync: res(found) })
+                let resync = self.estop(target);
+                Err(Error::Interrupted { resync })
             }
             Wait::Port(e) => Err(self.port_error(cmd, Some(target), e)),
         }
@@ -432,7 +484,16 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             match self.exchange_once(cmd, target, timeout) {
                 Ok(r) => return Ok(r),
                 Err(e @ (Error::Disconnected { .. } | Error::Io { .. })) => return Err(e),
-                Err(e) => last = Some(e),
+                Err(mut e) => {
+                    // The message says how often the bytes went out.
+                    if let Error::Timeout { exchange, .. }
+                    | Error::Protocol { exchange, .. }
+                    | Error::Controller { exchange, .. } = &mut e
+                    {
+                        exchange.attempts = attempt + 1;
+                    }
+                    last = Some(e);
+                }
             }
         }
         Err(last.unwrap_or(Error::Io {
@@ -451,7 +512,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         let wait = self.wait_reply(cmd, timeout, false);
         let res = Box::new(Resync {
             target_um: target,
-            found_um: None,
+            ..Resync::default()
         });
         match wait {
             Wait::Reply(Reply::Error(code)) => {
@@ -506,25 +567,40 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         }
     }
 
-    /// After a failed move: stop any motion, drain, read the position.
-    fn resync(&mut self, was_move: bool) -> Option<[f64; 3]> {
-        self.last_position = None;
-        if was_move {
-            // Stop whatever may still be moving; '8' CR (or nothing) comes back and is drained.
-            if self.send(Command::Interrupt).is_err() {
-                return None;
-            }
-        }
-        self.drain_quietly(Command::Interrupt);
-        self.query_position_quietly()
+    /// After a failed move to `target`: stop any motion, drain, read the position.
+    fn resync(&mut self, target: [f64; 3]) -> Box<Resync> {
+        // Whatever comes back to the 0x03 ('8' CR, or nothing) is drained.
+        self.stop_motion(target, false)
     }
 
-    /// Sends 0x03 during a move, takes its '8' CR, drains, reads the position.
-    fn estop(&mut self) -> Option<[f64; 3]> {
+    /// Sends 0x03 during a move to `target`, takes its '8' CR, drains, reads the position.
+    fn estop(&mut self, target: [f64; 3]) -> Box<Resync> {
+        self.stop_motion(target, true)
+    }
+
+    /// Sends 0x03, waits for its acknowledgement if `take_ack`, drains the
+    /// line and reads the position; the result says which of these happened.
+    fn stop_motion(&mut self, target: [f64; 3], take_ack: bool) -> Box<Resync> {
         self.last_position = None;
+        let mut r = Box::new(Resync {
+            target_um: Some(target),
+            ..Resync::default()
+        });
         if self.send(Command::Interrupt).is_err() {
-            return None;
+            return r;
         }
+        r.interrupt_sent = true;
+        if take_ack && !self.take_interrupt_ack() {
+            return r;
+        }
+        self.drain_quietly(Command::Interrupt);
+        r.position_read = true;
+        r.found_um = self.query_position_quietly();
+        r
+    }
+
+    /// Waits for the reply to 0x03 and logs it; false if the port failed.
+    fn take_interrupt_ack(&mut self) -> bool {
         let note = match self.wait_reply(Command::Interrupt, self.cfg.reply_timeout_ns, false) {
             Wait::Reply(Reply::Error(c)) if c.interrupted() => format!("interrupt acknowledged {c}"),
             // The move finished just before the interrupt arrived.
@@ -533,11 +609,10 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             Wait::Garbled(e) => format!("garbled reply to interrupt: {}", e.reason),
             Wait::TimedOut { .. } => "no reply to interrupt".to_string(),
             Wait::Stopped => "stopped".to_string(),
-            Wait::Port(_) => return None,
+            Wait::Port(_) => return false,
         };
         self.log_received(Command::Interrupt, &note);
-        self.drain_quietly(Command::Interrupt);
-        self.query_position_quietly()
+        true
     }
 
     fn query_position_quietly(&mut self) -> Option<[f64; 3]> {
@@ -579,13 +654,11 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
                     exchange: Box::new(Exchange {
                         command: cmd,
                         sent: Vec::new(),
+                        attempts: 0,
                         received: junk.clone(),
                     }),
                     reason: "the line does not go quiet".into(),
-                    resync: Box::new(Resync {
-                        target_um: None,
-                        found_um: None,
-                    }),
+                    resync: Box::default(),
                 });
             }
             match self.port.read(&mut buf) {
@@ -694,10 +767,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         Error::Protocol {
             exchange: self.exchange_record(cmd),
             reason: format!("unexpected reply {r:?}"),
-            resync: Box::new(Resync {
-                target_um: None,
-                found_um: None,
-            }),
+            resync: Box::default(),
         }
     }
 
@@ -705,6 +775,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         Box::new(Exchange {
             command: cmd,
             sent: cmd.encode(),
+            attempts: 1,
             received: self.received.clone(),
         })
     }

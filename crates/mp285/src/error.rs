@@ -34,50 +34,76 @@ pub struct Exchange {
     pub command: Command,
     /// Its bytes.
     pub sent: Vec<u8>,
-    /// What came back (possibly partial or garbled).
+    /// How many times those bytes went out (read-only commands are retried; 0: not sent).
+    pub attempts: u32,
+    /// What came back (possibly partial or garbled) to the last attempt.
     pub received: Vec<u8>,
 }
 
 impl fmt::Display for Exchange {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "command {} sent [{}] received [{}]",
-            self.command,
-            Hex(&self.sent),
-            Hex(&self.received)
-        )
+        match self.attempts {
+            0 => write!(f, "command {} not sent", self.command)?,
+            1 => write!(f, "command {} sent [{}]", self.command, Hex(&self.sent))?,
+            n => write!(f, "command {} sent [{}] {n} times", self.command, Hex(&self.sent))?,
+        }
+        write!(f, ", received [{}]", Hex(&self.received))
     }
 }
 
-/// What the driver did after a failure to reach a known state.
-#[derive(Debug, Clone, PartialEq)]
+/// What the driver did after a failure to reach a known state, and what it found.
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Resync {
     /// The commanded move target in um, if the command was a move.
     pub target_um: Option<[f64; 3]>,
-    /// The position read back after draining the line, if it could be read.
+    /// True when the driver sent the interrupt (0x03) to stop any motion.
+    pub interrupt_sent: bool,
+    /// True when the driver sent `c` to read the position back.
+    pub position_read: bool,
+    /// The position read back, if it could be read.
     pub found_um: Option<[f64; 3]>,
 }
 
 impl fmt::Display for Resync {
+    /// Each part starts with "; ", so a resync that did nothing prints nothing.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         if let Some(t) = self.target_um {
-            write!(f, "target was {}; ", Um(t))?;
+            write!(f, "; target was {}", Um(t))?;
         }
-        match self.found_um {
-            Some(p) => write!(f, "position after resync {}", Um(p)),
-            None => write!(f, "position unknown (resync failed)"),
+        if self.interrupt_sent {
+            write!(f, "; sent 0x03 (interrupt) to stop any motion")?;
+        }
+        match (self.position_read, self.found_um) {
+            (_, Some(p)) => write!(f, "; position after resync {}", Um(p)),
+            (true, None) => write!(f, "; position unknown (the read-back 'c' failed)"),
+            (false, None) => Ok(()),
         }
     }
 }
 
-/// Formats a position as `(x, y, z) um`.
+/// Formats a position as `(x, y, z) um`, to 0.01 um (0.25 microstep).
 #[derive(Debug, Clone, Copy)]
 pub struct Um(pub [f64; 3]);
 
 impl fmt::Display for Um {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "({:.2}, {:.2}, {:.2}) um", self.0[0], self.0[1], self.0[2])
+        let [x, y, z] = self.0;
+        write!(f, "({}, {}, {}) um", UmValue(x), UmValue(y), UmValue(z))
+    }
+}
+
+/// One coordinate in um: two decimals within the plausible range, otherwise
+/// (a number a person mistyped) short, so a message never runs to 300 digits.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct UmValue(pub(crate) f64);
+
+impl fmt::Display for UmValue {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.0.abs() < 1e9 {
+            write!(f, "{:.2}", self.0)
+        } else {
+            write!(f, "{}", numfmt::Num(self.0))
+        }
     }
 }
 
@@ -86,7 +112,7 @@ impl fmt::Display for Um {
 #[non_exhaustive]
 pub enum Error {
     /// No complete reply within the command's timeout.
-    #[error("MP-285 timeout after {waited_ms} ms: {exchange}; {resync}")]
+    #[error("MP-285 timeout after {waited_ms} ms: {exchange}{resync}")]
     Timeout {
         /// The exchange.
         exchange: Box<Exchange>,
@@ -96,7 +122,7 @@ pub enum Error {
         resync: Box<Resync>,
     },
     /// A reply that cannot be right.
-    #[error("MP-285 protocol error: {reason}: {exchange}; {resync}")]
+    #[error("MP-285 protocol error: {reason}: {exchange}{resync}")]
     Protocol {
         /// The exchange.
         exchange: Box<Exchange>,
@@ -106,7 +132,7 @@ pub enum Error {
         resync: Box<Resync>,
     },
     /// The controller answered with an error code.
-    #[error("MP-285 reported error {code}: {exchange}; {resync}")]
+    #[error("MP-285 reported error {code}: {exchange}{resync}")]
     Controller {
         /// The decoded code byte.
         code: ErrorCodes,
@@ -115,10 +141,14 @@ pub enum Error {
         /// The state found afterwards.
         resync: Box<Resync>,
     },
-    /// A move target outside the envelope; no byte was sent.
+    /// A move target outside the envelope; no byte of the move was sent.
+    ///
+    /// Also returned for a target inside the envelope that no whole microstep
+    /// inside it can reach (an envelope narrower than one microstep).
     #[error(
-        "move target {} is outside the travel envelope on axis {} ({:.2}..{:.2} um); nothing was sent",
-        Um(*.target_um), ["x", "y", "z"][*.axis], .envelope_um[*.axis].0, .envelope_um[*.axis].1
+        "move target {} um is outside the travel envelope on axis {} ({}..{} um); the move was not sent",
+        numfmt::Num3(*.target_um), ["x", "y", "z"][*.axis], numfmt::Num(.envelope_um[*.axis].0),
+        numfmt::Num(.envelope_um[*.axis].1)
     )]
     OutOfEnvelope {
         /// The refused target.
@@ -128,16 +158,23 @@ pub enum Error {
         /// The configured envelope.
         envelope_um: [(f64, f64); 3],
     },
-    /// An argument the controller cannot take; no byte was sent.
-    #[error("invalid {what}: {value}; nothing was sent")]
+    /// An argument the controller cannot take; the command was not sent.
+    #[error("invalid {what}: {value}; the command was not sent")]
     InvalidArgument {
         /// Which argument.
         what: &'static str,
         /// Its value as given.
         value: String,
     },
-    /// A move stopped by an interrupt.
-    #[error("MP-285 move interrupted (e-stop); {resync}")]
+    /// A move stopped by an interrupt, or refused because one was pending.
+    #[error(
+        "{}{resync}",
+        if .resync.interrupt_sent {
+            "MP-285 move interrupted (e-stop)"
+        } else {
+            "MP-285 move not started: an e-stop was pending, so 'm' was not sent"
+        }
+    )]
     Interrupted {
         /// Target and position after the interrupt.
         resync: Box<Resync>,
@@ -157,7 +194,7 @@ pub enum Error {
         /// The port's error.
         cause: std::io::Error,
     },
-    /// The serial port could not be opened or set up.
+    /// The serial port could not be opened or set up; nothing was sent.
     #[error("cannot open MP-285 port {port}: {source}")]
     Open {
         /// The port path.

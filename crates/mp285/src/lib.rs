@@ -33,6 +33,8 @@
 pub mod codec;
 mod driver;
 mod error;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod serial;
 pub mod sim;
 mod status;

@@ -127,6 +127,27 @@ impl Scale {
         (s.is_finite() && s >= f64::from(i32::MIN) && s <= f64::from(i32::MAX)).then_some(s as i32)
     }
 
+    /// The microstep nearest `um` that lies within `[lo, hi]` um.
+    ///
+    /// Rounding to the nearest microstep can carry a target at the edge of
+    /// the envelope just outside it (0.02 um at STEP_DIV 25); the step is
+    /// then taken one towards the inside. `None` if `um` is not finite, no
+    /// whole microstep lies within the bounds, or it is out of i32.
+    pub fn to_steps_within(&self, um: f64, lo: f64, hi: f64) -> Option<i32> {
+        let mut s = i64::from(self.to_steps(um)?);
+        let um_of = |s: i64| s as f64 / f64::from(self.step_div); // ok: |s| <= 2^31, exact in f64
+                                                                  // At most two steps each way: the rounding moved less than one.
+        for _ in 0..2 {
+            if um_of(s) > hi {
+                s -= 1;
+            } else if um_of(s) < lo {
+                s += 1;
+            }
+        }
+        let inside = um_of(s) >= lo && um_of(s) <= hi;
+        inside.then(|| i32::try_from(s).ok()).flatten()
+    }
+
     /// Microsteps to micrometres.
     pub fn to_um(&self, steps: i32) -> f64 {
         f64::from(steps) / f64::from(self.step_div)
@@ -135,5 +156,49 @@ impl Scale {
     /// Three axes to micrometres.
     pub fn to_um3(&self, s: [i32; 3]) -> [f64; 3] {
         s.map(|v| self.to_um(v))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn steps_within_never_leave_the_bounds() {
+        let sc = Scale::default();
+        // 100.03 um rounds to 2501 steps = 100.04 um, past a 100.035 um edge.
+        assert_eq!(sc.to_steps(100.03), Some(2501));
+        assert_eq!(sc.to_steps_within(100.03, -100.035, 100.035), Some(2500));
+        assert_eq!(sc.to_steps_within(-100.03, -100.035, 100.035), Some(-2500));
+        // Inside and representable: unchanged.
+        assert_eq!(sc.to_steps_within(12.5, 0.0, 200.0), Some(313));
+        assert_eq!(sc.to_steps_within(200.0, 0.0, 200.0), Some(5000));
+        // No whole microstep between the bounds.
+        assert_eq!(sc.to_steps_within(10.01, 10.005, 10.015), None);
+        assert_eq!(sc.to_steps_within(f64::NAN, 0.0, 1.0), None);
+        assert_eq!(sc.to_steps_within(1e300, -1e301, 1e301), None);
+    }
+
+    #[test]
+    fn steps_within_hold_for_many_edges() {
+        for div in [1u16, 10, 25, 50, 64] {
+            let sc = Scale::new(div).unwrap_or_default();
+            for i in 0..2000 {
+                let hi = f64::from(i) * 0.0137 + 0.001;
+                let lo = -hi * 0.7;
+                for t in [hi, lo, hi * 0.999, (lo + hi) / 2.0] {
+                    // 0 lies inside every one of these envelopes, so a step always exists.
+                    let s = sc
+                        .to_steps_within(t, lo, hi)
+                        .unwrap_or_else(|| panic!("div {div}: no step for {t} in [{lo}, {hi}]"));
+                    let um = sc.to_um(s);
+                    assert!(
+                        um >= lo && um <= hi,
+                        "div {div}: {t} -> {s} steps = {um}, outside [{lo}, {hi}]"
+                    );
+                    assert!((um - t).abs() <= 1.0 / f64::from(div) + 1e-9, "{t} -> {um}");
+                }
+            }
+        }
     }
 }
