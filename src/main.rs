@@ -11,6 +11,8 @@ mod annotate;
 mod cmd;
 mod config;
 mod console;
+mod error_line;
+mod signal;
 
 /// Runs a robotic zebrafish-embryo microinjection rig (simulated by default).
 #[derive(Debug, Parser)]
@@ -68,7 +70,13 @@ fn main() -> ExitCode {
             if is_broken_pipe(&e) {
                 return ExitCode::SUCCESS;
             }
-            eprintln!("microinject: error: {e:#}");
+            let line = error_line::one_line(&e);
+            // A stop the user asked for is not an error, but it is not success either.
+            if e.downcast_ref::<signal::Stopped>().is_some() {
+                eprintln!("microinject: {line}");
+                return ExitCode::from(signal::EXIT_STOPPED);
+            }
+            eprintln!("microinject: error: {line}");
             ExitCode::from(2)
         }
     }

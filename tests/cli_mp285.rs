@@ -53,6 +53,14 @@ impl Drop for Sim {
     }
 }
 
+/// Runs the binary with `args` to the end.
+fn microinject(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("run {args:?}: {e}"))
+}
+
 fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
@@ -154,16 +162,141 @@ fn a_disconnect_mid_move_exits_non_zero() {
 
 #[test]
 fn unknown_ports_and_faults_fail_with_one_line() {
-    let o = Command::new(BIN)
-        .args(["mp285", "--port", "/dev/does-not-exist-mp285", "position"])
-        .output()
-        .unwrap_or_else(|e| panic!("{e}"));
+    let o = microinject(&["mp285", "--port", "/dev/does-not-exist-mp285", "position"]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("/dev/does-not-exist-mp285"), "{}", stderr(&o));
-    let o = Command::new(BIN)
-        .args(["mp285-sim", "--fault", "explode:1"])
-        .output()
-        .unwrap_or_else(|e| panic!("{e}"));
+    let o = microinject(&["mp285-sim", "--fault", "explode:1"]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("unknown fault kind"), "{}", stderr(&o));
+}
+
+/// Parses "x y z" as printed by `mp285 position`.
+fn xyz(s: &str) -> [f64; 3] {
+    let v: Vec<f64> = s
+        .split_whitespace()
+        .map(|t| t.parse().unwrap_or_else(|e| panic!("{t:?} in {s:?}: {e}")))
+        .collect();
+    assert_eq!(v.len(), 3, "{s:?}");
+    [v[0], v[1], v[2]]
+}
+
+fn send_signal(child: &Child, sig: &str) {
+    let ok = Command::new("kill")
+        .args([sig, &child.id().to_string()])
+        .status()
+        .unwrap_or_else(|e| panic!("kill: {e}"))
+        .success();
+    assert!(ok, "kill {sig} failed");
+}
+
+/// Starts `mp285 move` and returns once it says the move is starting.
+fn start_move(sim: &Sim, target: [&str; 3]) -> Child {
+    let mut child = Command::new(BIN)
+        .args(["mp285", "--port", &sim.path, "move"])
+        .args(target)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("spawn mp285 move: {e}"));
+    let err = child.stderr.take().unwrap_or_else(|| panic!("no stderr"));
+    let mut err = BufReader::new(err);
+    let mut line = String::new();
+    err.read_line(&mut line)
+        .unwrap_or_else(|e| panic!("read stderr: {e}"));
+    assert!(line.contains("moving to"), "{line:?}");
+    // Give the rest of stderr back to the child's output.
+    child.stderr = Some(err.into_inner());
+    child
+}
+
+fn stopped_by(sig: &str) {
+    let sim = Sim::start(&[]);
+    let o = sim.mp285(&["velocity", "500"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // 12 mm at 500 um/s takes 24 s: the signal comes well before the end.
+    let child = start_move(&sim, ["12000", "0", "0"]);
+    std::thread::sleep(std::time::Duration::from_millis(700));
+    send_signal(&child, sig);
+    let o = child.wait_with_output().unwrap_or_else(|e| panic!("wait: {e}"));
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(130), "exit status; stderr: {e}");
+    let name = sig.trim_start_matches('-');
+    assert!(
+        e.contains(&format!("SIG{name}: stopped the move to (12000, 0, 0) um")),
+        "{e}"
+    );
+    assert!(e.contains("sent 0x03 (interrupt)"), "{e}");
+    assert!(e.contains("position after resync ("), "{e}");
+    // The controller answers, short of the target, and is no longer moving.
+    let o = sim.mp285(&["position"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let first = xyz(&stdout(&o));
+    assert!(first[0] > 0.0 && first[0] < 2_000.0, "stopped at {first:?}");
+    assert!(e.contains(&format!("({:.2}, 0.00, 0.00) um", first[0])), "{e}");
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let again = xyz(&stdout(&sim.mp285(&["position"])));
+    assert_eq!(again, first, "still moving after the stop");
+}
+
+#[test]
+fn sigint_during_a_move_stops_the_controller_and_exits_130() {
+    stopped_by("-INT");
+}
+
+#[test]
+fn sigterm_during_a_move_stops_the_controller_and_exits_130() {
+    stopped_by("-TERM");
+}
+
+#[test]
+fn a_target_outside_the_envelope_is_refused_before_the_port_opens() {
+    // /dev/ptmx opens as a terminal that nobody answers: a dead link.
+    for port in ["/dev/ptmx", "/dev/does-not-exist-mp285"] {
+        let o = microinject(&["mp285", "--port", port, "move", "20000", "0", "0"]);
+        assert_eq!(o.status.code(), Some(2));
+        let e = stderr(&o);
+        assert!(e.contains("outside the travel envelope on axis x"), "{e}");
+        assert!(e.contains(&format!("refused before {port} was opened")), "{e}");
+        assert!(!e.contains("timeout"), "{e}");
+        assert_eq!(e.lines().count(), 1, "{e}");
+    }
+}
+
+#[test]
+fn huge_and_tiny_numbers_are_echoed_short() {
+    for args in [
+        &["--envelope-um", "1e308", "position"][..],
+        &["velocity", "1e300"],
+        &["velocity", "1e-300"],
+        &["move", "1e300", "0", "0"],
+        &["move", "0", "-1e-300", "nan"],
+    ] {
+        let o = microinject(&[&["mp285", "--port", "/dev/does-not-exist-mp285"][..], args].concat());
+        assert!(!o.status.success(), "{args:?}");
+        let e = stderr(&o);
+        assert!(e.len() < 300, "{args:?}: {} bytes: {e}", e.len());
+        assert!(!e.contains("00000000"), "{args:?}: {e}");
+        assert!(
+            e.contains("e300") || e.contains("e308") || e.contains("e-300"),
+            "{args:?}: {e}"
+        );
+        assert!(
+            !e.contains("/dev/does-not-exist-mp285:"),
+            "refused before opening: {e}"
+        );
+    }
+}
+
+#[test]
+fn a_failed_read_says_how_often_its_bytes_went_out() {
+    let o = microinject(&["mp285", "--port", "/dev/ptmx", "position"]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("opening the MP-285 on /dev/ptmx: MP-285 timeout"),
+        "{e}"
+    );
+    assert!(e.contains("command 's' (status) sent [73 0d] 3 times"), "{e}");
+    assert!(!e.contains("position unknown"), "no read-back was tried: {e}");
+    assert_eq!(e.lines().count(), 1, "{e}");
 }

@@ -72,7 +72,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
             Err(e) => {
                 failed = true;
-                eprintln!("microinject: detect: {e:#}");
+                eprintln!("microinject: detect: {}", crate::error_line::one_line(&e));
             }
         }
     }

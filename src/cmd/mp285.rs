@@ -3,8 +3,11 @@
 
 use std::process::ExitCode;
 
-use anyhow::{bail, Context};
-use mp285::{Config, Resolution, Velocity};
+use anyhow::{anyhow, bail, Context};
+use mp285::{Config, Resolution, Um, Velocity};
+use numfmt::{Num, Num3};
+
+use crate::signal;
 
 /// Arguments of `microinject mp285`.
 #[derive(Debug, clap::Args)]
@@ -33,19 +36,19 @@ pub enum Action {
     /// Move to X Y Z um (absolute), wait until done, print the position reached.
     Move {
         /// Target x in um.
-        #[arg(allow_negative_numbers = true)]
+        #[arg(allow_negative_numbers = true, allow_hyphen_values = true)]
         x: f64,
         /// Target y in um.
-        #[arg(allow_negative_numbers = true)]
+        #[arg(allow_negative_numbers = true, allow_hyphen_values = true)]
         y: f64,
         /// Target z in um.
-        #[arg(allow_negative_numbers = true)]
+        #[arg(allow_negative_numbers = true, allow_hyphen_values = true)]
         z: f64,
     },
     /// Set the velocity to V um/s (coarse resolution unless --fine) and read it back.
     Velocity {
         /// Speed in um/s (whole number; at most 3000 coarse, 1310 fine).
-        #[arg(allow_negative_numbers = true)]
+        #[arg(allow_negative_numbers = true, allow_hyphen_values = true)]
         v: f64,
         /// Fine resolution (50 microsteps per step).
         #[arg(long)]
@@ -57,18 +60,32 @@ pub enum Action {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let e = args.envelope_um;
     if !(e.is_finite() && e > 0.0 && e <= 12_500.0) {
-        bail!("--envelope-um {e}: must be above 0 and at most 12500 (the MP-285's travel)");
+        bail!(
+            "--envelope-um {}: must be above 0 and at most 12500 (the MP-285's travel)",
+            Num(e)
+        );
     }
     let cfg = Config {
         envelope_um: [(-e, e); 3],
         ..Config::default()
     };
-    // Check arguments before touching the port.
+    // Every argument is checked before the port is opened, so a refusal has
+    // sent nothing at all, and a dead link cannot hide it behind a timeout.
     let velocity = match &args.action {
         Action::Velocity { v, fine } => Some(parse_velocity(*v, *fine)?),
         _ => None,
     };
-    let mut d = dev(mp285::serial::open(&args.port, args.baud, cfg))?;
+    if let Action::Move { x, y, z } = args.action {
+        cfg.check_envelope([x, y, z])
+            .map_err(|e| anyhow!("{e} (refused before {} was opened)", args.port))?;
+    }
+    // Only a move needs the signals: every other action ends by itself and
+    // moves nothing, so Ctrl-C may end it at once.
+    let signals = match args.action {
+        Action::Move { .. } => Some(signal::watch().context("cannot watch for Ctrl-C (SIGINT)")?),
+        _ => None,
+    };
+    let mut d = open(&args.port, args.baud, cfg)?;
     match args.action {
         Action::Position => print_position(dev(d.position_um())?),
         Action::Status => {
@@ -76,8 +93,31 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             print_status(&s);
         }
         Action::Move { x, y, z } => {
-            dev(d.move_to_um([x, y, z])).with_context(|| format!("move to {x} {y} {z} um"))?;
-            print_position(dev(d.position_um())?);
+            let target = [x, y, z];
+            let signals = signals.context("signals are watched for every move")?;
+            let stop = d.interrupt_handle();
+            signals.on_signal(move || stop.trigger());
+            let what = format!("the move to {} um", Num3(target));
+            if let Some(signal) = signals.caught() {
+                return Err(
+                    anyhow!("nothing moved: the signal came while the port was opening")
+                        .context(signal::Stopped { signal, what }),
+                );
+            }
+            eprintln!("mp285: moving to {}; Ctrl-C stops the move", Um(target));
+            if let Err(e) = d.move_to_um(target) {
+                let e = anyhow!("{e}");
+                return Err(match signals.caught() {
+                    Some(signal) => e.context(signal::Stopped { signal, what }),
+                    None => e.context(what),
+                });
+            }
+            let reached = dev(d.position_um())?;
+            print_position(reached);
+            if let Some(signal) = signals.caught() {
+                return Err(anyhow!("the move had already ended at {}", Um(reached))
+                    .context(signal::Stopped { signal, what }));
+            }
         }
         Action::Velocity { .. } => {
             if let Some(v) = velocity {
@@ -98,11 +138,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// Opens the port and runs the driver's opening sequence (`s`, then `a`).
+fn open(port: &str, baud: u32, cfg: Config) -> anyhow::Result<mp285::serial::SerialDriver> {
+    mp285::serial::open(port, baud, cfg).map_err(|e| match e {
+        // Its text names the port already.
+        mp285::Error::Open { .. } => anyhow!("{e}"),
+        e => anyhow!("{e}").context(format!("opening the MP-285 on {port}")),
+    })
+}
+
 /// A driver error as one message. Its text already names the cause; keeping
 /// the `io::Error` source out of the chain stops a lost link (which the serial
 /// port reports as a broken pipe) from passing for a closed stdout in `main`.
 fn dev<T>(r: Result<T, mp285::Error>) -> anyhow::Result<T> {
-    r.map_err(|e| anyhow::anyhow!("{e}"))
+    r.map_err(|e| anyhow!("{e}"))
 }
 
 fn parse_velocity(v: f64, fine: bool) -> anyhow::Result<Velocity> {
@@ -117,10 +166,13 @@ fn parse_velocity(v: f64, fine: bool) -> anyhow::Result<Velocity> {
         mp285::MAX_COARSE_UM_S
     };
     if !(v.is_finite() && v.fract() == 0.0 && v >= 1.0 && v <= f64::from(max)) {
-        bail!("velocity {v}: must be a whole number of um/s from 1 to {max} ({res:?} resolution)");
+        bail!(
+            "velocity {}: must be a whole number of um/s from 1 to {max} ({res:?} resolution)",
+            Num(v)
+        );
     }
     // ok: checked to be a whole number within 1..=3000 just above
-    Velocity::new(v as u16, res).with_context(|| format!("velocity {v}"))
+    Velocity::new(v as u16, res).with_context(|| format!("velocity {}", Num(v)))
 }
 
 fn print_position(p: [f64; 3]) {

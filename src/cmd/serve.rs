@@ -55,7 +55,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
     };
     if !(args.speed.is_finite() && args.speed >= 0.0) {
-        anyhow::bail!("--speed must be a number >= 0, got {}", args.speed);
+        anyhow::bail!("--speed must be a number >= 0, got {}", numfmt::Num(args.speed));
     }
     let run_dir = args.out.clone().unwrap_or_else(console::worker::default_run_dir);
     std::fs::create_dir_all(&run_dir).with_context(|| format!("cannot create {}", run_dir.display()))?;

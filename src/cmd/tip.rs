@@ -56,7 +56,7 @@ fn parse_offset(s: &str) -> Result<(usize, usize), String> {
 
 /// `error` as one line that names `path` (once).
 pub(crate) fn with_file(path: &Path, error: &anyhow::Error) -> String {
-    let text = format!("{error:#}");
+    let text = crate::error_line::one_line(error);
     let name = path.display().to_string();
     if text.contains(&name) {
         text
