@@ -10,12 +10,12 @@ use std::time::Duration;
 
 use control::calibrate::Affine;
 use criterion::{criterion_group, criterion_main, Criterion};
-use rig::sim::{SimOptions, SimRig};
-use rig::{Camera, FocusDrive, Frame, Stage};
+use rig::{Camera, FocusDrive, Frame, Manipulator, Stage};
+use sim::{SimOptions, SimRig};
 use vision::TipFinder;
 
 fn finder() -> TipFinder {
-    TipFinder::new(rig::sim::tip_template().expect("the simulated tip template renders"))
+    TipFinder::new(sim::tip_template().expect("the simulated tip template renders"))
 }
 
 fn bench_loop(c: &mut Criterion) {

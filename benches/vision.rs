@@ -75,7 +75,7 @@ fn write_frames(frame: &[u8], templ: &[u8], offset: (usize, usize), tip: (f64, f
         let path = dir.join(name);
         let written = ImageView::packed(data, w, h)
             .map_err(|e| e.to_string())
-            .and_then(|v| rig::imagefile::save_gray_png(&path, &v).map_err(|e| e.to_string()));
+            .and_then(|v| devices::imagefile::save_gray_png(&path, &v).map_err(|e| e.to_string()));
         if let Err(e) = written {
             eprintln!("bench-frames: {e}");
         }

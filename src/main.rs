@@ -9,7 +9,6 @@ use clap::{Parser, Subcommand};
 
 mod annotate;
 mod cmd;
-mod config;
 mod console;
 
 /// Runs a robotic zebrafish-embryo microinjection rig (simulated by default).

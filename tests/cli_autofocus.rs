@@ -29,7 +29,7 @@ fn write_stack(dir: &Path, seed: u64, focus: f64, lo: f64, hi: f64, step: f64) {
         renderer.render(z - focus, k as u64, &mut buf);
         let name = format!("plane{k:03}.png");
         let view = vision::ImageView::packed(&buf, 320, 256).expect("frame fits");
-        rig::imagefile::save_gray_png(&dir.join(&name), &view).expect("write plane");
+        devices::imagefile::save_gray_png(&dir.join(&name), &view).expect("write plane");
         csv.push_str(&format!("{name},{z}\n"));
     }
     std::fs::write(dir.join("stack.csv"), csv).expect("write csv");
@@ -99,7 +99,7 @@ fn an_empty_field_is_no_focus_with_a_reason() {
     let mut csv = String::from("file,z_um\n");
     for k in 0..12 {
         let name = format!("p{k}.png");
-        rig::imagefile::save_gray_png(&dir.path().join(&name), &view).expect("write");
+        devices::imagefile::save_gray_png(&dir.path().join(&name), &view).expect("write");
         csv.push_str(&format!("{name},{}\n", k * 100));
     }
     std::fs::write(dir.path().join("stack.csv"), csv).expect("csv");

@@ -21,7 +21,7 @@ fn stdout_lines(out: &Output) -> Vec<serde_json::Value> {
 
 fn save(path: &Path, data: &[u8], w: usize, h: usize) {
     let view = ImageView::packed(data, w, h).expect("fits");
-    rig::imagefile::save_gray_png(path, &view).expect("write png");
+    devices::imagefile::save_gray_png(path, &view).expect("write png");
 }
 
 /// A seeded textured test picture.

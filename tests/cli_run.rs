@@ -71,7 +71,7 @@ fn a_simulated_run_injects_every_embryo_and_writes_its_files() {
             assert!((560.0..=680.0).contains(&major), "{r}");
         }
         for k in 1..=3 {
-            let png = rig::imagefile::load_gray(&out.join(format!("embryo{k:02}.png"))).expect("png");
+            let png = devices::imagefile::load_gray(&out.join(format!("embryo{k:02}.png"))).expect("png");
             assert_eq!((png.width, png.height), (1280, 1024));
         }
         let svg = std::fs::read_to_string(out.join("focus.svg")).expect("svg");

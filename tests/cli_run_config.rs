@@ -38,7 +38,7 @@ fn tip_table(dir: &Path) -> String {
         })
         .collect();
     let view = vision::ImageView::new(&px, w, h, w).expect("view");
-    rig::imagefile::save_gray_png(&dir.join("tip.png"), &view).expect("png");
+    devices::imagefile::save_gray_png(&dir.join("tip.png"), &view).expect("png");
     "[tip]\ntemplate = \"tip.png\"\noffset = [8, 6]\n".into()
 }
 
@@ -176,7 +176,7 @@ fn a_real_rig_file_opens_its_devices_and_runs_the_job_on_them() {
         let px = vec![90 + 10 * i as u8; w * h];
         let view = vision::ImageView::new(&px, w, h, w).expect("view");
         let name = format!("p{i}.png");
-        rig::imagefile::save_gray_png(&stack.join(&name), &view).expect("png");
+        devices::imagefile::save_gray_png(&stack.join(&name), &view).expect("png");
         csv.push_str(&format!("{name},{z}\n"));
     }
     std::fs::write(stack.join("stack.csv"), csv).expect("csv");

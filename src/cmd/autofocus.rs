@@ -64,7 +64,7 @@ fn parse_roi(s: &str) -> Result<Rect, String> {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let stack = rig::zstack::open(&args.stack).context("cannot open the z-stack")?;
+    let stack = devices::zstack::open(&args.stack).context("cannot open the z-stack")?;
     let (lo, hi) = stack.z_range();
     let (w, h) = stack.size();
     if let Some(r) = args.roi {

@@ -91,7 +91,7 @@ fn detect_one(
     args: &Args,
 ) -> anyhow::Result<String> {
     // The file error already names the file and the reason; no chain to repeat.
-    let frame = rig::imagefile::load_gray(path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let frame = devices::imagefile::load_gray(path).map_err(|e| anyhow::anyhow!("{e}"))?;
     let view = frame
         .view()
         .with_context(|| format!("{}: bad frame", path.display()))?;
@@ -197,7 +197,7 @@ fn annotate(dir: &Path, path: &Path, view: &ImageView, embryos: &[Embryo]) -> an
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "image".into());
     let out = dir.join(format!("{stem}.png"));
-    rig::imagefile::save_rgb_png(&out, &canvas.rgb, canvas.width, canvas.height)
+    devices::imagefile::save_rgb_png(&out, &canvas.rgb, canvas.width, canvas.height)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
 }

@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use rig::{Camera, Clock, FocusDrive, Frame, Injector, Manipulator, SystemClock};
 
-use crate::config::{self, CameraKind, FocusKind, InjectorKind, LineName, ManipulatorKind, RigConfig};
+use config::{CameraKind, FocusKind, InjectorKind, LineName, ManipulatorKind, RigConfig};
 
 /// Arguments of `microinject doctor`.
 #[derive(Debug, clap::Args)]
@@ -161,13 +161,13 @@ impl Report {
 /// The simulated rig, made on first use for whichever devices are simulated.
 #[derive(Debug, Default)]
 struct SimDevices {
-    rig: Option<Result<rig::sim::SimRig, String>>,
+    rig: Option<Result<sim::SimRig, String>>,
 }
 
 impl SimDevices {
-    fn get(&mut self) -> Result<&mut rig::sim::SimRig, String> {
+    fn get(&mut self) -> Result<&mut sim::SimRig, String> {
         let rig = self.rig.get_or_insert_with(|| {
-            rig::sim::SimRig::new(1, &rig::sim::SimOptions::default()).map_err(|e| e.to_string())
+            sim::SimRig::new(1, &sim::SimOptions::default()).map_err(|e| e.to_string())
         });
         rig.as_mut().map_err(|e| e.clone())
     }
@@ -263,7 +263,7 @@ fn check_manipulator(cfg: &RigConfig, sim: &mut SimDevices, out: &mut Report) {
     match cfg.manipulator.kind {
         ManipulatorKind::Sim => match sim.get() {
             Ok(rig) => {
-                let line = status_line("manipulator status", &mut rig.manipulator);
+                let line = status_line("manipulator status", rig.manipulator.driver_mut());
                 out.push(simulated(line));
                 position_line(&mut rig.manipulator, env, out);
             }
@@ -288,7 +288,7 @@ fn check_manipulator(cfg: &RigConfig, sim: &mut SimDevices, out: &mut Report) {
                 out,
             ) {
                 out.push(status_line("manipulator status", &mut d));
-                position_line(&mut d, env, out);
+                position_line(&mut devices::mp285::Mp285Manipulator::new(d), env, out);
             }
         }
     }
@@ -330,7 +330,7 @@ fn check_focus(cfg: &RigConfig, sim: &mut SimDevices, out: &mut Report) {
     match cfg.focus.kind {
         // The simulated drive's own travel: the autofocus range is a setting of the run.
         FocusKind::Sim => match sim.get() {
-            Ok(rig) => focus_lines(&mut rig.focus, rig::sim::FOCUS_RANGE_UM, true, out),
+            Ok(rig) => focus_lines(&mut rig.focus, sim::FOCUS_RANGE_UM, true, out),
             Err(e) => out.push(fail("focus", e, "report this bug")),
         },
         FocusKind::Zstack => out.push(ok(
@@ -351,7 +351,7 @@ fn check_focus(cfg: &RigConfig, sim: &mut SimDevices, out: &mut Report) {
                 return;
             };
             out.push(status_line("focus status", &mut d));
-            match rig::focus_mp285::Mp285Focus::new(d, axis, cfg.focus.sign, (lo, hi)) {
+            match devices::focus_mp285::Mp285Focus::new(d, axis, cfg.focus.sign, (lo, hi)) {
                 Ok(mut f) => focus_lines(&mut f, (lo, hi), false, out),
                 Err(e) => out.push(fail(
                     "focus",
@@ -397,7 +397,7 @@ fn check_camera(cfg: &RigConfig, sim: &mut SimDevices, frames: usize, out: &mut 
         CameraKind::Sequence => {
             let p = path.unwrap_or_default();
             let clock = SystemClock::new();
-            match rig::sequence::SequenceCamera::open(&p, cfg.camera.fps, true, clock.clone()) {
+            match devices::sequence::SequenceCamera::open(&p, cfg.camera.fps, true, clock.clone()) {
                 Ok(mut cam) => {
                     let n = cam.files().len();
                     camera_lines(
@@ -418,7 +418,7 @@ fn check_camera(cfg: &RigConfig, sim: &mut SimDevices, frames: usize, out: &mut 
         }
         CameraKind::Zstack => {
             let p = path.unwrap_or_default();
-            match rig::zstack::open(&p) {
+            match devices::zstack::open(&p) {
                 Ok(stack) => {
                     let n = stack.planes().len();
                     let (mut cam, _focus) = stack.split();
@@ -443,7 +443,7 @@ fn check_camera(cfg: &RigConfig, sim: &mut SimDevices, frames: usize, out: &mut 
     }
 }
 
-/// The V4L2 and MCAP replay cameras (see [`crate::config::open`]).
+/// The V4L2 and MCAP replay cameras (see [`config::open`]).
 fn check_camera_other(cfg: &RigConfig, want: (usize, usize), frames: usize, out: &mut Report) {
     let clock = SystemClock::new();
     match config::open::camera(cfg, clock.clone()) {
@@ -522,25 +522,26 @@ fn check_injector(cfg: &RigConfig, sim: &mut SimDevices, pulse: bool, out: &mut 
                 return;
             };
             let line = match i.line {
-                Some(LineName::Rts) => rig::injector_serial::Line::Rts,
-                _ => rig::injector_serial::Line::Dtr,
+                Some(LineName::Rts) => devices::injector_serial::Line::Rts,
+                _ => devices::injector_serial::Line::Dtr,
             };
-            let tcfg = rig::injector_serial::LineTriggerConfig {
+            let tcfg = devices::injector_serial::LineTriggerConfig {
                 line,
                 active_high: i.active_high,
                 max_pulse_ms: i.max_pulse_ms,
             };
-            let mut trig = match rig::injector_serial::LineTrigger::new(p, &port, tcfg, SystemClock::new()) {
-                Ok(t) => t,
-                Err(e) => {
-                    out.push(fail(
+            let mut trig =
+                match devices::injector_serial::LineTrigger::new(p, &port, tcfg, SystemClock::new()) {
+                    Ok(t) => t,
+                    Err(e) => {
+                        out.push(fail(
                         "injector line",
                         e.to_string(),
                         "use a port with modem lines (a real RS-232 port or an adapter that wires DTR/RTS)",
                     ));
-                    return;
-                }
-            };
+                        return;
+                    }
+                };
             let toggled = trig.set_idle().and_then(|()| trig.set_idle());
             match (toggled, pulse) {
                 (Err(e), _) => out.push(fail(
@@ -577,12 +578,12 @@ fn check_injector(cfg: &RigConfig, sim: &mut SimDevices, pulse: bool, out: &mut 
                 ));
                 return;
             }
-            let ccfg = rig::injector_serial::CommandConfig {
+            let ccfg = devices::injector_serial::CommandConfig {
                 reply_timeout_ms: i.reply_timeout_ms,
                 ok_reply: i.ok_reply.clone(),
                 max_pulse_ms: i.max_pulse_ms,
             };
-            let mut box_ = rig::injector_serial::CommandInjector::new(p, &port, ccfg, SystemClock::new());
+            let mut box_ = devices::injector_serial::CommandInjector::new(p, &port, ccfg, SystemClock::new());
             match box_.pulse(kpa, ms) {
                 Ok(()) => out.push(ok(
                     "injector",

@@ -58,7 +58,7 @@ struct Scored {
 }
 
 fn score_file(path: &Path, metric: FocusMetric, roi: Option<Rect>) -> anyhow::Result<Scored> {
-    let frame = rig::imagefile::load_gray(path)?;
+    let frame = devices::imagefile::load_gray(path)?;
     let view = frame.view()?;
     let view = match roi {
         Some(r) => view.sub_rect(r).map_err(|_| {

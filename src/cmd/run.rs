@@ -20,10 +20,10 @@ use std::process::ExitCode;
 use anyhow::Context;
 use control::calibrate::Calibration;
 use control::{Job, JobConfig, JobReport, Rig};
-use rig::sim::{SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
 use rig::SystemClock;
+use sim::{SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
 
-use crate::config::{now_unix_s, write_calibration, CalibrationRecord, RigConfig};
+use config::{now_unix_s, write_calibration, CalibrationRecord, RigConfig};
 use sink::RunSink;
 
 /// Arguments of `microinject run`.

@@ -26,7 +26,7 @@ pub struct Args {
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // The file errors already name the file and the reason; no chain to repeat.
-    let frame = rig::imagefile::load_gray(&args.image).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let frame = devices::imagefile::load_gray(&args.image).map_err(|e| anyhow::anyhow!("{e}"))?;
     let view = frame
         .view()
         .with_context(|| format!("{}: bad frame", args.image.display()))?;
@@ -34,6 +34,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("{}: threshold", args.image.display()))?;
     let out = ImageView::packed(&binary, view.width(), view.height())
         .with_context(|| format!("{}: output", args.output.display()))?;
-    rig::imagefile::save_gray_png(&args.output, &out).map_err(|e| anyhow::anyhow!("{e}"))?;
+    devices::imagefile::save_gray_png(&args.output, &out).map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(ExitCode::SUCCESS)
 }

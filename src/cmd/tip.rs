@@ -67,7 +67,7 @@ pub(crate) fn with_file(path: &Path, error: &anyhow::Error) -> String {
 
 /// The best match in one file, and how long the search took.
 fn search_file(finder: &mut TipFinder, path: &Path) -> anyhow::Result<(Option<TipMatch>, f64, rig::Frame)> {
-    let frame = rig::imagefile::load_gray(path)?;
+    let frame = devices::imagefile::load_gray(path)?;
     let view = frame.view()?;
     let t0 = Instant::now();
     // Searched without a threshold so that the best score is reported even when it is too low.
@@ -103,7 +103,7 @@ fn annotate(
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "image".into());
     let out = dir.join(format!("{stem}.png"));
-    rig::imagefile::save_rgb_png(&out, &canvas.rgb, canvas.width, canvas.height)?;
+    devices::imagefile::save_rgb_png(&out, &canvas.rgb, canvas.width, canvas.height)?;
     Ok(())
 }
 
@@ -112,7 +112,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.min_score.is_nan() {
         anyhow::bail!("--min-score is not a number");
     }
-    let templ = rig::imagefile::load_gray(&args.template)?;
+    let templ = devices::imagefile::load_gray(&args.template)?;
     let tview = templ.view()?;
     let template = TipTemplate::new(&tview, args.tip_offset)
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.template.display()))?;

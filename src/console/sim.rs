@@ -1,5 +1,5 @@
 //! The console's backend on the simulated rig (`serve --sim`): the seeded
-//! `rig::sim::SimRig`, driven only through `control` (the autofocus, the
+//! `sim::SimRig`, driven only through `control` (the autofocus, the
 //! whole sequence) and `vision` (Image Process), every event logged to the
 //! MCAP through run's own log sink. The console adds no rig logic of its own.
 
@@ -11,9 +11,9 @@ use std::sync::Arc;
 
 use anyhow::Context as _;
 use control::{Event as Ce, JobConfig, JobReport, Rig, Sink};
-use rig::sim::{SimCamera, SimFocusDrive, SimInjector, SimManipulator, SimOptions, SimRig, SimStage};
 use rig::{Camera, FocusDrive, Frame, Manipulator, StopHandle};
 use rig::{Clock, SimClock, SystemClock};
+use sim::{SimCamera, SimFocusDrive, SimInjector, SimManipulator, SimOptions, SimRig, SimStage};
 use vision::{Detector, TipFinder};
 
 use super::backend::{Backend, Finish, Publish};
@@ -74,9 +74,9 @@ impl SimBackend {
         let sim = SimRig::new(seed, &opts).context("the simulated rig did not start")?;
         // The same settings as `microinject run` on the simulated rig.
         let cfg = JobConfig {
-            um_per_px: rig::sim::UM_PER_PX,
+            um_per_px: sim::UM_PER_PX,
             fields_um: sim.fields_um(),
-            focus_range_um: rig::sim::FOCUS_RANGE_UM,
+            focus_range_um: sim::FOCUS_RANGE_UM,
             ..JobConfig::default()
         };
         cfg.validate()?;
@@ -201,7 +201,7 @@ impl Backend for SimBackend {
     }
 
     fn fps(&self) -> f64 {
-        1e9 / rig::sim::FRAME_NS as f64
+        1e9 / sim::FRAME_NS as f64
     }
 
     fn stop_handle(&self) -> Arc<dyn StopHandle> {

@@ -173,7 +173,7 @@ fn buttons_flow_through_server_and_worker() {
     });
     let s = state();
     let png = s["saved"][0]["image"].as_str().expect("path").to_string();
-    assert!(rig::imagefile::load_gray(Path::new(&png)).is_ok(), "{png}");
+    assert!(devices::imagefile::load_gray(Path::new(&png)).is_ok(), "{png}");
     let meta: serde_json::Value =
         serde_json::from_slice(&std::fs::read(s["saved"][0]["meta"].as_str().expect("meta")).expect("read"))
             .expect("json");

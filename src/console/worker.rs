@@ -126,7 +126,7 @@ fn save(backend: &mut dyn Backend, shared: &Shared, shot: &Shot) -> anyhow::Resu
     let image = run_dir.join(format!("{stem}.png"));
     let meta = run_dir.join(format!("{stem}.json"));
     let view = shot.frame.view()?;
-    rig::imagefile::save_gray_png(&image, &view)?;
+    devices::imagefile::save_gray_png(&image, &view)?;
     write_meta(&meta, &image, shot, um_per_px)?;
     backend.note_saved(shot, &image)?;
     shared.lock().saved.push(Saved {

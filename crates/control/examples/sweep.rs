@@ -5,11 +5,11 @@
 //! `cargo run --release -p control --example sweep -- FIRST_SEED COUNT [EMBRYOS]`
 
 use control::{Event, FocusAxis, Job, JobConfig, Rig, Sink, State};
-use rig::sim::{Region, SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
+use sim::{Region, SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
 use vision::TipFinder;
 
 fn finder() -> Result<TipFinder, vision::VisionError> {
-    Ok(TipFinder::new(rig::sim::tip_template()?))
+    Ok(TipFinder::new(sim::tip_template()?))
 }
 
 /// Counts objective focus frames per autofocus run.

@@ -1,14 +1,14 @@
-//! The whole job against the simulated rig (rig::sim): every embryo
+//! The whole job against the simulated rig (sim): every embryo
 //! injected into its yolk, deterministic commands, and each fault giving
 //! its clear outcome.
 
 use control::{Job, JobConfig, MemorySink, Outcome, Rig, State};
-use rig::sim::{Region, SimFaults, SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
+use sim::{Region, SimFaults, SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
 use vision::TipFinder;
 
 /// A tip template rendered by the synthetic microscope: the pipette in focus on a blank field.
 fn template() -> TipFinder {
-    TipFinder::new(rig::sim::tip_template().expect("the simulated tip template renders"))
+    TipFinder::new(sim::tip_template().expect("the simulated tip template renders"))
 }
 
 fn config(sim: &SimRig) -> JobConfig {

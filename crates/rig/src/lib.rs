@@ -6,17 +6,9 @@
 //! simulated rig and real hardware.
 #![warn(missing_docs)]
 
-pub mod focus_mp285;
 mod frame;
-pub mod imagefile;
-pub mod injector_serial;
 mod lend;
-pub mod mp285;
 pub mod oriented;
-pub mod sequence;
-pub mod sim;
-pub mod v4l2;
-pub mod zstack;
 
 pub use clock::{Clock, Nanos, SimClock, SystemClock};
 pub use frame::Frame;

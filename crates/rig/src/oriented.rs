@@ -76,22 +76,80 @@ impl<M: Manipulator> Manipulator for Oriented<M> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use clock::SimClock;
-    use mp285::sim::{in_memory, SimConfig};
+    use crate::ErrorKind;
+
+    #[derive(Debug)]
+    struct Refused;
+
+    impl std::fmt::Display for Refused {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("refused")
+        }
+    }
+
+    impl std::error::Error for Refused {}
+
+    impl crate::Error for Refused {
+        fn kind(&self) -> ErrorKind {
+            ErrorKind::OutOfRange
+        }
+    }
+
+    struct NoStop;
+
+    impl StopHandle for NoStop {
+        fn stop(&self) {}
+    }
+
+    /// A controller that goes where it is told inside an asymmetric envelope.
+    #[derive(Debug, Default)]
+    struct Controller {
+        at: [f64; 3],
+        moves: usize,
+    }
+
+    impl Manipulator for Controller {
+        type Error = Refused;
+        fn position_um(&mut self) -> Result<[f64; 3], Refused> {
+            Ok(self.at)
+        }
+        fn move_to_um(&mut self, target: [f64; 3]) -> Result<(), Refused> {
+            self.moves += 1;
+            self.at = target;
+            Ok(())
+        }
+        fn set_velocity_um_s(&mut self, _v: f64) -> Result<(), Refused> {
+            Ok(())
+        }
+        fn envelope_um(&self) -> [(f64, f64); 3] {
+            [(-100.0, 900.0), (-200.0, 800.0), (-300.0, 700.0)]
+        }
+        fn stop_handle(&self) -> Arc<dyn StopHandle> {
+            Arc::new(NoStop)
+        }
+        fn drain_wire(&mut self, out: &mut Vec<WireRecord>) {
+            out.push(WireRecord {
+                t_ns: 0,
+                device: "mp285",
+                sent: true,
+                bytes: vec![b'm'],
+                note: format!("{} moves", self.moves),
+            });
+        }
+    }
 
     #[test]
     fn flipped_axes_move_the_controller_the_other_way() {
-        let (driver, sim) = in_memory(SimClock::new(), SimConfig::default()).expect("sim");
-        let driver_env = Manipulator::envelope_um(&driver);
-        let mut arm = Oriented::new(driver, [1, -1, -1]);
+        let mut arm = Oriented::new(Controller::default(), [1, -1, -1]);
         arm.move_to_um([100.0, 200.0, 30.0]).expect("move");
-        assert_eq!(sim.position_um(), [100.0, -200.0, -30.0]);
+        assert_eq!(arm.inner_mut().at, [100.0, -200.0, -30.0]);
         assert_eq!(arm.position_um().expect("position"), [100.0, 200.0, 30.0]);
-        let env = arm.envelope_um();
-        assert_eq!(env[0], driver_env[0]);
-        assert_eq!(env[1], (-driver_env[1].1, -driver_env[1].0));
+        assert_eq!(
+            arm.envelope_um(),
+            [(-100.0, 900.0), (-800.0, 200.0), (-700.0, 300.0)]
+        );
         let mut wire = Vec::new();
         arm.drain_wire(&mut wire);
-        assert!(!wire.is_empty(), "the wire records pass through");
+        assert_eq!(wire.len(), 1, "the wire records pass through");
     }
 }

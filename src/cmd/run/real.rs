@@ -17,7 +17,7 @@ use control::calibrate::Calibration;
 use control::{Job, JobReport, Rig};
 use rig::{Camera, ErrorKind, FocusDrive, Frame, Stage, SystemClock};
 
-use crate::config::{open, CameraKind, FocusKind, InjectorKind, ManipulatorKind, RigConfig};
+use config::{open, CameraKind, FocusKind, InjectorKind, ManipulatorKind, RigConfig};
 
 use super::sink::RunSink;
 
@@ -79,9 +79,9 @@ impl Stage for FixedStage {
 #[derive(Debug)]
 pub enum RealCamera {
     /// Image files at a rate.
-    Sequence(rig::sequence::SequenceCamera<SystemClock>),
+    Sequence(devices::sequence::SequenceCamera<SystemClock>),
     /// The planes of a z-stack (with [`RealFocus::Zstack`]).
-    Zstack(rig::zstack::ZStackCamera),
+    Zstack(devices::zstack::ZStackCamera),
     /// MCAP replay or V4L2.
     Opened(open::ConfiguredCamera<SystemClock>),
 }
@@ -110,9 +110,9 @@ impl Camera for RealCamera {
 #[derive(Debug)]
 pub enum RealFocus {
     /// An axis of an MP-285.
-    Mp285(Box<rig::focus_mp285::Mp285Focus<Box<dyn serialport::SerialPort>, SystemClock>>),
+    Mp285(Box<devices::focus_mp285::Mp285Focus<Box<dyn serialport::SerialPort>, SystemClock>>),
     /// The planes of the z-stack camera.
-    Zstack(rig::zstack::ZStackFocus),
+    Zstack(devices::zstack::ZStackFocus),
 }
 
 impl FocusDrive for RealFocus {
@@ -160,7 +160,7 @@ fn camera_and_focus(cfg: &RigConfig) -> anyhow::Result<(RealCamera, RealFocus)> 
     let (camera, mut stack_focus) = match cfg.camera.kind {
         CameraKind::Sim => return Err(sim_kind_refused("camera.kind")),
         CameraKind::Sequence => {
-            let cam = rig::sequence::SequenceCamera::open(
+            let cam = devices::sequence::SequenceCamera::open(
                 &path,
                 cfg.camera.fps,
                 cfg.camera.looped,
@@ -170,7 +170,7 @@ fn camera_and_focus(cfg: &RigConfig) -> anyhow::Result<(RealCamera, RealFocus)> 
             (RealCamera::Sequence(cam), None)
         }
         CameraKind::Zstack => {
-            let stack = rig::zstack::open(&path).map_err(|e| open_err("camera.path", None, e))?;
+            let stack = devices::zstack::open(&path).map_err(|e| open_err("camera.path", None, e))?;
             let (cam, focus) = stack.split();
             (RealCamera::Zstack(cam), Some(focus))
         }

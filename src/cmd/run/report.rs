@@ -253,7 +253,7 @@ pub fn write_out(
             c.dot(m.tip.0, m.tip.1, 4.0, GREEN);
         }
         let p = dir.join(format!("embryo{:02}.png", r.index));
-        rig::imagefile::save_rgb_png(&p, &c.rgb, c.width, c.height)
+        devices::imagefile::save_rgb_png(&p, &c.rgb, c.width, c.height)
             .with_context(|| format!("cannot write {}", p.display()))?;
     }
     Ok(())

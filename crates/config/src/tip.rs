@@ -54,7 +54,7 @@ impl TipTable {
             Some(dir) if from_file && self.template.is_relative() => dir.join(&self.template),
             _ => self.template.clone(),
         };
-        let image = rig::imagefile::load_gray(&resolved)
+        let image = devices::imagefile::load_gray(&resolved)
             .map_err(|e| fail("template", format!("{}: {e}", resolved.display())))?;
         let tip = TipConfig {
             template_path: self.template,

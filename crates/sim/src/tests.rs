@@ -2,7 +2,7 @@
 //! against the ground truth.
 
 use super::*;
-use crate::{Camera, Clock, FocusDrive, Frame, Injector, Stage};
+use rig::{Camera, Clock, FocusDrive, Frame, Injector, Manipulator, Stage};
 
 fn brenner(f: &Frame) -> u64 {
     f.data
@@ -318,7 +318,7 @@ fn faults_do_what_they_say() {
     // The second move stalls and the driver times out.
     let e = r.manipulator.move_to_um(start);
     assert!(
-        e.is_err_and(|e| crate::Error::kind(&e) == crate::ErrorKind::Timeout),
+        e.is_err_and(|e| rig::Error::kind(&e) == rig::ErrorKind::Timeout),
         "stalled move times out"
     );
 }

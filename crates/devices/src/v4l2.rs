@@ -9,7 +9,7 @@
 
 use thiserror::Error;
 
-use crate::ErrorKind;
+use rig::ErrorKind;
 
 /// A pixel format this backend can turn into 8-bit mono.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -103,7 +103,7 @@ pub enum V4l2Error {
     },
 }
 
-impl crate::Error for V4l2Error {
+impl rig::Error for V4l2Error {
     fn kind(&self) -> ErrorKind {
         match self {
             Self::Open { .. } => ErrorKind::Disconnected,
@@ -259,7 +259,7 @@ pub fn open<C: clock::Clock>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Error as _;
+    use rig::Error as _;
 
     #[test]
     fn format_choice_prefers_the_cheapest_conversion() {

@@ -2,16 +2,18 @@
 //! the device trait, its error kinds mapped to [`ErrorKind`], its interrupt
 //! as the [`StopHandle`], its wire events as [`WireRecord`]s.
 //!
-//! The same impl serves the real controller (`mp285::serial::open`) and the
-//! simulated one (`mp285::sim::in_memory`), so the control sequence cannot
-//! tell them apart.
+//! The same adaptor serves the real controller (`mp285::serial::open`) and
+//! the simulated one (`mp285::sim::in_memory`), so the control sequence
+//! cannot tell them apart.
 //!
 //! ```
+//! use devices::mp285::Mp285Manipulator;
 //! use rig::{Manipulator, SimClock};
-//! let (mut arm, sim) = mp285::sim::in_memory(SimClock::new(), Default::default())?;
+//! let (driver, sim) = mp285::sim::in_memory(SimClock::new(), Default::default())?;
+//! let mut arm = Mp285Manipulator::new(driver);
 //! arm.move_to_um([10.0, 20.0, 30.0])?;
 //! assert_eq!(sim.position_um(), [10.0, 20.0, 30.0]);
-//! # Ok::<(), mp285::Error>(())
+//! # Ok::<(), devices::mp285::Mp285Error>(())
 //! ```
 
 use std::io::{Read, Write};
@@ -20,55 +22,87 @@ use std::sync::Arc;
 use clock::Clock;
 use mp285::{Driver, Interrupt};
 
-use crate::{ErrorKind, Manipulator, StopHandle, WireRecord};
+use rig::{ErrorKind, Manipulator, StopHandle, WireRecord};
 
-impl crate::Error for mp285::Error {
+/// The rig's kind of an MP-285 driver error.
+pub fn kind_of(e: &mp285::Error) -> ErrorKind {
+    match mp285::Error::kind(e) {
+        mp285::ErrorKind::Timeout => ErrorKind::Timeout,
+        mp285::ErrorKind::Protocol => ErrorKind::Protocol,
+        mp285::ErrorKind::Controller(_) => ErrorKind::Device,
+        mp285::ErrorKind::OutOfEnvelope => ErrorKind::OutOfRange,
+        mp285::ErrorKind::InvalidArgument => ErrorKind::InvalidInput,
+        mp285::ErrorKind::Interrupted => ErrorKind::Interrupted,
+        mp285::ErrorKind::Disconnected => ErrorKind::Disconnected,
+        _ => ErrorKind::Other,
+    }
+}
+
+/// An MP-285 driver error, as a rig device error.
+#[derive(Debug, thiserror::Error)]
+#[error(transparent)]
+pub struct Mp285Error(#[from] pub mp285::Error);
+
+impl rig::Error for Mp285Error {
     fn kind(&self) -> ErrorKind {
-        match mp285::Error::kind(self) {
-            mp285::ErrorKind::Timeout => ErrorKind::Timeout,
-            mp285::ErrorKind::Protocol => ErrorKind::Protocol,
-            mp285::ErrorKind::Controller(_) => ErrorKind::Device,
-            mp285::ErrorKind::OutOfEnvelope => ErrorKind::OutOfRange,
-            mp285::ErrorKind::InvalidArgument => ErrorKind::InvalidInput,
-            mp285::ErrorKind::Interrupted => ErrorKind::Interrupted,
-            mp285::ErrorKind::Disconnected => ErrorKind::Disconnected,
-            _ => ErrorKind::Other,
-        }
+        kind_of(&self.0)
     }
 }
 
-impl StopHandle for Interrupt {
+/// The driver's interrupt as the rig's stop handle.
+#[derive(Debug)]
+struct Mp285Stop(Interrupt);
+
+impl StopHandle for Mp285Stop {
     fn stop(&self) {
-        self.trigger();
+        self.0.trigger();
     }
 }
 
-impl<T: Read + Write, C: Clock> Manipulator for Driver<T, C> {
-    type Error = mp285::Error;
+/// An MP-285 on any port, as the rig's [`Manipulator`].
+#[derive(Debug)]
+pub struct Mp285Manipulator<T, C> {
+    driver: Driver<T, C>,
+}
+
+impl<T: Read + Write, C: Clock> Mp285Manipulator<T, C> {
+    /// Wraps an opened driver.
+    pub fn new(driver: Driver<T, C>) -> Self {
+        Self { driver }
+    }
+
+    /// The driver, for what the trait does not cover (status, fine mode).
+    pub fn driver_mut(&mut self) -> &mut Driver<T, C> {
+        &mut self.driver
+    }
+}
+
+impl<T: Read + Write, C: Clock> Manipulator for Mp285Manipulator<T, C> {
+    type Error = Mp285Error;
 
     fn position_um(&mut self) -> Result<[f64; 3], Self::Error> {
-        Driver::position_um(self)
+        Ok(self.driver.position_um()?)
     }
 
     fn move_to_um(&mut self, target: [f64; 3]) -> Result<(), Self::Error> {
-        Driver::move_to_um(self, target)
+        Ok(self.driver.move_to_um(target)?)
     }
 
     fn set_velocity_um_s(&mut self, v: f64) -> Result<(), Self::Error> {
-        Driver::set_velocity_um_s(self, v)
+        Ok(self.driver.set_velocity_um_s(v)?)
     }
 
     fn envelope_um(&self) -> [(f64, f64); 3] {
-        Driver::envelope_um(self)
+        self.driver.envelope_um()
     }
 
     fn stop_handle(&self) -> Arc<dyn StopHandle> {
-        Arc::new(self.interrupt_handle())
+        Arc::new(Mp285Stop(self.driver.interrupt_handle()))
     }
 
     fn drain_wire(&mut self, out: &mut Vec<WireRecord>) {
         let mut events = Vec::new();
-        Driver::drain_wire(self, &mut events);
+        self.driver.drain_wire(&mut events);
         out.extend(events.into_iter().map(|e| WireRecord {
             t_ns: e.t_ns,
             device: "mp285",
@@ -98,8 +132,9 @@ mod tests {
 
     #[test]
     fn the_driver_is_a_manipulator() {
-        let (mut arm, sim) =
+        let (driver, sim) =
             in_memory(SimClock::new(), SimConfig::default()).unwrap_or_else(|e| panic!("{e}"));
+        let mut arm = Mp285Manipulator::new(driver);
         arm.set_velocity_um_s(800.0).unwrap_or_else(|e| panic!("{e}"));
         let got = visit(&mut arm, &[[1.0, 2.0, 3.0], [-400.0, 0.0, 12.0]]).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(got, vec![[1.0, 2.0, 3.0], [-400.0, 0.0, 12.0]]);
@@ -109,7 +144,7 @@ mod tests {
         let e = Manipulator::move_to_um(&mut arm, [0.0, 0.0, 99_999.0])
             .err()
             .unwrap_or_else(|| panic!("accepted"));
-        assert_eq!(crate::Error::kind(&e), ErrorKind::OutOfRange);
+        assert_eq!(rig::Error::kind(&e), ErrorKind::OutOfRange);
 
         let mut wire = Vec::new();
         Manipulator::drain_wire(&mut arm, &mut wire);
@@ -123,14 +158,15 @@ mod tests {
 
     #[test]
     fn the_stop_handle_interrupts_the_next_move() {
-        let (mut arm, _sim) =
+        let (driver, _sim) =
             in_memory(SimClock::new(), SimConfig::default()).unwrap_or_else(|e| panic!("{e}"));
+        let mut arm = Mp285Manipulator::new(driver);
         let stop = Manipulator::stop_handle(&arm);
         stop.stop();
         let e = Manipulator::move_to_um(&mut arm, [5.0, 5.0, 5.0])
             .err()
             .unwrap_or_else(|| panic!("moved"));
-        assert_eq!(crate::Error::kind(&e), ErrorKind::Interrupted);
+        assert_eq!(rig::Error::kind(&e), ErrorKind::Interrupted);
         Manipulator::move_to_um(&mut arm, [5.0, 5.0, 5.0]).unwrap_or_else(|e| panic!("{e}"));
     }
 }

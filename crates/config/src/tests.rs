@@ -40,7 +40,7 @@ fn an_empty_file_is_the_simulated_rig_with_the_published_figures() {
 
 #[test]
 fn the_committed_example_is_valid_and_says_what_it_says() {
-    let cfg = parse(include_str!("../../rig.example.toml")).expect("example valid");
+    let cfg = parse(include_str!("../../../rig.example.toml")).expect("example valid");
     assert_eq!(cfg.camera.kind, CameraKind::V4l2);
     assert_eq!(cfg.camera.device.as_deref(), Some("/dev/video0"));
     assert_eq!(cfg.manipulator.port.as_deref(), Some("/dev/ttyUSB0"));
@@ -349,7 +349,7 @@ fn with_tip_png(body: &str) -> (tempfile::TempDir, Result<RigConfig, ConfigError
         })
         .collect();
     let view = vision::ImageView::new(&px, w, h, w).expect("view");
-    rig::imagefile::save_gray_png(&dir.path().join("tip.png"), &view).expect("png");
+    devices::imagefile::save_gray_png(&dir.path().join("tip.png"), &view).expect("png");
     let cfg = dir.path().join("rig.toml");
     let parsed = RigConfig::from_toml(body, &cfg);
     (dir, parsed)

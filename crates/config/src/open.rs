@@ -1,44 +1,17 @@
-//! Devices opened from a rig file that live in the binary because they join
-//! two crates: the MCAP replay camera (frames of a recorded run, read with
-//! `record`, played through `rig::Camera`), the V4L2 camera switch, and the
-//! real manipulator, focus drive and injector built from their sections.
+//! Devices opened from a rig file: the MCAP replay and V4L2 cameras, and
+//! the real manipulator, focus drive and injector built from their sections.
 
-use std::path::PathBuf;
-use std::sync::mpsc::{sync_channel, Receiver};
-
-use rig::{Camera, Clock, ErrorKind, Frame, Injector, Nanos, SystemClock};
+use devices::mcap::McapCamera;
+use rig::{Camera, Clock, ErrorKind, Frame, Injector, SystemClock};
 
 use super::{CameraKind, InjectorKind, LineName, RigConfig};
 
 /// Why a camera from the rig file could not be opened or read.
 #[derive(Debug, thiserror::Error)]
 pub enum OpenError {
-    /// The MCAP log could not be read.
-    #[error("{}: {reason}", path.display())]
-    Log {
-        /// The log file.
-        path: PathBuf,
-        /// Why.
-        reason: String,
-    },
-    /// The log has no frames on the topic.
-    #[error("{}: no frames on topic {topic}", path.display())]
-    NoFrames {
-        /// The log file.
-        path: PathBuf,
-        /// The topic.
-        topic: String,
-    },
-    /// Every frame of the log was played.
-    #[error("{}: all {frames} frames of {topic} played", path.display())]
-    Ended {
-        /// The log file.
-        path: PathBuf,
-        /// The topic.
-        topic: String,
-        /// How many frames were played.
-        frames: u64,
-    },
+    /// The MCAP log could not be played.
+    #[error(transparent)]
+    Mcap(#[from] devices::mcap::McapError),
     /// A serial port did not open.
     #[error("{port}: cannot open: {reason}")]
     Port {
@@ -49,10 +22,10 @@ pub enum OpenError {
     },
     /// The injector backend refused to start.
     #[error(transparent)]
-    Injector(#[from] rig::injector_serial::InjectorError),
+    Injector(#[from] devices::injector_serial::InjectorError),
     /// The V4L2 camera failed.
     #[error(transparent)]
-    V4l2(#[from] rig::v4l2::V4l2Error),
+    V4l2(#[from] devices::v4l2::V4l2Error),
     /// This backend is not in this build, or this kind is opened elsewhere.
     #[error("camera.kind = {kind}: {reason}")]
     Unsupported {
@@ -66,133 +39,12 @@ pub enum OpenError {
 impl rig::Error for OpenError {
     fn kind(&self) -> ErrorKind {
         match self {
-            Self::Log { .. } => ErrorKind::InvalidInput,
-            Self::NoFrames { .. } => ErrorKind::InvalidInput,
-            Self::Ended { .. } => ErrorKind::Disconnected,
+            Self::Mcap(e) => rig::Error::kind(e),
             Self::Unsupported { .. } => ErrorKind::InvalidInput,
             Self::V4l2(e) => rig::Error::kind(e),
             Self::Port { .. } => ErrorKind::Disconnected,
             Self::Injector(e) => rig::Error::kind(e),
         }
-    }
-}
-
-/// A recorded frame on its way from the reader thread.
-type Recorded = Result<record::FrameMsg, String>;
-
-/// Plays the frames of one topic of an MCAP log at their recorded pace.
-///
-/// A thread reads and decompresses the log and hands frames over through a
-/// channel two deep, so memory stays at a few frames whatever the log's length.
-#[derive(Debug)]
-pub struct McapCamera<C: Clock> {
-    path: PathBuf,
-    topic: String,
-    frames: Receiver<Recorded>,
-    first: Option<record::FrameMsg>,
-    size: (usize, usize),
-    clock: C,
-    /// (clock time, log time) of the first frame played.
-    origin: Option<(Nanos, u64)>,
-    played: u64,
-}
-
-impl<C: Clock> McapCamera<C> {
-    /// Opens `path` and reads up to its first frame on `topic`.
-    ///
-    /// # Errors
-    /// [`OpenError::Log`] for an unreadable or corrupt log, [`OpenError::NoFrames`].
-    pub fn open(path: PathBuf, topic: &str, clock: C) -> Result<Self, OpenError> {
-        let reader = record::LogReader::open(&path).map_err(|e| OpenError::Log {
-            path: path.clone(),
-            reason: e.to_string(),
-        })?;
-        let (tx, rx) = sync_channel::<Recorded>(2);
-        let want = topic.to_string();
-        std::thread::spawn(move || {
-            for msg in reader.messages() {
-                let item = match msg {
-                    Ok(record::Message::Frame(f)) if f.topic == want => Ok(f),
-                    Ok(_) => continue,
-                    Err(e) => Err(e.to_string()),
-                };
-                let stop = item.is_err();
-                // The camera was dropped: stop reading.
-                if tx.send(item).is_err() || stop {
-                    return;
-                }
-            }
-        });
-        let first = match rx.recv() {
-            Ok(Ok(f)) => f,
-            Ok(Err(reason)) => return Err(OpenError::Log { path, reason }),
-            Err(_) => {
-                return Err(OpenError::NoFrames {
-                    path,
-                    topic: topic.to_string(),
-                })
-            }
-        };
-        Ok(Self {
-            path,
-            topic: topic.to_string(),
-            size: (first.width as usize, first.height as usize),
-            first: Some(first),
-            frames: rx,
-            clock,
-            origin: None,
-            played: 0,
-        })
-    }
-}
-
-impl<C: Clock> Camera for McapCamera<C> {
-    type Error = OpenError;
-
-    fn size(&self) -> (usize, usize) {
-        self.size
-    }
-
-    fn grab(&mut self, frame: &mut Frame) -> Result<(), OpenError> {
-        let msg = match self.first.take() {
-            Some(f) => f,
-            None => match self.frames.recv() {
-                Ok(Ok(f)) => f,
-                Ok(Err(reason)) => {
-                    return Err(OpenError::Log {
-                        path: self.path.clone(),
-                        reason,
-                    })
-                }
-                Err(_) => {
-                    return Err(OpenError::Ended {
-                        path: self.path.clone(),
-                        topic: self.topic.clone(),
-                        frames: self.played,
-                    })
-                }
-            },
-        };
-        let now = self.clock.now_ns();
-        let (c0, l0) = *self.origin.get_or_insert((now, msg.t_ns));
-        let due = c0 + msg.t_ns.saturating_sub(l0);
-        if due > now {
-            self.clock.sleep_ns(due - now);
-        }
-        frame.width = msg.width as usize;
-        frame.height = msg.height as usize;
-        frame.data = msg.data;
-        frame.t_ns = self.clock.now_ns();
-        frame.seq = self.played;
-        self.played += 1;
-        Ok(())
-    }
-}
-
-impl<C: Clock> McapCamera<C> {
-    /// A short description for `doctor`.
-    pub fn label(&self) -> String {
-        format!("(replay of {} on {}) ", self.path.display(), self.topic)
     }
 }
 
@@ -203,7 +55,7 @@ pub enum ConfiguredCamera<C: Clock> {
     Mcap(McapCamera<C>),
     /// A V4L2 camera.
     #[cfg(feature = "v4l2")]
-    V4l2(rig::v4l2::V4l2Camera<C>),
+    V4l2(devices::v4l2::V4l2Camera<C>),
 }
 
 impl<C: Clock> ConfiguredCamera<C> {
@@ -230,7 +82,7 @@ impl<C: Clock> Camera for ConfiguredCamera<C> {
 
     fn grab(&mut self, frame: &mut Frame) -> Result<(), OpenError> {
         match self {
-            Self::Mcap(m) => m.grab(frame),
+            Self::Mcap(m) => Ok(m.grab(frame)?),
             #[cfg(feature = "v4l2")]
             Self::V4l2(v) => Ok(v.grab(frame)?),
         }
@@ -259,23 +111,25 @@ pub fn camera<C: Clock>(cfg: &RigConfig, clock: C) -> Result<ConfiguredCamera<C>
         }
         CameraKind::V4l2 => {
             let device = cfg.camera.device.clone().unwrap_or_default();
-            let vcfg = rig::v4l2::V4l2Config {
+            let vcfg = devices::v4l2::V4l2Config {
                 width: cfg.camera.width,
                 height: cfg.camera.height,
                 fps: cfg.camera.fps,
                 format: match cfg.camera.format {
                     super::PixelFormat::Auto => None,
-                    super::PixelFormat::Grey => Some(rig::v4l2::PixelFormat::Grey),
-                    super::PixelFormat::Yuyv => Some(rig::v4l2::PixelFormat::Yuyv),
-                    super::PixelFormat::Mjpeg => Some(rig::v4l2::PixelFormat::Mjpeg),
+                    super::PixelFormat::Grey => Some(devices::v4l2::PixelFormat::Grey),
+                    super::PixelFormat::Yuyv => Some(devices::v4l2::PixelFormat::Yuyv),
+                    super::PixelFormat::Mjpeg => Some(devices::v4l2::PixelFormat::Mjpeg),
                 },
             };
             #[cfg(feature = "v4l2")]
             {
-                Ok(ConfiguredCamera::V4l2(rig::v4l2::open(&device, &vcfg, clock)?))
+                Ok(ConfiguredCamera::V4l2(devices::v4l2::open(
+                    &device, &vcfg, clock,
+                )?))
             }
             #[cfg(not(feature = "v4l2"))]
-            match rig::v4l2::open(&device, &vcfg, clock) {
+            match devices::v4l2::open(&device, &vcfg, clock) {
                 Err(e) => Err(e.into()),
                 Ok(never) => match never {},
             }
@@ -294,12 +148,18 @@ pub fn camera<C: Clock>(cfg: &RigConfig, clock: C) -> Result<ConfiguredCamera<C>
 /// The driver's error (port, status, velocity).
 pub fn manipulator(
     cfg: &RigConfig,
-) -> Result<rig::oriented::Oriented<mp285::serial::SerialDriver>, mp285::Error> {
+) -> Result<
+    rig::oriented::Oriented<devices::mp285::Mp285Manipulator<Box<dyn serialport::SerialPort>, SystemClock>>,
+    mp285::Error,
+> {
     let m = &cfg.manipulator;
     let port = m.port.clone().unwrap_or_default();
     let mut d = mp285::serial::open(&port, m.baud, cfg.manipulator_driver_config())?;
     d.set_velocity_um_s(m.speed_um_s)?;
-    Ok(rig::oriented::Oriented::new(d, m.axis_sign))
+    Ok(rig::oriented::Oriented::new(
+        devices::mp285::Mp285Manipulator::new(d),
+        m.axis_sign,
+    ))
 }
 
 /// The focus drive of a rig file with `focus.kind = "mp285"`.
@@ -309,8 +169,8 @@ pub fn manipulator(
 pub fn focus(
     cfg: &RigConfig,
 ) -> Result<
-    rig::focus_mp285::Mp285Focus<Box<dyn serialport::SerialPort>, SystemClock>,
-    rig::focus_mp285::FocusError,
+    devices::focus_mp285::Mp285Focus<Box<dyn serialport::SerialPort>, SystemClock>,
+    devices::focus_mp285::FocusError,
 > {
     let f = &cfg.focus;
     let port = f.port.clone().unwrap_or_default();
@@ -324,7 +184,7 @@ pub fn focus(
         ..mp285::Config::default()
     };
     let d = mp285::serial::open(&port, f.baud, dcfg)?;
-    let mut drive = rig::focus_mp285::Mp285Focus::new(d, axis, f.sign, f.range_um)?;
+    let mut drive = devices::focus_mp285::Mp285Focus::new(d, axis, f.sign, f.range_um)?;
     drive.set_velocity_um_s(f.speed_um_s)?;
     Ok(drive)
 }
@@ -333,13 +193,13 @@ pub fn focus(
 #[derive(Debug)]
 pub enum ConfiguredInjector {
     /// A pulse on DTR or RTS.
-    Trigger(rig::injector_serial::LineTrigger<Box<dyn serialport::SerialPort>, SystemClock>),
+    Trigger(devices::injector_serial::LineTrigger<Box<dyn serialport::SerialPort>, SystemClock>),
     /// A `P <ms>` command box.
-    Command(rig::injector_serial::CommandInjector<Box<dyn serialport::SerialPort>, SystemClock>),
+    Command(devices::injector_serial::CommandInjector<Box<dyn serialport::SerialPort>, SystemClock>),
 }
 
 impl Injector for ConfiguredInjector {
-    type Error = rig::injector_serial::InjectorError;
+    type Error = devices::injector_serial::InjectorError;
 
     fn pulse(&mut self, pressure_kpa: f64, duration_ms: f64) -> Result<(), Self::Error> {
         match self {
@@ -361,7 +221,7 @@ impl Injector for ConfiguredInjector {
 /// # Errors
 /// [`OpenError::Port`] when the port does not open, or the backend's error.
 pub fn injector(cfg: &RigConfig) -> Result<Option<ConfiguredInjector>, OpenError> {
-    use rig::injector_serial::{CommandConfig, CommandInjector, Line, LineTrigger, LineTriggerConfig};
+    use devices::injector_serial::{CommandConfig, CommandInjector, Line, LineTrigger, LineTriggerConfig};
     let i = &cfg.injector;
     if i.kind == InjectorKind::Sim {
         return Ok(None);
@@ -414,67 +274,7 @@ pub fn camera_hint(cfg: &RigConfig) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rig::{Error as _, SimClock};
-
-    /// Writes a log with frames on two topics and a JSON message in between.
-    fn log_with_frames(path: &std::path::Path) {
-        let mut rec = record::create_file(path).expect("create log");
-        for (i, t) in [1_000_000_000u64, 1_040_000_000, 1_120_000_000]
-            .iter()
-            .enumerate()
-        {
-            rec.frame(record::topics::CAMERA_IMAGE, *t, 4, 2, &[i as u8 * 10; 8])
-                .expect("frame");
-            rec.frame("/other/image", *t, 2, 2, &[200; 4])
-                .expect("other frame");
-            rec.json("/events", *t, &serde_json::json!({"i": i}))
-                .expect("json");
-        }
-        rec.finish().expect("finish");
-    }
-
-    #[test]
-    fn replays_the_frames_of_one_topic_at_their_recorded_pace() {
-        let dir = tempfile::tempdir().expect("temp dir");
-        let path = dir.path().join("run.mcap");
-        log_with_frames(&path);
-        let clock = SimClock::new();
-        clock.advance_to(5_000);
-        let mut cam =
-            McapCamera::open(path.clone(), record::topics::CAMERA_IMAGE, clock.clone()).expect("open");
-        assert_eq!(cam.size(), (4, 2));
-        let mut f = Frame::new();
-        let mut seen = Vec::new();
-        for _ in 0..3 {
-            cam.grab(&mut f).expect("grab");
-            seen.push((f.data[0], f.seq, f.t_ns));
-        }
-        assert_eq!(
-            seen,
-            vec![(0, 0, 5_000), (10, 1, 40_005_000), (20, 2, 120_005_000)]
-        );
-        let err = cam.grab(&mut f).expect_err("ended");
-        assert!(matches!(err, OpenError::Ended { frames: 3, .. }), "{err}");
-        assert_eq!(err.kind(), ErrorKind::Disconnected);
-
-        let err = McapCamera::open(path, "/nothing", clock).expect_err("no such topic");
-        assert!(err.to_string().contains("no frames on topic /nothing"), "{err}");
-    }
-
-    #[test]
-    fn a_corrupt_or_missing_log_is_a_clear_error() {
-        let dir = tempfile::tempdir().expect("temp dir");
-        let path = dir.path().join("bad.mcap");
-        std::fs::write(&path, b"not an mcap file at all").expect("write");
-        let err = McapCamera::open(path, "/camera/image", SimClock::new()).expect_err("corrupt");
-        assert!(
-            matches!(err, OpenError::Log { .. }) && err.to_string().contains("bad.mcap"),
-            "{err}"
-        );
-        let err = McapCamera::open(dir.path().join("none.mcap"), "/camera/image", SimClock::new())
-            .expect_err("missing");
-        assert!(err.to_string().contains("none.mcap"), "{err}");
-    }
+    use rig::Error as _;
 
     fn rig_file(text: &str) -> RigConfig {
         RigConfig::from_toml(text, std::path::Path::new("rig.toml")).expect("valid config")

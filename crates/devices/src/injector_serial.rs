@@ -15,7 +15,7 @@ use std::io::{Read, Write};
 use clock::{Clock, Nanos};
 use thiserror::Error;
 
-use crate::{ErrorKind, Injector, WireRecord};
+use rig::{ErrorKind, Injector, WireRecord};
 
 /// Longest pulse either backend accepts unless configured otherwise, in ms.
 pub const DEFAULT_MAX_PULSE_MS: f64 = 10_000.0;
@@ -107,7 +107,7 @@ pub enum InjectorError {
     },
 }
 
-impl crate::Error for InjectorError {
+impl rig::Error for InjectorError {
     fn kind(&self) -> ErrorKind {
         match self {
             Self::BadDuration { .. } => ErrorKind::OutOfRange,

@@ -11,8 +11,8 @@ use std::sync::Arc;
 use synth::rng::Rng;
 use synth::{EmbryoSpec, GlassEdge, Illumination, Pipette, Region, Renderer, Scene, Shadow};
 
-use crate::sim::options::{SimFaults, SimOptions};
-use crate::Nanos;
+use crate::options::{SimFaults, SimOptions};
+use rig::Nanos;
 
 /// Camera frame width in pixels.
 pub const WIDTH: usize = 1280;

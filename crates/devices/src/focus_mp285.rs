@@ -11,7 +11,7 @@ use std::io::{Read, Write};
 use clock::Clock;
 use thiserror::Error;
 
-use crate::{ErrorKind, FocusDrive, WireRecord};
+use rig::{ErrorKind, FocusDrive, WireRecord};
 
 /// Why the MP-285 focus drive refused or failed a move.
 #[derive(Debug, Error)]
@@ -37,21 +37,12 @@ pub enum FocusError {
     Driver(#[from] mp285::Error),
 }
 
-impl crate::Error for FocusError {
+impl rig::Error for FocusError {
     fn kind(&self) -> ErrorKind {
         match self {
             Self::OutOfRange { .. } => ErrorKind::OutOfRange,
             Self::Setup { .. } => ErrorKind::InvalidInput,
-            Self::Driver(e) => match e.kind() {
-                mp285::ErrorKind::Timeout => ErrorKind::Timeout,
-                mp285::ErrorKind::Protocol => ErrorKind::Protocol,
-                mp285::ErrorKind::Controller(_) => ErrorKind::Device,
-                mp285::ErrorKind::OutOfEnvelope => ErrorKind::OutOfRange,
-                mp285::ErrorKind::InvalidArgument => ErrorKind::InvalidInput,
-                mp285::ErrorKind::Interrupted => ErrorKind::Interrupted,
-                mp285::ErrorKind::Disconnected => ErrorKind::Disconnected,
-                _ => ErrorKind::Other,
-            },
+            Self::Driver(e) => crate::mp285::kind_of(e),
         }
     }
 }
@@ -165,9 +156,9 @@ impl<T: Read + Write, C: Clock> FocusDrive for Mp285Focus<T, C> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Error as _;
     use clock::SimClock;
     use mp285::sim::{in_memory, SimConfig};
+    use rig::Error as _;
 
     #[test]
     fn moves_one_axis_and_holds_the_others() {

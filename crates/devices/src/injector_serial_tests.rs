@@ -8,7 +8,7 @@ use clock::{SimClock, SystemClock};
 use serialport::{SerialPort, TTYPort};
 
 use super::*;
-use crate::Error as _;
+use rig::Error as _;
 
 /// Records every line change with the simulated time it happened.
 #[derive(Debug)]

@@ -5,11 +5,11 @@
 //!
 //! ```no_run
 //! use rig::{Camera, FocusDrive, Frame};
-//! let (mut camera, mut focus) = rig::zstack::open(std::path::Path::new("stack-dir"))?.split();
+//! let (mut camera, mut focus) = devices::zstack::open(std::path::Path::new("stack-dir"))?.split();
 //! focus.move_z_um(12.0)?;
 //! let mut frame = Frame::new();
 //! camera.grab(&mut frame)?;
-//! # Ok::<(), rig::zstack::ZStackError>(())
+//! # Ok::<(), devices::zstack::ZStackError>(())
 //! ```
 
 use std::collections::HashMap;
@@ -19,7 +19,7 @@ use std::sync::{Arc, Mutex};
 use thiserror::Error;
 
 use crate::imagefile::{load_gray, ImageFileError};
-use crate::{Camera, ErrorKind, FocusDrive, Frame, Nanos};
+use rig::{Camera, ErrorKind, FocusDrive, Frame, Nanos};
 
 /// The frame interval stamped on grabbed frames (25 fps, as the rig's camera).
 const FRAME_INTERVAL_NS: Nanos = 40_000_000;
@@ -70,7 +70,7 @@ pub enum ZStackError {
     },
 }
 
-impl crate::Error for ZStackError {
+impl rig::Error for ZStackError {
     fn kind(&self) -> ErrorKind {
         match self {
             Self::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
@@ -78,7 +78,7 @@ impl crate::Error for ZStackError {
             }
             Self::Io { .. } => ErrorKind::Other,
             Self::Csv { .. } | Self::Empty { .. } | Self::SizeMismatch { .. } => ErrorKind::InvalidInput,
-            Self::Image(e) => crate::Error::kind(e),
+            Self::Image(e) => rig::Error::kind(e),
         }
     }
 }

@@ -232,5 +232,4 @@ impl RigConfig {
 }
 
 #[cfg(test)]
-#[path = "config/tests.rs"]
 mod tests;

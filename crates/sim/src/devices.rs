@@ -5,8 +5,8 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 use clock::{Clock, SimClock};
 
-use crate::sim::world::{World, FOCUS_RANGE_UM, HEIGHT, STAGE_RANGE_UM, WIDTH};
-use crate::{Camera, ErrorKind, FocusDrive, Frame, Injector, Stage, WireRecord};
+use crate::world::{World, FOCUS_RANGE_UM, HEIGHT, STAGE_RANGE_UM, WIDTH};
+use rig::{Camera, ErrorKind, FocusDrive, Frame, Injector, Stage, WireRecord};
 
 /// Time between camera frames at 25 fps, ns.
 pub const FRAME_NS: u64 = 40_000_000;
@@ -59,7 +59,7 @@ pub enum SimError {
     },
 }
 
-impl crate::Error for SimError {
+impl rig::Error for SimError {
     fn kind(&self) -> ErrorKind {
         match self {
             SimError::OutOfRange { .. } => ErrorKind::OutOfRange,

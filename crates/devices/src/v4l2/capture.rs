@@ -9,7 +9,7 @@ use v4l::video::Capture;
 use v4l::{Device, FourCC};
 
 use super::{choose_format, grey_into, mjpeg_luma_into, yuyv_luma_into, PixelFormat, V4l2Config, V4l2Error};
-use crate::{Camera, Frame};
+use rig::{Camera, Frame};
 
 /// A V4L2 camera giving 8-bit mono frames.
 pub struct V4l2Camera<C: Clock> {

@@ -15,7 +15,7 @@ use clock::{Clock, Nanos};
 use thiserror::Error;
 
 use crate::imagefile::{load_gray_into, ImageFileError};
-use crate::{Camera, ErrorKind, Frame};
+use rig::{Camera, ErrorKind, Frame};
 
 /// File name endings the sequence camera plays (what [`crate::imagefile`] decodes).
 pub const IMAGE_EXTENSIONS: [&str; 5] = ["png", "jpg", "jpeg", "tif", "tiff"];
@@ -72,7 +72,7 @@ pub enum SequenceError {
     },
 }
 
-impl crate::Error for SequenceError {
+impl rig::Error for SequenceError {
     fn kind(&self) -> ErrorKind {
         match self {
             Self::List { .. } | Self::Ended { .. } => ErrorKind::Disconnected,
@@ -301,8 +301,8 @@ fn trim_zeros(digits: &[u8]) -> &[u8] {
 mod tests {
     use super::*;
     use crate::imagefile::save_gray_png;
-    use crate::Error as _;
     use clock::SimClock;
+    use rig::Error as _;
     use vision::ImageView;
 
     fn dir_with_frames(tag: &str, names: &[&str], size: (usize, usize)) -> PathBuf {

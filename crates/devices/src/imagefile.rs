@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 use vision::ImageView;
 
-use crate::{ErrorKind, Frame};
+use rig::{ErrorKind, Frame};
 
 /// Why an image file could not be read or written.
 #[derive(Debug, Error)]
@@ -37,7 +37,7 @@ pub enum ImageFileError {
     },
 }
 
-impl crate::Error for ImageFileError {
+impl rig::Error for ImageFileError {
     fn kind(&self) -> ErrorKind {
         match self {
             Self::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {

@@ -5,7 +5,7 @@
 //! ground truth.
 //!
 //! ```no_run
-//! use rig::sim::{SimOptions, SimRig};
+//! use sim::{SimOptions, SimRig};
 //! use rig::{Camera, Frame};
 //! let mut rig = SimRig::new(1, &SimOptions::default()).expect("the in-memory MP-285 opens");
 //! let mut frame = Frame::new();
@@ -39,7 +39,7 @@ use devices::lock;
 use world::World;
 
 /// The MP-285 driver over the in-memory simulated controller.
-pub type SimManipulator = mp285::Driver<mp285::sim::MemPort, SimClock>;
+pub type SimManipulator = ::devices::mp285::Mp285Manipulator<mp285::sim::MemPort, SimClock>;
 
 /// A whole simulated rig. Use the devices through the rig traits; use
 /// [`SimRig::truth`] only in tests and reports.
@@ -100,7 +100,7 @@ impl SimRig {
                 world: world.clone(),
                 clock: clock.clone(),
             },
-            manipulator,
+            manipulator: ::devices::mp285::Mp285Manipulator::new(manipulator),
             injector: SimInjector {
                 world: world.clone(),
                 clock: clock.clone(),
