@@ -206,6 +206,31 @@ fn a_real_rig_file_opens_its_devices_and_runs_the_job_on_them() {
     // No calibration was accepted, so the file is unchanged.
     assert_eq!(std::fs::read_to_string(&cfg).expect("read back"), body);
     let _ = arm.shutdown();
+    log_time_is_monotonic(&log, &["/camera/image", "/mp285/wire", "/events"]);
+}
+
+/// Every message of the log, in file order, has a log time no earlier than
+/// the one before it, whatever its topic or device: the camera, the drivers
+/// and the job all read one clock. Each of `topics` must be in the log.
+fn log_time_is_monotonic(log: &Path, topics: &[&str]) {
+    let reader = record::LogReader::open(log).expect("the log reads");
+    let mut last: Option<(u64, String)> = None;
+    let mut seen = std::collections::BTreeSet::new();
+    for msg in reader.messages() {
+        let msg = msg.expect("message decodes");
+        let (t, topic) = (msg.t_ns(), msg.topic().to_string());
+        if let Some((t0, topic0)) = &last {
+            assert!(
+                t >= *t0,
+                "log time goes back from {t0} ns ({topic0}) to {t} ns ({topic})"
+            );
+        }
+        seen.insert(topic.clone());
+        last = Some((t, topic));
+    }
+    for t in topics {
+        assert!(seen.contains(*t), "no {t} in the log: {seen:?}");
+    }
 }
 
 /// A real rig with every device named but `tip_section` for its `[tip]`:

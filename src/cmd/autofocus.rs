@@ -85,8 +85,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     cfg.start_um = args.start_um.unwrap_or(lo);
     cfg.frame_budget = args.budget;
     cfg.validate().context("bad autofocus settings")?;
-    let (mut camera, mut focus) = stack.split();
     let clock = SimClock::new();
+    let (mut camera, mut focus) = stack.split(clock.clone());
     let mut frame = Frame::new();
     let run = run_autofocus(
         &mut camera,

@@ -2,15 +2,18 @@
 //! prints one line per check, with a fix hint where one fails; the exit
 //! status is non-zero when any check failed. Without `--config` it checks
 //! the simulated rig. It never fires the injector unless `--pulse` is given.
+//! Real devices are opened by `config::open`, the code `run --config` uses,
+//! on one clock.
 
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
+use std::sync::Arc;
 
+use config::open::{self, OpenError};
+use config::real::{RealCamera, RealInjector};
+use config::{CameraKind, FocusKind, InjectorKind, ManipulatorKind, RigConfig};
 use rig::{Camera, Clock, FocusDrive, Frame, Injector, Manipulator, SystemClock};
-
-use config::{CameraKind, FocusKind, InjectorKind, LineName, ManipulatorKind, RigConfig};
 
 /// Arguments of `microinject doctor`.
 #[derive(Debug, clap::Args)]
@@ -108,11 +111,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
         },
     };
+    // One clock for every device, as `run` has.
+    let clock = Arc::new(SystemClock::new());
     let mut sim = SimDevices::default();
-    check_manipulator(&cfg, &mut sim, &mut out);
-    check_focus(&cfg, &mut sim, &mut out);
-    check_camera(&cfg, &mut sim, args.frames.max(2), &mut out);
-    check_injector(&cfg, &mut sim, args.pulse, &mut out);
+    check_manipulator(&cfg, &clock, &mut sim, &mut out);
+    check_focus(&cfg, &clock, &mut sim, &mut out);
+    check_camera(&cfg, &clock, &mut sim, args.frames.max(2), &mut out);
+    check_injector(&cfg, &clock, &mut sim, args.pulse, &mut out);
     check_calibration(&cfg, args.config.is_some(), config::now_unix_s(), &mut out);
     out.finish()
 }
@@ -190,41 +195,41 @@ fn envelope_text(env: [(f64, f64); 3]) -> String {
     a.join(" ")
 }
 
-/// The port, status block and position of an MP-285 opened with `mp285::serial::open`.
-fn check_mp285_port(
+/// The lines of a device that did not open: its port, or (the port open) the device itself.
+fn open_failed(
     check: &str,
     section: &str,
     port: &str,
     baud: u32,
-    cfg: mp285::Config,
-    out: &mut Report,
-) -> Option<mp285::serial::SerialDriver> {
-    match mp285::serial::open(port, baud, cfg) {
-        Err(mp285::Error::Open { source, .. }) => {
-            let reason = source.to_string();
-            out.push(fail(
-                &format!("{check} port"),
-                format!("{port} does not open: {reason}"),
-                port_hint(section, &reason),
-            ));
-            None
-        }
-        Err(e) => {
-            out.push(ok(&format!("{check} port"), format!("{port} opens ({baud} 8N1)")));
-            out.push(fail(
-                &format!("{check} status"),
-                format!("the MP-285 status block does not read: {e}"),
-                format!(
-                    "is the controller switched on, at {baud} baud, with a straight RS-232 cable, and not in a front-panel menu?"
-                ),
-            ));
-            None
-        }
-        Ok(driver) => {
-            out.push(ok(&format!("{check} port"), format!("{port} opens ({baud} 8N1)")));
-            Some(driver)
-        }
+    e: &OpenError,
+    device_hint: &str,
+) -> Vec<Line> {
+    if e.is_port() {
+        let reason = match e {
+            OpenError::Mp285 { error, .. } => match error.as_ref() {
+                mp285::Error::Open { source, .. } => source.to_string(),
+                other => other.to_string(),
+            },
+            OpenError::Port { reason, .. } => reason.clone(),
+            other => other.to_string(),
+        };
+        return vec![fail(
+            &format!("{check} port"),
+            format!("{port} does not open: {reason}"),
+            port_hint(section, &reason),
+        )];
     }
+    vec![
+        ok(&format!("{check} port"), format!("{port} opens ({baud} 8N1)")),
+        fail(check, e.to_string(), device_hint),
+    ]
+}
+
+/// What to check when an MP-285 opens but does not answer.
+fn mp285_hint(baud: u32) -> String {
+    format!(
+        "is the controller switched on, at {baud} baud, with a straight RS-232 cable, and not in a front-panel menu?"
+    )
 }
 
 fn status_line<T: std::io::Read + std::io::Write, C: Clock>(
@@ -258,14 +263,14 @@ fn status_line<T: std::io::Read + std::io::Write, C: Clock>(
     }
 }
 
-fn check_manipulator(cfg: &RigConfig, sim: &mut SimDevices, out: &mut Report) {
-    let env = cfg.manipulator.envelope_um();
-    match cfg.manipulator.kind {
+fn check_manipulator(cfg: &RigConfig, clock: &Arc<SystemClock>, sim: &mut SimDevices, out: &mut Report) {
+    let m = &cfg.manipulator;
+    match m.kind {
         ManipulatorKind::Sim => match sim.get() {
             Ok(rig) => {
                 let line = status_line("manipulator status", rig.manipulator.driver_mut());
                 out.push(simulated(line));
-                position_line(&mut rig.manipulator, env, out);
+                position_line(&mut rig.manipulator, m.envelope_um(), out);
             }
             Err(e) => out.push(fail(
                 "manipulator",
@@ -274,21 +279,27 @@ fn check_manipulator(cfg: &RigConfig, sim: &mut SimDevices, out: &mut Report) {
             )),
         },
         ManipulatorKind::Mp285 => {
-            let port = cfg.manipulator.port.clone().unwrap_or_default();
-            let dcfg = mp285::Config {
-                envelope_um: env,
-                ..mp285::Config::default()
-            };
-            if let Some(mut d) = check_mp285_port(
-                "manipulator",
-                "manipulator",
-                &port,
-                cfg.manipulator.baud,
-                dcfg,
-                out,
-            ) {
-                out.push(status_line("manipulator status", &mut d));
-                position_line(&mut devices::mp285::Mp285Manipulator::new(d), env, out);
+            let port = m.port.clone().unwrap_or_default();
+            match open::manipulator(cfg, clock.clone()) {
+                Ok(mut arm) => {
+                    out.push(ok("manipulator port", format!("{port} opens ({} 8N1)", m.baud)));
+                    out.push(status_line("manipulator status", arm.inner_mut().driver_mut()));
+                    // Both in program coordinates: the envelope as flipped by axis_sign.
+                    let env = arm.envelope_um();
+                    position_line(&mut arm, env, out);
+                }
+                Err(e) => {
+                    for line in open_failed(
+                        "manipulator",
+                        "manipulator",
+                        &port,
+                        m.baud,
+                        &e,
+                        &mp285_hint(m.baud),
+                    ) {
+                        out.push(line);
+                    }
+                }
             }
         }
     }
@@ -325,9 +336,9 @@ fn position_line<M: Manipulator>(m: &mut M, env: [(f64, f64); 3], out: &mut Repo
     }
 }
 
-fn check_focus(cfg: &RigConfig, sim: &mut SimDevices, out: &mut Report) {
-    let (lo, hi) = cfg.focus.range_um;
-    match cfg.focus.kind {
+fn check_focus(cfg: &RigConfig, clock: &Arc<SystemClock>, sim: &mut SimDevices, out: &mut Report) {
+    let f = &cfg.focus;
+    match f.kind {
         // The simulated drive's own travel: the autofocus range is a setting of the run.
         FocusKind::Sim => match sim.get() {
             Ok(rig) => focus_lines(&mut rig.focus, sim::FOCUS_RANGE_UM, true, out),
@@ -338,26 +349,23 @@ fn check_focus(cfg: &RigConfig, sim: &mut SimDevices, out: &mut Report) {
             "the z-stack camera answers each focus position (checked with the camera)",
         )),
         FocusKind::Mp285 => {
-            let port = cfg.focus.port.clone().unwrap_or_default();
-            let sign = f64::from(cfg.focus.sign);
-            let mut env = mp285::Config::default().envelope_um;
-            let axis = cfg.focus.axis_index();
-            env[axis] = ((lo * sign).min(hi * sign), (lo * sign).max(hi * sign));
-            let dcfg = mp285::Config {
-                envelope_um: env,
-                ..mp285::Config::default()
-            };
-            let Some(mut d) = check_mp285_port("focus", "focus", &port, cfg.focus.baud, dcfg, out) else {
-                return;
-            };
-            out.push(status_line("focus status", &mut d));
-            match devices::focus_mp285::Mp285Focus::new(d, axis, cfg.focus.sign, (lo, hi)) {
-                Ok(mut f) => focus_lines(&mut f, (lo, hi), false, out),
-                Err(e) => out.push(fail(
+            let port = f.port.clone().unwrap_or_default();
+            match open::mp285_focus(cfg, clock.clone()) {
+                Ok(mut drive) => {
+                    out.push(ok("focus port", format!("{port} opens ({} 8N1)", f.baud)));
+                    out.push(status_line("focus status", drive.driver_mut()));
+                    focus_lines(&mut drive, f.range_um, false, out);
+                }
+                Err(e @ OpenError::Focus(_)) => out.push(fail(
                     "focus",
                     e.to_string(),
                     "check focus.axis, focus.sign and focus.range_um",
                 )),
+                Err(e) => {
+                    for line in open_failed("focus", "focus", &port, f.baud, &e, &mp285_hint(f.baud)) {
+                        out.push(line);
+                    }
+                }
             }
         }
     }
@@ -383,75 +391,37 @@ fn focus_lines<F: FocusDrive>(f: &mut F, (lo, hi): (f64, f64), simulated_rig: bo
     }
 }
 
-fn check_camera(cfg: &RigConfig, sim: &mut SimDevices, frames: usize, out: &mut Report) {
+fn check_camera(
+    cfg: &RigConfig,
+    clock: &Arc<SystemClock>,
+    sim: &mut SimDevices,
+    frames: usize,
+    out: &mut Report,
+) {
     let want = (cfg.camera.width, cfg.camera.height);
-    let path = cfg.camera.path.as_ref().map(|p| cfg.resolve(p));
-    match cfg.camera.kind {
-        CameraKind::Sim => match sim.get() {
+    if cfg.camera.kind == CameraKind::Sim {
+        match sim.get() {
             Ok(rig) => {
                 let clock = rig.clock.clone();
                 camera_lines(&mut rig.camera, &clock, want, frames, "(simulated) ", out);
             }
             Err(e) => out.push(fail("camera", e, "report this bug")),
-        },
-        CameraKind::Sequence => {
-            let p = path.unwrap_or_default();
-            let clock = SystemClock::new();
-            match devices::sequence::SequenceCamera::open(&p, cfg.camera.fps, true, clock.clone()) {
-                Ok(mut cam) => {
-                    let n = cam.files().len();
-                    camera_lines(
-                        &mut cam,
-                        &clock,
-                        want,
-                        frames.min(n.max(2)),
-                        &format!("({n} files) "),
-                        out,
-                    );
-                }
-                Err(e) => out.push(fail(
-                    "camera",
-                    e.to_string(),
-                    "check camera.path (a directory or a pattern such as frames/*.png)",
-                )),
-            }
         }
-        CameraKind::Zstack => {
-            let p = path.unwrap_or_default();
-            match devices::zstack::open(&p) {
-                Ok(stack) => {
-                    let n = stack.planes().len();
-                    let (mut cam, _focus) = stack.split();
-                    let clock = SystemClock::new();
-                    camera_lines(
-                        &mut cam,
-                        &clock,
-                        want,
-                        1,
-                        &format!("(z-stack of {n} planes) "),
-                        out,
-                    );
-                }
-                Err(e) => out.push(fail(
-                    "camera",
-                    e.to_string(),
-                    "camera.path must be a directory with stack.csv (file,z_um)",
-                )),
-            }
-        }
-        CameraKind::V4l2 | CameraKind::Mcap => check_camera_other(cfg, want, frames, out),
+        return;
     }
-}
-
-/// The V4L2 and MCAP replay cameras (see [`config::open`]).
-fn check_camera_other(cfg: &RigConfig, want: (usize, usize), frames: usize, out: &mut Report) {
-    let clock = SystemClock::new();
-    match config::open::camera(cfg, clock.clone()) {
-        Ok(mut cam) => {
+    match open::camera(cfg, clock.clone()) {
+        Ok((mut cam, _stack_focus)) => {
             let label = cam.label();
-            camera_lines(&mut cam, &clock, want, frames, &label, out);
+            // A z-stack shows one plane until the focus moves: one frame says it all.
+            let frames = match (&cam, cam.frames_left()) {
+                (RealCamera::Zstack(_), _) => 1,
+                (_, Some(n)) => frames.min(n),
+                (_, None) => frames,
+            };
+            camera_lines(&mut cam, clock, want, frames, &label, out);
         }
-        Err(e) => out.push(fail("camera", e.to_string(), config::open::camera_hint(cfg))),
+        Err(OpenError::Camera { error, hint, .. }) => out.push(fail("camera", error.to_string(), hint)),
+        Err(e) => out.push(fail("camera", e.to_string(), open::camera_hint(cfg))),
     }
 }
 
@@ -502,46 +472,56 @@ fn camera_lines<Cam: Camera, C: Clock>(
     out.push(ok("camera frame", format!("{tag}{size} px as configured{rate}")));
 }
 
-fn check_injector(cfg: &RigConfig, sim: &mut SimDevices, pulse: bool, out: &mut Report) {
+fn check_injector(
+    cfg: &RigConfig,
+    clock: &Arc<SystemClock>,
+    sim: &mut SimDevices,
+    pulse: bool,
+    out: &mut Report,
+) {
     let (kpa, ms) = (cfg.injection.pressure_kpa, cfg.injection.duration_ms);
     let i = &cfg.injector;
-    match i.kind {
-        InjectorKind::Sim => match sim.get() {
-            Ok(rig) => match rig.injector.pulse(kpa, ms) {
-                Ok(()) => out.push(ok(
-                    "injector",
-                    format!("(simulated) pulse of {ms} ms at {kpa} kPa"),
-                )),
-                Err(e) => out.push(fail("injector", format!("(simulated) {e}"), "check injection.*")),
-            },
-            Err(e) => out.push(fail("injector", e, "report this bug")),
-        },
-        InjectorKind::Trigger => {
-            let port = i.port.clone().unwrap_or_default();
-            let Some(p) = open_serial("injector", &port, i.baud, out) else {
-                return;
-            };
-            let line = match i.line {
-                Some(LineName::Rts) => devices::injector_serial::Line::Rts,
-                _ => devices::injector_serial::Line::Dtr,
-            };
-            let tcfg = devices::injector_serial::LineTriggerConfig {
-                line,
-                active_high: i.active_high,
-                max_pulse_ms: i.max_pulse_ms,
-            };
-            let mut trig =
-                match devices::injector_serial::LineTrigger::new(p, &port, tcfg, SystemClock::new()) {
-                    Ok(t) => t,
-                    Err(e) => {
-                        out.push(fail(
-                        "injector line",
-                        e.to_string(),
-                        "use a port with modem lines (a real RS-232 port or an adapter that wires DTR/RTS)",
-                    ));
-                        return;
+    let port = i.port.clone().unwrap_or_default();
+    let opened = match i.kind {
+        InjectorKind::Sim => {
+            match sim.get() {
+                Ok(rig) => match rig.injector.pulse(kpa, ms) {
+                    Ok(()) => out.push(ok(
+                        "injector",
+                        format!("(simulated) pulse of {ms} ms at {kpa} kPa"),
+                    )),
+                    Err(e) => out.push(fail("injector", format!("(simulated) {e}"), "check injection.*")),
+                },
+                Err(e) => out.push(fail("injector", e, "report this bug")),
+            }
+            return;
+        }
+        _ => open::injector(cfg, clock.clone()),
+    };
+    let injector = match opened {
+        Ok(Some(injector)) => injector,
+        Ok(None) => return,
+        Err(e) => {
+            let hint = "use a port with modem lines (a real RS-232 port or an adapter that wires DTR/RTS)";
+            for line in open_failed("injector", "injector", &port, i.baud, &e, hint) {
+                // The port opened but its control line cannot be driven.
+                let line = if line.check == "injector" {
+                    Line {
+                        check: "injector line".into(),
+                        ..line
                     }
+                } else {
+                    line
                 };
+                out.push(line);
+            }
+            return;
+        }
+    };
+    out.push(ok("injector port", format!("{port} opens ({} 8N1)", i.baud)));
+    match injector {
+        RealInjector::Trigger(mut trig) => {
+            let line = trig.line();
             let toggled = trig.set_idle().and_then(|()| trig.set_idle());
             match (toggled, pulse) {
                 (Err(e), _) => out.push(fail(
@@ -566,66 +546,24 @@ fn check_injector(cfg: &RigConfig, sim: &mut SimDevices, pulse: bool, out: &mut 
                 },
             }
         }
-        InjectorKind::Command => {
-            let port = i.port.clone().unwrap_or_default();
-            let Some(p) = open_serial("injector", &port, i.baud, out) else {
-                return;
-            };
-            if !pulse {
-                out.push(ok(
-                    "injector",
-                    "no command sent (--pulse sends one \"P <ms>\" and reads the reply)",
-                ));
-                return;
-            }
-            let ccfg = devices::injector_serial::CommandConfig {
-                reply_timeout_ms: i.reply_timeout_ms,
-                ok_reply: i.ok_reply.clone(),
-                max_pulse_ms: i.max_pulse_ms,
-            };
-            let mut box_ = devices::injector_serial::CommandInjector::new(p, &port, ccfg, SystemClock::new());
-            match box_.pulse(kpa, ms) {
-                Ok(()) => out.push(ok(
-                    "injector",
-                    format!("the box on {port} acknowledged a {ms} ms pulse"),
-                )),
-                Err(e) => out.push(fail(
-                    "injector",
-                    e.to_string(),
-                    format!(
-                        "check the box's baud rate (injector.baud = {}) and its reply (injector.ok_reply)",
-                        i.baud
-                    ),
-                )),
-            }
-        }
-    }
-}
-
-/// Opens a serial port for the injector, reporting whether it opened.
-fn open_serial(
-    check: &str,
-    port: &str,
-    baud: u32,
-    out: &mut Report,
-) -> Option<Box<dyn serialport::SerialPort>> {
-    match serialport::new(port, baud)
-        .timeout(Duration::from_millis(20))
-        .open()
-    {
-        Ok(p) => {
-            out.push(ok(&format!("{check} port"), format!("{port} opens ({baud} 8N1)")));
-            Some(p)
-        }
-        Err(e) => {
-            let reason = e.to_string();
-            out.push(fail(
-                &format!("{check} port"),
-                format!("{port} does not open: {reason}"),
-                port_hint(check, &reason),
-            ));
-            None
-        }
+        RealInjector::Command(_) if !pulse => out.push(ok(
+            "injector",
+            "no command sent (--pulse sends one \"P <ms>\" and reads the reply)",
+        )),
+        RealInjector::Command(mut box_) => match box_.pulse(kpa, ms) {
+            Ok(()) => out.push(ok(
+                "injector",
+                format!("the box on {port} acknowledged a {ms} ms pulse"),
+            )),
+            Err(e) => out.push(fail(
+                "injector",
+                e.to_string(),
+                format!(
+                    "check the box's baud rate (injector.baud = {}) and its reply (injector.ok_reply)",
+                    i.baud
+                ),
+            )),
+        },
     }
 }
 

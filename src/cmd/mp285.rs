@@ -68,7 +68,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Action::Velocity { v, fine } => Some(parse_velocity(*v, *fine)?),
         _ => None,
     };
-    let mut d = dev(mp285::serial::open(&args.port, args.baud, cfg))?;
+    let mut d = dev(mp285::serial::open(
+        &args.port,
+        args.baud,
+        cfg,
+        rig::SystemClock::new(),
+    ))?;
     match args.action {
         Action::Position => print_position(dev(d.position_um())?),
         Action::Status => {

@@ -111,7 +111,7 @@ fn run_sim_with<W: Write + Seek>(
     };
     let mut sim = SimRig::new(run.seed, &opts).map_err(|e| anyhow::anyhow!("the simulated rig: {e}"))?;
     let cfg = match rig_cfg {
-        // focus.range_um describes a real drive's travel (RIG.md's by default);
+        // focus.range_um describes a real drive's travel (0-3 mm by default);
         // the simulated drive searches its own, where the simulated dish is.
         Some(c) => JobConfig {
             fields_um: sim.fields_um(),

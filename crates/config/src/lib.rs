@@ -1,26 +1,35 @@
 //! The rig configuration file (TOML): which devices, on which ports, the
 //! optics, the manipulator envelope and speeds, the autofocus, servo and
-//! injection settings, and the last calibration.
+//! injection settings, the pipette-tip template and the last calibration;
+//! and opening the devices it names.
 //!
 //! [`RigConfig::load`] reads and validates a file; every refusal names the
 //! key and the reason (unknown keys, a missing port, a negative pixel size,
 //! an envelope wider than the MP-285's travel). Every section is optional:
-//! an empty file is the simulated rig with the figures of RIG.md.
-//! [`write_calibration`] replaces only the `[calibration]` table and keeps
-//! the rest of the file, comments included.
-
-// The loader's API serves `run --config` and the console as they are wired in;
-// until then parts of it are used only by `doctor` and the tests.
-#![allow(dead_code)]
+//! an empty file is the simulated rig (4x objective, 2 um/px, the MP-285's
+//! full travel). [`write_calibration`] replaces only the `[calibration]`
+//! table and keeps the rest of the file, comments included.
+//!
+//! [`open`] turns the file's sections into devices on the job's one clock:
+//! [`open::real_devices`] for `run --config`, and each device's opener on its
+//! own for `doctor`, so both go through the same code.
+//!
+//! ```
+//! let cfg = config::RigConfig::from_toml("[servo]\ntolerance_px = 3.0\n", "rig.toml".as_ref())?;
+//! assert!(cfg.is_simulated());
+//! assert_eq!(cfg.job_config().servo_tol_px, 3.0);
+//! # Ok::<(), config::ConfigError>(())
+//! ```
+#![warn(missing_docs)]
 
 mod calibration;
 mod file;
 pub mod open;
+pub mod real;
 mod tip;
 
 use std::path::{Path, PathBuf};
 
-#[allow(unused_imports)] // write_calibration is for `run --config` after a calibration.
 pub use calibration::{format_utc, now_unix_s, write_calibration, CalibrationRecord};
 pub use file::{
     CameraKind, CameraSection, FocusKind, FocusSection, InjectorKind, InjectorSection, LineName,
@@ -28,9 +37,9 @@ pub use file::{
 };
 pub use tip::TipConfig;
 
-/// Half the MP-285's travel per axis in um (about +-12.5 mm, RIG.md).
+/// Half the MP-285's travel per axis in um (its full travel is about 25 mm).
 pub const MP285_TRAVEL_UM: f64 = 12_500.0;
-/// Fastest coarse MP-285 speed in um/s (RIG.md).
+/// Fastest coarse MP-285 speed in um/s.
 pub const MP285_MAX_SPEED_UM_S: f64 = 6_550.0;
 
 /// Why a configuration file was refused.

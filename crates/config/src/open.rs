@@ -1,179 +1,309 @@
-//! Devices opened from a rig file: the MCAP replay and V4L2 cameras, and
-//! the real manipulator, focus drive and injector built from their sections.
+//! Opening the devices a rig file names, every one on the job's clock: the
+//! one code path for `run --config` and `doctor`. Each opener names the key
+//! to fix when it fails. Simulated kinds are refused among real devices:
+//! the simulated devices share one world and only run together.
 
+use std::time::Duration;
+
+use devices::focus_mp285::{FocusError, Mp285Focus};
+use devices::injector_serial::{
+    CommandConfig, CommandInjector, InjectorError, Line, LineTrigger, LineTriggerConfig,
+};
 use devices::mcap::McapCamera;
-use rig::{Camera, Clock, ErrorKind, Frame, Injector, SystemClock};
+use devices::mp285::Mp285Manipulator;
+use devices::sequence::SequenceCamera;
+use devices::zstack::ZStackFocus;
+use rig::oriented::Oriented;
+use rig::{Clock, ErrorKind};
 
-use super::{CameraKind, InjectorKind, LineName, RigConfig};
+use crate::real::{CameraError, Port, RealCamera, RealFocus, RealInjector, RealManipulator};
+use crate::{CameraKind, FocusKind, InjectorKind, LineName, ManipulatorKind, PixelFormat, RigConfig};
 
-/// Why a camera from the rig file could not be opened or read.
+/// The serial read timeout of an injector port: how long one poll for a reply waits.
+const INJECTOR_READ_SLICE: Duration = Duration::from_millis(20);
+
+/// Why a device of a rig file could not be opened.
 #[derive(Debug, thiserror::Error)]
 pub enum OpenError {
-    /// The MCAP log could not be played.
-    #[error(transparent)]
-    Mcap(#[from] devices::mcap::McapError),
+    /// A simulated device among real ones.
+    #[error(
+        "{key} = \"sim\" in a rig file with real devices: the simulated devices only run together; \
+         set every kind to \"sim\" or configure this device"
+    )]
+    Simulated {
+        /// The key (`camera.kind`).
+        key: &'static str,
+    },
+    /// A real rig without a `[tip]` table.
+    #[error(
+        "tip.template: missing: a real rig needs a [tip] table with a picture of its own pipette tip \
+         (template = \"tip.png\", offset = [column, row] of the tip in it; see rig.example.toml)"
+    )]
+    NoTip,
+    /// The tip template was refused by the matcher.
+    #[error("tip.template {}: {error}", path.display())]
+    Tip {
+        /// The template file.
+        path: std::path::PathBuf,
+        /// Why.
+        error: vision::VisionError,
+    },
+    /// An MP-285 (manipulator or focus) did not open or answer.
+    #[error("{}", keyed(key, port, &error.to_string()))]
+    Mp285 {
+        /// The key of its port (`manipulator.port`, `focus.port`).
+        key: &'static str,
+        /// The port.
+        port: String,
+        /// The driver's error.
+        error: Box<mp285::Error>,
+    },
+    /// The focus drive's axis, sign or range was refused.
+    #[error("focus: {0}")]
+    Focus(FocusError),
+    /// `focus.kind = "zstack"` with a camera that is not a z-stack.
+    #[error("focus.kind = \"zstack\" needs camera.kind = \"zstack\"")]
+    ZstackFocus,
     /// A serial port did not open.
-    #[error("{port}: cannot open: {reason}")]
+    #[error("{key} {port}: cannot open: {reason}")]
     Port {
+        /// The key of the port (`injector.port`).
+        key: &'static str,
         /// The port.
         port: String,
         /// The OS's reason.
         reason: String,
     },
-    /// The injector backend refused to start.
-    #[error(transparent)]
-    Injector(#[from] devices::injector_serial::InjectorError),
-    /// The V4L2 camera failed.
-    #[error(transparent)]
-    V4l2(#[from] devices::v4l2::V4l2Error),
-    /// This backend is not in this build, or this kind is opened elsewhere.
-    #[error("camera.kind = {kind}: {reason}")]
-    Unsupported {
-        /// The kind.
-        kind: String,
-        /// Why.
-        reason: String,
+    /// The injector refused to start.
+    #[error("injector: {0}")]
+    Injector(InjectorError),
+    /// The camera did not open.
+    #[error("{key}: {error} (hint: {hint})")]
+    Camera {
+        /// The key naming it (`camera.path`, `camera.device`).
+        key: &'static str,
+        /// The backend's error.
+        error: CameraError,
+        /// What to try.
+        hint: String,
     },
 }
 
 impl rig::Error for OpenError {
     fn kind(&self) -> ErrorKind {
         match self {
-            Self::Mcap(e) => rig::Error::kind(e),
-            Self::Unsupported { .. } => ErrorKind::InvalidInput,
-            Self::V4l2(e) => rig::Error::kind(e),
+            Self::Simulated { .. } | Self::NoTip | Self::Tip { .. } | Self::ZstackFocus => {
+                ErrorKind::InvalidInput
+            }
+            Self::Mp285 { error, .. } => devices::mp285::kind_of(error),
+            Self::Focus(e) => rig::Error::kind(e),
             Self::Port { .. } => ErrorKind::Disconnected,
             Self::Injector(e) => rig::Error::kind(e),
+            Self::Camera { error, .. } => rig::Error::kind(error),
         }
     }
 }
 
-/// A camera opened here: the MCAP replay or (with the `v4l2` feature) a V4L2 camera.
+impl OpenError {
+    /// True when the serial port itself did not open (the cable, the name,
+    /// the permissions), as opposed to a device that does not answer.
+    pub fn is_port(&self) -> bool {
+        match self {
+            Self::Port { .. } => true,
+            Self::Mp285 { error, .. } => matches!(**error, mp285::Error::Open { .. }),
+            _ => false,
+        }
+    }
+}
+
+/// "key port: message", the port named once even when the message names it too.
+fn keyed(key: &str, port: &str, message: &str) -> String {
+    if port.is_empty() || message.contains(port) {
+        format!("{key}: {message}")
+    } else {
+        format!("{key} {port}: {message}")
+    }
+}
+
+/// The devices of a real rig, opened from its file.
 #[derive(Debug)]
-pub enum ConfiguredCamera<C: Clock> {
-    /// Frames of a recorded log.
-    Mcap(McapCamera<C>),
-    /// A V4L2 camera.
-    #[cfg(feature = "v4l2")]
-    V4l2(devices::v4l2::V4l2Camera<C>),
+pub struct RealDevices<C: Clock> {
+    /// The camera.
+    pub camera: RealCamera<C>,
+    /// The focus drive.
+    pub focus: RealFocus<C>,
+    /// The manipulator.
+    pub manipulator: RealManipulator<C>,
+    /// The injector.
+    pub injector: RealInjector<C>,
 }
 
-impl<C: Clock> ConfiguredCamera<C> {
-    /// A short description for `doctor`.
-    pub fn label(&self) -> String {
-        match self {
-            Self::Mcap(m) => m.label(),
-            #[cfg(feature = "v4l2")]
-            Self::V4l2(v) => format!("({:?}, driver rate {:.1} fps) ", v.format(), v.fps()),
-        }
-    }
-}
-
-impl<C: Clock> Camera for ConfiguredCamera<C> {
-    type Error = OpenError;
-
-    fn size(&self) -> (usize, usize) {
-        match self {
-            Self::Mcap(m) => m.size(),
-            #[cfg(feature = "v4l2")]
-            Self::V4l2(v) => v.size(),
-        }
-    }
-
-    fn grab(&mut self, frame: &mut Frame) -> Result<(), OpenError> {
-        match self {
-            Self::Mcap(m) => Ok(m.grab(frame)?),
-            #[cfg(feature = "v4l2")]
-            Self::V4l2(v) => Ok(v.grab(frame)?),
-        }
-    }
-}
-
-/// Opens the camera of kinds `mcap` and `v4l2` (the others are opened by their crates directly).
+/// Refuses a simulated device among real ones, before anything is opened.
 ///
 /// # Errors
-/// [`OpenError`] naming the file or device and why.
-pub fn camera<C: Clock>(cfg: &RigConfig, clock: C) -> Result<ConfiguredCamera<C>, OpenError> {
-    match cfg.camera.kind {
+/// [`OpenError::Simulated`] naming the first simulated kind.
+pub fn refuse_sim_kinds(cfg: &RigConfig) -> Result<(), OpenError> {
+    let sims = [
+        ("manipulator.kind", cfg.manipulator.kind == ManipulatorKind::Sim),
+        ("injector.kind", cfg.injector.kind == InjectorKind::Sim),
+        ("camera.kind", cfg.camera.kind == CameraKind::Sim),
+        ("focus.kind", cfg.focus.kind == FocusKind::Sim),
+    ];
+    match sims.iter().find(|(_, sim)| *sim) {
+        Some((key, _)) => Err(OpenError::Simulated { key }),
+        None => Ok(()),
+    }
+}
+
+/// This rig's pipette-tip template, from the file's `[tip]` table.
+///
+/// # Errors
+/// [`OpenError::NoTip`] without a `[tip]` table, [`OpenError::Tip`] when the matcher refuses it.
+pub fn tip_template(cfg: &RigConfig) -> Result<vision::TipTemplate, OpenError> {
+    let tip = cfg.tip.as_ref().ok_or(OpenError::NoTip)?;
+    tip.template().map_err(|error| OpenError::Tip {
+        path: tip.template_path.clone(),
+        error,
+    })
+}
+
+/// Opens every device of a real rig on `clock`: the ports first (a missing
+/// port is the commonest mistake and the cheapest to find), then the camera
+/// and the focus drive.
+///
+/// # Errors
+/// The first device that does not open, naming its key.
+pub fn real_devices<C: Clock + Clone>(cfg: &RigConfig, clock: C) -> Result<RealDevices<C>, OpenError> {
+    refuse_sim_kinds(cfg)?;
+    let manipulator = manipulator(cfg, clock.clone())?;
+    let injector = injector(cfg, clock.clone())?.ok_or(OpenError::Simulated { key: "injector.kind" })?;
+    let (camera, stack_focus) = camera(cfg, clock.clone())?;
+    let focus = match cfg.focus.kind {
+        FocusKind::Sim => return Err(OpenError::Simulated { key: "focus.kind" }),
+        FocusKind::Zstack => RealFocus::Zstack(stack_focus.ok_or(OpenError::ZstackFocus)?),
+        FocusKind::Mp285 => RealFocus::Mp285(Box::new(mp285_focus(cfg, clock)?)),
+    };
+    Ok(RealDevices {
+        camera,
+        focus,
+        manipulator,
+        injector,
+    })
+}
+
+/// The camera of a rig file on `clock`, with the z-stack's focus drive when it is a z-stack.
+///
+/// # Errors
+/// [`OpenError::Camera`] naming the key, the backend's reason and a hint;
+/// [`OpenError::Simulated`] for `kind = "sim"`.
+pub fn camera<C: Clock>(
+    cfg: &RigConfig,
+    clock: C,
+) -> Result<(RealCamera<C>, Option<ZStackFocus>), OpenError> {
+    let c = &cfg.camera;
+    let path = c.path.as_ref().map(|p| cfg.resolve(p)).unwrap_or_default();
+    let failed = |key: &'static str| {
+        move |e: CameraError| OpenError::Camera {
+            key,
+            error: e,
+            hint: camera_hint(cfg),
+        }
+    };
+    let at_path = failed("camera.path");
+    match c.kind {
+        CameraKind::Sim => Err(OpenError::Simulated { key: "camera.kind" }),
+        CameraKind::Sequence => SequenceCamera::open(&path, c.fps, c.looped, clock)
+            .map(|cam| (RealCamera::Sequence(cam), None))
+            .map_err(|e| at_path(e.into())),
+        CameraKind::Zstack => {
+            let stack = devices::zstack::open(&path).map_err(|e| at_path(e.into()))?;
+            let (cam, focus) = stack.split(clock);
+            Ok((RealCamera::Zstack(cam), Some(focus)))
+        }
         CameraKind::Mcap => {
-            let path = cfg
-                .camera
-                .path
-                .as_ref()
-                .map(|p| cfg.resolve(p))
-                .unwrap_or_default();
-            let topic = cfg
-                .camera
-                .topic
-                .as_deref()
-                .unwrap_or(record::topics::CAMERA_IMAGE);
-            Ok(ConfiguredCamera::Mcap(McapCamera::open(path, topic, clock)?))
+            let topic = c.topic.as_deref().unwrap_or(record::topics::CAMERA_IMAGE);
+            McapCamera::open(path, topic, clock)
+                .map(|cam| (RealCamera::Mcap(cam), None))
+                .map_err(|e| at_path(e.into()))
         }
         CameraKind::V4l2 => {
-            let device = cfg.camera.device.clone().unwrap_or_default();
+            let device = c.device.clone().unwrap_or_default();
             let vcfg = devices::v4l2::V4l2Config {
-                width: cfg.camera.width,
-                height: cfg.camera.height,
-                fps: cfg.camera.fps,
-                format: match cfg.camera.format {
-                    super::PixelFormat::Auto => None,
-                    super::PixelFormat::Grey => Some(devices::v4l2::PixelFormat::Grey),
-                    super::PixelFormat::Yuyv => Some(devices::v4l2::PixelFormat::Yuyv),
-                    super::PixelFormat::Mjpeg => Some(devices::v4l2::PixelFormat::Mjpeg),
+                width: c.width,
+                height: c.height,
+                fps: c.fps,
+                format: match c.format {
+                    PixelFormat::Auto => None,
+                    PixelFormat::Grey => Some(devices::v4l2::PixelFormat::Grey),
+                    PixelFormat::Yuyv => Some(devices::v4l2::PixelFormat::Yuyv),
+                    PixelFormat::Mjpeg => Some(devices::v4l2::PixelFormat::Mjpeg),
                 },
             };
+            let at_device = failed("camera.device");
             #[cfg(feature = "v4l2")]
             {
-                Ok(ConfiguredCamera::V4l2(devices::v4l2::open(
-                    &device, &vcfg, clock,
-                )?))
+                devices::v4l2::open(&device, &vcfg, clock)
+                    .map(|cam| (RealCamera::V4l2(cam), None))
+                    .map_err(|e| at_device(e.into()))
             }
             #[cfg(not(feature = "v4l2"))]
             match devices::v4l2::open(&device, &vcfg, clock) {
-                Err(e) => Err(e.into()),
+                Err(e) => Err(at_device(e.into())),
                 Ok(never) => match never {},
             }
         }
-        other => Err(OpenError::Unsupported {
-            kind: format!("{other:?}").to_lowercase(),
-            reason: "opened by its own backend".into(),
-        }),
     }
 }
 
-/// The manipulator of a rig file with `kind = "mp285"`: the driver on its port
-/// with the configured envelope, flipped by `axis_sign`, speed set.
-///
-/// # Errors
-/// The driver's error (port, status, velocity).
-pub fn manipulator(
-    cfg: &RigConfig,
-) -> Result<
-    rig::oriented::Oriented<devices::mp285::Mp285Manipulator<Box<dyn serialport::SerialPort>, SystemClock>>,
-    mp285::Error,
-> {
-    let m = &cfg.manipulator;
-    let port = m.port.clone().unwrap_or_default();
-    let mut d = mp285::serial::open(&port, m.baud, cfg.manipulator_driver_config())?;
-    d.set_velocity_um_s(m.speed_um_s)?;
-    Ok(rig::oriented::Oriented::new(
-        devices::mp285::Mp285Manipulator::new(d),
-        m.axis_sign,
-    ))
+/// What to try when the configured camera does not open.
+pub fn camera_hint(cfg: &RigConfig) -> String {
+    match cfg.camera.kind {
+        CameraKind::V4l2 => {
+            "`v4l2-ctl --list-devices` names the camera's node; set camera.device to it".into()
+        }
+        CameraKind::Mcap => "camera.path must be a log written by `microinject run --log FILE.mcap`".into(),
+        CameraKind::Zstack => "camera.path must be a directory with stack.csv (file,z_um)".into(),
+        _ => "check camera.path (a directory or a pattern such as frames/*.png)".into(),
+    }
 }
 
-/// The focus drive of a rig file with `focus.kind = "mp285"`.
+/// The manipulator of a rig file with `kind = "mp285"`, on `clock`: the
+/// driver on its port with the configured envelope, flipped by `axis_sign`,
+/// speed set.
 ///
 /// # Errors
-/// The driver's error, or a setup error for the axis, sign or range.
-pub fn focus(
-    cfg: &RigConfig,
-) -> Result<
-    devices::focus_mp285::Mp285Focus<Box<dyn serialport::SerialPort>, SystemClock>,
-    devices::focus_mp285::FocusError,
-> {
+/// [`OpenError::Mp285`] naming `manipulator.port` (port, status, velocity);
+/// [`OpenError::Simulated`] for `kind = "sim"`.
+pub fn manipulator<C: Clock>(cfg: &RigConfig, clock: C) -> Result<RealManipulator<C>, OpenError> {
+    let m = &cfg.manipulator;
+    if m.kind == ManipulatorKind::Sim {
+        return Err(OpenError::Simulated {
+            key: "manipulator.kind",
+        });
+    }
+    let port = m.port.clone().unwrap_or_default();
+    let failed = |source| OpenError::Mp285 {
+        key: "manipulator.port",
+        port: port.clone(),
+        error: Box::new(source),
+    };
+    let mut d = mp285::serial::open(&port, m.baud, cfg.manipulator_driver_config(), clock).map_err(failed)?;
+    d.set_velocity_um_s(m.speed_um_s).map_err(failed)?;
+    Ok(Oriented::new(Mp285Manipulator::new(d), m.axis_sign))
+}
+
+/// The focus drive of a rig file with `focus.kind = "mp285"`, on `clock`.
+///
+/// # Errors
+/// [`OpenError::Mp285`] naming `focus.port`, or [`OpenError::Focus`] for the axis, sign or range.
+pub fn mp285_focus<C: Clock>(cfg: &RigConfig, clock: C) -> Result<Mp285Focus<Port, C>, OpenError> {
     let f = &cfg.focus;
     let port = f.port.clone().unwrap_or_default();
+    let failed = |source| OpenError::Mp285 {
+        key: "focus.port",
+        port: port.clone(),
+        error: Box::new(source),
+    };
     let axis = f.axis_index();
     let sign = f64::from(f.sign);
     let (lo, hi) = f.range_um;
@@ -183,58 +313,35 @@ pub fn focus(
         envelope_um: envelope,
         ..mp285::Config::default()
     };
-    let d = mp285::serial::open(&port, f.baud, dcfg)?;
-    let mut drive = devices::focus_mp285::Mp285Focus::new(d, axis, f.sign, f.range_um)?;
-    drive.set_velocity_um_s(f.speed_um_s)?;
+    let d = mp285::serial::open(&port, f.baud, dcfg, clock).map_err(failed)?;
+    let mut drive = Mp285Focus::new(d, axis, f.sign, f.range_um).map_err(OpenError::Focus)?;
+    drive.set_velocity_um_s(f.speed_um_s).map_err(|e| match e {
+        FocusError::Driver(source) => failed(source),
+        other => OpenError::Focus(other),
+    })?;
     Ok(drive)
 }
 
-/// A real injector from a rig file.
-#[derive(Debug)]
-pub enum ConfiguredInjector {
-    /// A pulse on DTR or RTS.
-    Trigger(devices::injector_serial::LineTrigger<Box<dyn serialport::SerialPort>, SystemClock>),
-    /// A `P <ms>` command box.
-    Command(devices::injector_serial::CommandInjector<Box<dyn serialport::SerialPort>, SystemClock>),
-}
-
-impl Injector for ConfiguredInjector {
-    type Error = devices::injector_serial::InjectorError;
-
-    fn pulse(&mut self, pressure_kpa: f64, duration_ms: f64) -> Result<(), Self::Error> {
-        match self {
-            Self::Trigger(t) => t.pulse(pressure_kpa, duration_ms),
-            Self::Command(c) => c.pulse(pressure_kpa, duration_ms),
-        }
-    }
-
-    fn drain_wire(&mut self, out: &mut Vec<rig::WireRecord>) {
-        match self {
-            Self::Trigger(t) => t.drain_wire(out),
-            Self::Command(c) => c.drain_wire(out),
-        }
-    }
-}
-
-/// The injector of a rig file with `injector.kind = "trigger"` or `"command"` (None for `"sim"`).
+/// The injector of a rig file with `injector.kind = "trigger"` or
+/// `"command"`, on `clock` (None for `"sim"`).
 ///
 /// # Errors
-/// [`OpenError::Port`] when the port does not open, or the backend's error.
-pub fn injector(cfg: &RigConfig) -> Result<Option<ConfiguredInjector>, OpenError> {
-    use devices::injector_serial::{CommandConfig, CommandInjector, Line, LineTrigger, LineTriggerConfig};
+/// [`OpenError::Port`] when the port does not open, [`OpenError::Injector`]
+/// when the backend refuses it (a port without modem lines).
+pub fn injector<C: Clock>(cfg: &RigConfig, clock: C) -> Result<Option<RealInjector<C>>, OpenError> {
     let i = &cfg.injector;
     if i.kind == InjectorKind::Sim {
         return Ok(None);
     }
     let port = i.port.clone().unwrap_or_default();
-    let p = serialport::new(&port, i.baud)
-        .timeout(std::time::Duration::from_millis(20))
+    let p: Port = serialport::new(&port, i.baud)
+        .timeout(INJECTOR_READ_SLICE)
         .open()
         .map_err(|e| OpenError::Port {
+            key: "injector.port",
             port: port.clone(),
             reason: e.to_string(),
         })?;
-    let clock = SystemClock::new();
     Ok(Some(match i.kind {
         InjectorKind::Trigger => {
             let line = if i.line == Some(LineName::Rts) {
@@ -247,7 +354,7 @@ pub fn injector(cfg: &RigConfig) -> Result<Option<ConfiguredInjector>, OpenError
                 active_high: i.active_high,
                 max_pulse_ms: i.max_pulse_ms,
             };
-            ConfiguredInjector::Trigger(LineTrigger::new(p, &port, tcfg, clock)?)
+            RealInjector::Trigger(LineTrigger::new(p, &port, tcfg, clock).map_err(OpenError::Injector)?)
         }
         _ => {
             let ccfg = CommandConfig {
@@ -255,26 +362,15 @@ pub fn injector(cfg: &RigConfig) -> Result<Option<ConfiguredInjector>, OpenError
                 ok_reply: i.ok_reply.clone(),
                 max_pulse_ms: i.max_pulse_ms,
             };
-            ConfiguredInjector::Command(CommandInjector::new(p, &port, ccfg, clock))
+            RealInjector::Command(CommandInjector::new(p, &port, ccfg, clock))
         }
     }))
-}
-
-/// What to try when the configured camera does not open.
-pub fn camera_hint(cfg: &RigConfig) -> String {
-    match cfg.camera.kind {
-        CameraKind::V4l2 => {
-            "`v4l2-ctl --list-devices` names the camera's node; set camera.device to it".into()
-        }
-        CameraKind::Mcap => "camera.path must be a log written by `microinject run --log FILE.mcap`".into(),
-        _ => "check camera.path".into(),
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rig::Error as _;
+    use rig::{Error as _, SystemClock};
 
     fn rig_file(text: &str) -> RigConfig {
         RigConfig::from_toml(text, std::path::Path::new("rig.toml")).expect("valid config")
@@ -287,7 +383,7 @@ mod tests {
             "[manipulator]\nkind = \"mp285\"\nport = \"{}\"\naxis_sign = [-1, 1, 1]\nenvelope_x_um = [-1000.0, 3000.0]\n",
             sim.path()
         ));
-        let mut arm = manipulator(&cfg).expect("opens");
+        let mut arm = manipulator(&cfg, SystemClock::new()).expect("opens");
         assert_eq!(
             rig::Manipulator::envelope_um(&arm)[0],
             (-3000.0, 1000.0),
@@ -303,18 +399,23 @@ mod tests {
 
     #[test]
     fn injector_sections_open_their_backends_or_say_why_not() {
-        assert!(injector(&rig_file("")).expect("sim").is_none());
+        assert!(injector(&rig_file(""), SystemClock::new())
+            .expect("sim")
+            .is_none());
         let (_master, slave) = serialport::TTYPort::pair().expect("pty");
         let path = serialport::SerialPort::name(&slave).expect("name");
         let trig = rig_file(&format!(
             "[injector]\nkind = \"trigger\"\nport = \"{path}\"\nline = \"dtr\"\n"
         ));
-        let err = injector(&trig).expect_err("a pty has no modem lines");
+        let err = injector(&trig, SystemClock::new()).expect_err("a pty has no modem lines");
         assert!(matches!(err, OpenError::Injector(_)), "{err}");
         let cmd = rig_file(&format!("[injector]\nkind = \"command\"\nport = \"{path}\"\n"));
-        assert!(matches!(injector(&cmd), Ok(Some(ConfiguredInjector::Command(_)))));
+        assert!(matches!(
+            injector(&cmd, SystemClock::new()),
+            Ok(Some(RealInjector::Command(_)))
+        ));
         let gone = rig_file("[injector]\nkind = \"command\"\nport = \"/dev/ttyGONE42\"\n");
-        let err = injector(&gone).expect_err("missing port");
+        let err = injector(&gone, SystemClock::new()).expect_err("missing port");
         assert!(err.to_string().contains("/dev/ttyGONE42"), "{err}");
         assert_eq!(err.kind(), ErrorKind::Disconnected);
     }

@@ -152,6 +152,10 @@ where
     }
 
     fn run_fields(&mut self) -> Result<(), (State, StepError)> {
+        // The devices' opening exchanges happened before the job started:
+        // logged first, so log time never goes back.
+        self.drain_manipulator();
+        self.drain_injector();
         self.enter(State::Prepare, None);
         self.prepare().map_err(|e| (State::Prepare, e))?;
         let fields = self.cfg.fields_um.clone();

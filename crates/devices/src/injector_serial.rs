@@ -238,6 +238,11 @@ impl<P: ControlLines, C: Clock> LineTrigger<P, C> {
         Ok(me)
     }
 
+    /// The control line it drives.
+    pub fn line(&self) -> Line {
+        self.cfg.line
+    }
+
     /// How many pulses were fired.
     pub fn pulses(&self) -> u64 {
         self.pulses

@@ -9,6 +9,7 @@
 //! - [`mp285::Mp285Manipulator`] and [`focus_mp285::Mp285Focus`]: the MP-285
 //!   driver as the manipulator and as a focus drive;
 //! - [`injector_serial`]: a pulse on a serial control line, or a `P <ms>` command box;
+//! - [`stage::FixedStage`]: the one field of a rig without a motorised stage;
 //! - [`imagefile`]: decoding and writing the image files the cameras and commands read.
 //!
 //! Each backend takes the job's clock when it is made and reads time only
@@ -21,5 +22,6 @@ pub mod injector_serial;
 pub mod mcap;
 pub mod mp285;
 pub mod sequence;
+pub mod stage;
 pub mod v4l2;
 pub mod zstack;

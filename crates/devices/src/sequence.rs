@@ -131,6 +131,11 @@ impl<C: Clock> SequenceCamera<C> {
         &self.files
     }
 
+    /// Whether it starts again after the last file.
+    pub fn looped(&self) -> bool {
+        self.looped
+    }
+
     /// Which frame number the next grab returns, and when it is exposed.
     fn next_due(&mut self) -> (u64, Nanos) {
         let now = self.clock.now_ns();

@@ -1,11 +1,13 @@
 //! A z-stack on disk as a camera and a focus drive: a directory of images
 //! with a `stack.csv` (header `file,z_um`) naming each plane's file and z.
 //! The focus drive takes any z; the camera answers with the plane nearest
-//! to it, so autofocus code runs unchanged on recorded stacks.
+//! to it, so autofocus code runs unchanged on recorded stacks. Frames are
+//! stamped with the job's clock, given to [`ZStack::split`].
 //!
 //! ```no_run
-//! use rig::{Camera, FocusDrive, Frame};
-//! let (mut camera, mut focus) = devices::zstack::open(std::path::Path::new("stack-dir"))?.split();
+//! use rig::{Camera, FocusDrive, Frame, SimClock};
+//! let stack = devices::zstack::open(std::path::Path::new("stack-dir"))?;
+//! let (mut camera, mut focus) = stack.split(SimClock::new());
 //! focus.move_z_um(12.0)?;
 //! let mut frame = Frame::new();
 //! camera.grab(&mut frame)?;
@@ -16,13 +18,11 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
+use clock::Clock;
 use thiserror::Error;
 
 use crate::imagefile::{load_gray, ImageFileError};
-use rig::{Camera, ErrorKind, FocusDrive, Frame, Nanos};
-
-/// The frame interval stamped on grabbed frames (25 fps, as the rig's camera).
-const FRAME_INTERVAL_NS: Nanos = 40_000_000;
+use rig::{Camera, ErrorKind, FocusDrive, Frame};
 
 /// Why a z-stack could not be read.
 #[derive(Debug, Error)]
@@ -191,8 +191,9 @@ impl ZStack {
         self.size
     }
 
-    /// A camera and a focus drive sharing the stack; the drive starts at the lowest plane.
-    pub fn split(self) -> (ZStackCamera, ZStackFocus) {
+    /// A camera stamping its frames with `clock` and a focus drive, sharing
+    /// the stack; the drive starts at the lowest plane.
+    pub fn split<C: Clock>(self, clock: C) -> (ZStackCamera<C>, ZStackFocus) {
         let (z0, _) = self.z_range();
         let z = Arc::new(Mutex::new(z0));
         let mut cache = HashMap::new();
@@ -204,6 +205,7 @@ impl ZStack {
                 cache,
                 z: Arc::clone(&z),
                 seq: 0,
+                clock,
             },
             ZStackFocus { z },
         )
@@ -223,15 +225,21 @@ pub fn nearest_plane(planes: &[Plane], z: f64) -> usize {
 
 /// The stack's camera: each grab gives the plane nearest the focus drive's z.
 #[derive(Debug)]
-pub struct ZStackCamera {
+pub struct ZStackCamera<C> {
     planes: Vec<Plane>,
     size: (usize, usize),
     cache: HashMap<usize, Frame>,
     z: Arc<Mutex<f64>>,
     seq: u64,
+    clock: C,
 }
 
-impl ZStackCamera {
+impl<C: Clock> ZStackCamera<C> {
+    /// The planes of the stack, sorted by z.
+    pub fn planes(&self) -> &[Plane] {
+        &self.planes
+    }
+
     /// The plane the next grab will show.
     pub fn current_plane(&self) -> &Plane {
         let z = self.z.lock().map_or(0.0, |z| *z);
@@ -239,7 +247,7 @@ impl ZStackCamera {
     }
 }
 
-impl Camera for ZStackCamera {
+impl<C: Clock> Camera for ZStackCamera<C> {
     type Error = ZStackError;
 
     fn size(&self) -> (usize, usize) {
@@ -268,7 +276,7 @@ impl Camera for ZStackCamera {
             frame.data.copy_from_slice(&plane.data);
         }
         frame.seq = self.seq;
-        frame.t_ns = self.seq * FRAME_INTERVAL_NS;
+        frame.t_ns = self.clock.now_ns();
         self.seq += 1;
         Ok(())
     }
@@ -345,7 +353,8 @@ mod tests {
         let stack = open(&dir).expect("opens");
         assert_eq!(stack.z_range(), (0.0, 40.0));
         assert_eq!(stack.size(), (3, 2));
-        let (mut cam, mut focus) = stack.split();
+        let clock = rig::SimClock::new();
+        let (mut cam, mut focus) = stack.split(clock.clone());
         let mut frame = Frame::new();
         for (z, want) in [
             (0.0, 0u8),
@@ -357,8 +366,10 @@ mod tests {
         ] {
             focus.move_z_um(z).expect("moves");
             assert_eq!(focus.z_um().expect("reads"), z);
+            clock.sleep_ns(1_000);
             cam.grab(&mut frame).expect("grabs");
             assert_eq!(frame.data, vec![want; 6], "z {z}");
+            assert_eq!(frame.t_ns, clock.now_ns(), "stamped on the given clock");
         }
         assert_eq!(frame.seq, 5);
         // A plane whose file is missing is a clear error naming the file.

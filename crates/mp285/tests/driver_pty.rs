@@ -4,6 +4,7 @@
 
 use std::time::{Duration, Instant};
 
+use clock::SystemClock;
 use mp285::sim::{Fault, FaultKind, PtySim, SimConfig};
 use mp285::{serial, Config, ErrorKind};
 
@@ -29,7 +30,7 @@ fn pty_path_is_a_device_other_programs_can_open() {
     assert!(std::path::Path::new(sim.path()).exists());
     // Two clients one after the other: the pty is reusable.
     for _ in 0..2 {
-        let mut d = ok(serial::open(sim.path(), 9600, quick()));
+        let mut d = ok(serial::open(sim.path(), 9600, quick(), SystemClock::new()));
         assert_eq!(ok(d.position_um()), [0.0, 0.0, 0.0]);
     }
 }
@@ -41,7 +42,7 @@ fn pty_move_read_back_velocity_status_and_envelope() {
         envelope_um: [(-2000.0, 2000.0); 3],
         ..quick()
     };
-    let mut d = ok(serial::open(sim.path(), 9600, cfg));
+    let mut d = ok(serial::open(sim.path(), 9600, cfg, SystemClock::new()));
     ok(d.set_velocity_um_s(1200.0));
     assert_eq!(sim.handle().status().xspeed, 0x8000 | 1200);
     ok(d.move_to_um([250.0, -120.0, 60.0]));
@@ -63,7 +64,7 @@ fn pty_move_read_back_velocity_status_and_envelope() {
 #[test]
 fn pty_interrupt_from_another_thread_during_a_long_move() {
     let sim = start(SimConfig::default());
-    let mut d = ok(serial::open(sim.path(), 9600, quick()));
+    let mut d = ok(serial::open(sim.path(), 9600, quick(), SystemClock::new()));
     ok(d.set_velocity_um_s(100.0));
     let stop = d.interrupt_handle();
     let h = sim.handle().clone();
@@ -125,7 +126,7 @@ fn pty_faults_give_their_error_kinds() {
         move_margin_ns: 300_000_000,
         ..quick()
     };
-    let mut d = ok(serial::open(sim.path(), 9600, cfg));
+    let mut d = ok(serial::open(sim.path(), 9600, cfg, SystemClock::new()));
     let e = d
         .move_to_um([100.0, 0.0, 0.0])
         .err()
@@ -177,7 +178,7 @@ fn pty_reply_faults_on_moves_and_reads() {
     ];
     for (kind, want) in cases {
         let sim = start(SimConfig::default());
-        let mut d = ok(serial::open(sim.path(), 9600, cfg()));
+        let mut d = ok(serial::open(sim.path(), 9600, cfg(), SystemClock::new()));
         ok(d.set_velocity_um_s(2000.0));
         ok(d.move_to_um([100.0, 0.0, 0.0]));
         // The driver knows the position, so the next command is the move.
