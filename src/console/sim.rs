@@ -303,15 +303,21 @@ impl Backend for SimBackend {
         let view = self.frame.view()?;
         // The detection time shown is compute time, measured at the edge.
         let watch = SystemClock::new();
-        let embryos = self.detector.detect(&view, &self.cfg.detect)?;
-        let detect_ms = watch.now_ns() as f64 * 1e-6;
-        let tip = self.finder.find(&view, self.cfg.tip_min_score)?;
+        let seen = control::image_process(
+            &mut self.detector,
+            &mut self.finder,
+            &view,
+            &self.cfg,
+            Some(&watch),
+        )?;
+        let (embryos, tip) = (&seen.embryos, seen.tip);
+        let detect_ms = seen.detect_ms.unwrap_or(0.0);
         let seq = self.frame.seq;
         sink.event(
             t,
             &Ce::Detections {
                 frame_seq: seq,
-                embryos: &embryos,
+                embryos,
             },
         );
         sink.event(
@@ -321,23 +327,18 @@ impl Backend for SimBackend {
                 tip: tip.as_ref(),
             },
         );
-        let alive: Vec<_> = embryos.iter().filter(|e| !e.dead).collect();
+        let alive = embryos.iter().filter(|e| !e.dead).count();
         out.publish(Event::Detections {
-            embryos: sink_embryos(&embryos),
+            embryos: sink_embryos(embryos),
             elapsed_ms: Some(detect_ms),
         });
-        // The target the sequence would aim at first: the nearest live embryo's centre.
-        let target = match tip {
-            Some(m) => control::geometry::visiting_order(&embryos, m.tip)
-                .first()
-                .map(|&i| [embryos[i].center.0, embryos[i].center.1]),
-            None => alive.first().map(|e| [e.center.0, e.center.1]),
-        };
+        // The embryo the sequence would inject first.
+        let target = seen.first.map(|i| [embryos[i].center.0, embryos[i].center.1]);
         out.publish(Event::Target(target));
         Ok(format!(
             "{} embryo(s) ({} dead) in {:.0} ms; tip {}",
             embryos.len(),
-            embryos.len() - alive.len(),
+            embryos.len() - alive,
             detect_ms,
             match tip {
                 Some(m) => format!("at ({:.1}, {:.1}) px, score {:.3}", m.tip.0, m.tip.1, m.score),

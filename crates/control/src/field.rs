@@ -11,6 +11,7 @@ use crate::calibrate::{calibration_pattern, fit_affine_robust};
 use crate::fault::{Device, StepError};
 use crate::geometry::visiting_order;
 use crate::job::Job;
+use crate::process::{detect_timed, entry_point};
 use crate::report::{EmbryoReport, Outcome};
 use crate::sink::{Event, FocusAxis, Level};
 use crate::state::State;
@@ -73,14 +74,14 @@ where
 
         self.enter(State::Detect, None);
         self.grab().map_err(|e| (State::Detect, e))?;
-        let started = self.stopwatch.as_ref().map(|c| c.now_ns());
-        let found = {
+        let (found, detect_ms) = {
             let view = self.frame.view().map_err(|e| (State::Detect, e.into()))?;
-            self.detector.detect(&view, &self.cfg.detect)
-        };
-        let detect_ms = match (started, self.stopwatch.as_ref()) {
-            (Some(t0), Some(c)) => Some(c.now_ns().saturating_sub(t0) as f64 * 1e-6),
-            _ => None,
+            detect_timed(
+                &mut self.detector,
+                &view,
+                &self.cfg.detect,
+                self.stopwatch.as_deref(),
+            )
         };
         let embryos = match found {
             Ok(e) => e,
@@ -102,7 +103,7 @@ where
         );
         let tip = self
             .last_tip
-            .unwrap_or((self.frame.width as f64, self.frame.height as f64 / 2.0));
+            .unwrap_or_else(|| entry_point(self.frame.width, self.frame.height));
         for i in visiting_order(&embryos, tip) {
             if self.done_enough() {
                 break;
