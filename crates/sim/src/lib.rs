@@ -13,6 +13,7 @@
 //! let truth = rig.truth();
 //! assert!(truth.embryos.iter().any(|e| e.target && e.whole));
 //! ```
+#![warn(missing_docs)]
 
 mod devices;
 mod options;
