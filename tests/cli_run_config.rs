@@ -164,11 +164,9 @@ fn a_simulated_device_among_real_ones_is_refused_naming_its_key() {
     assert!(stderr.contains("manipulator.kind = \"sim\""), "{stderr}");
 }
 
-#[test]
-fn a_real_rig_file_opens_its_devices_and_runs_the_job_on_them() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    // Camera and focus: a z-stack of three featureless planes (nothing to focus on).
-    let stack = dir.path().join("stack");
+/// Three featureless z-stack planes of 64 x 48 px (nothing to focus on) in `dir/stack`.
+fn blank_stack(dir: &Path) -> (usize, usize) {
+    let stack = dir.join("stack");
     std::fs::create_dir(&stack).expect("dir");
     let (w, h) = (64usize, 48usize);
     let mut csv = String::from("file,z_um\n");
@@ -180,24 +178,33 @@ fn a_real_rig_file_opens_its_devices_and_runs_the_job_on_them() {
         csv.push_str(&format!("{name},{z}\n"));
     }
     std::fs::write(stack.join("stack.csv"), csv).expect("csv");
-    // Manipulator: the simulated MP-285 behind a pseudo-terminal; injector: a command box on a pty.
+    (w, h)
+}
+
+/// Runs a real rig file: the blank z-stack's planes as the camera (`camera`
+/// says how: `kind = "zstack"` or a looped sequence of its files), the
+/// simulated MP-285 behind a pseudo-terminal as the manipulator, a command box
+/// on a pty as the injector, and `focus` as the `[focus]` table; checks that the job ran on
+/// these devices and failed honestly (nothing to focus on) and that the log's
+/// time never goes back. Returns the log.
+fn real_rig_run(dir: &Path, camera: &str, focus: &str, topics: &[&str]) -> std::path::PathBuf {
+    let (w, h) = blank_stack(dir);
     let arm = mp285::sim::PtySim::start(mp285::sim::SimConfig::default()).expect("pty sim");
     let (_master, slave) = serialport::TTYPort::pair().expect("pty");
     let inj = serialport::SerialPort::name(&slave).expect("pty name");
     let body = format!(
-        "[camera]\nkind = \"zstack\"\npath = \"stack\"\nwidth = {w}\nheight = {h}\n\n\
-         [focus]\nkind = \"zstack\"\nrange_um = [0.0, 200.0]\n\n\
+        "[camera]\n{camera}\nwidth = {w}\nheight = {h}\n\n\
+         {focus}\n\
          [manipulator]\nkind = \"mp285\"\nport = \"{}\"\n\n\
          [injector]\nkind = \"command\"\nport = \"{inj}\"\n\n{}",
         arm.path(),
-        tip_table(dir.path())
+        tip_table(dir)
     );
-    let cfg = dir.path().join("rig.toml");
+    let cfg = dir.join("rig.toml");
     std::fs::write(&cfg, &body).expect("write config");
-    let log = dir.path().join("run.mcap");
+    let log = dir.join("run.mcap");
     let o = run_config(&cfg, &["--log", log.to_str().expect("utf-8")]);
     let (stdout, stderr) = text(&o);
-    // The job ran on these devices and failed honestly: nothing to focus on.
     assert_eq!(o.status.code(), Some(1), "{stdout}\n{stderr}");
     assert!(stdout.contains("0 of "), "{stdout}");
     assert!(stdout.contains("autofocus"), "{stdout}");
@@ -206,7 +213,39 @@ fn a_real_rig_file_opens_its_devices_and_runs_the_job_on_them() {
     // No calibration was accepted, so the file is unchanged.
     assert_eq!(std::fs::read_to_string(&cfg).expect("read back"), body);
     let _ = arm.shutdown();
-    log_time_is_monotonic(&log, &["/camera/image", "/mp285/wire", "/events"]);
+    log_time_is_monotonic(&log, topics);
+    log
+}
+
+#[test]
+fn a_real_rig_file_opens_its_devices_and_runs_the_job_on_them() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    real_rig_run(
+        dir.path(),
+        "kind = \"zstack\"\npath = \"stack\"",
+        "[focus]\nkind = \"zstack\"\nrange_um = [0.0, 200.0]\n",
+        &["/camera/image", "/mp285/wire", "/events"],
+    );
+}
+
+#[test]
+fn a_second_mp285_as_the_focus_drive_logs_on_the_same_clock() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let focus = mp285::sim::PtySim::start(mp285::sim::SimConfig::default()).expect("pty sim");
+    real_rig_run(
+        dir.path(),
+        "kind = \"sequence\"\npath = \"stack/*.png\"\nfps = 0.0\nloop = true",
+        &format!(
+            "[focus]\nkind = \"mp285\"\nport = \"{}\"\naxis = \"z\"\nrange_um = [0.0, 200.0]\n",
+            focus.path()
+        ),
+        &["/camera/image", "/mp285/wire", "/focus/wire", "/events"],
+    );
+    assert!(
+        focus.handle().commands().contains(&b'm'),
+        "the focus controller moved"
+    );
+    let _ = focus.shutdown();
 }
 
 /// Every message of the log, in file order, has a log time no earlier than

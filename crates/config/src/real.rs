@@ -150,6 +150,13 @@ impl<C: Clock> FocusDrive for RealFocus<C> {
             Self::Zstack(f) => Ok(f.move_z_um(z)?),
         }
     }
+
+    fn drain_wire(&mut self, out: &mut Vec<WireRecord>) {
+        match self {
+            Self::Mp285(f) => f.drain_wire(out),
+            Self::Zstack(f) => f.drain_wire(out),
+        }
+    }
 }
 
 /// The injector of a rig file.

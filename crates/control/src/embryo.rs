@@ -282,11 +282,7 @@ where
         let pos = self.manip_position()?;
         self.move_manip([pos[0], pos[1], pos[2].max(high)])?;
         self.move_manip(um)?;
-        let focus0 = self
-            .rig
-            .focus
-            .z_um()
-            .map_err(|e| StepError::device(Device::Focus, &e))?;
+        let focus0 = self.focus_position()?;
         self.move_focus(focus0 + lift)?;
         let r = self.recheck_offset(high);
         self.move_focus(focus0)?;

@@ -125,11 +125,7 @@ where
         // Upward from where the drive is (the operator left it below the
         // dish), or from just below the last field's focus: the dish's tilt
         // moves the focus little from field to field.
-        let here = self
-            .rig
-            .focus
-            .z_um()
-            .map_err(|e| StepError::device(Device::Focus, &e))?;
+        let here = self.focus_position()?;
         let start = self.focus_z.map_or(here, |z| z - self.cfg.refocus_below_um);
         cfg.start_um = start.clamp(lo, hi);
         let (outcome, curve) = self.autofocus_objective(cfg, None)?;
@@ -303,11 +299,7 @@ where
         // it cannot touch an embryo, and the blurred embryos cannot be mistaken
         // for it. The x, y map does not depend on the height.
         let lift = self.cfg.lift_um;
-        let focus0 = self
-            .rig
-            .focus
-            .z_um()
-            .map_err(|e| StepError::device(Device::Focus, &e))?;
+        let focus0 = self.focus_position()?;
         let raised = self.reachable([pos[0], pos[1], pos[2] + lift]);
         let z = if raised { pos[2] + lift } else { pos[2] };
         if raised {

@@ -33,6 +33,18 @@ pub fn frame_score(frame: &Frame, roi: Option<Rect>) -> Result<f64, StepError> {
     Ok(brenner(&v) as f64)
 }
 
+/// Logs the focus drive's wire records to `sink` at their own times.
+///
+/// Called right after each focus command, before anything later is
+/// logged, so the log's time never goes back.
+pub(crate) fn drain_focus<F: FocusDrive>(focus: &mut F, sink: &mut dyn Sink) {
+    let mut wire = Vec::new();
+    focus.drain_wire(&mut wire);
+    for w in &wire {
+        sink.event(w.t_ns, &Event::Wire(w));
+    }
+}
+
 /// Runs the two-phase search on the objective's focus drive; every frame
 /// and focus sample goes to `sink`, timed by `clock`. When a focus is
 /// found the drive is left there.
@@ -52,9 +64,9 @@ pub fn run_autofocus<C: Camera, F: FocusDrive>(
         reason: e.to_string(),
     })?;
     while let Some(z) = search.next_z() {
-        focus
-            .move_z_um(z)
-            .map_err(|e| StepError::device(Device::Focus, &e))?;
+        let moved = focus.move_z_um(z);
+        drain_focus(focus, sink);
+        moved.map_err(|e| StepError::device(Device::Focus, &e))?;
         camera
             .grab(frame)
             .map_err(|e| StepError::device(Device::Camera, &e))?;
@@ -77,9 +89,9 @@ pub fn run_autofocus<C: Camera, F: FocusDrive>(
         frames: search.frames(),
     });
     if let Some(z) = outcome.z_um() {
-        focus
-            .move_z_um(z)
-            .map_err(|e| StepError::device(Device::Focus, &e))?;
+        let moved = focus.move_z_um(z);
+        drain_focus(focus, sink);
+        moved.map_err(|e| StepError::device(Device::Focus, &e))?;
     }
     Ok(AutofocusRun {
         outcome,

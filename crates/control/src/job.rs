@@ -12,7 +12,7 @@ use crate::calibrate::Calibration;
 use crate::config::JobConfig;
 use crate::error::ControlError;
 use crate::fault::{Device, StepError};
-use crate::focusing::run_autofocus;
+use crate::focusing::{drain_focus, run_autofocus};
 use crate::report::{EmbryoReport, JobReport, Outcome};
 use crate::sink::{Event, Level, Sink};
 use crate::state::State;
@@ -156,6 +156,7 @@ where
         // logged first, so log time never goes back.
         self.drain_manipulator();
         self.drain_injector();
+        drain_focus(&mut self.rig.focus, self.sink);
         self.enter(State::Prepare, None);
         self.prepare().map_err(|e| (State::Prepare, e))?;
         let fields = self.cfg.fields_um.clone();
@@ -272,10 +273,16 @@ where
     }
 
     pub(crate) fn move_focus(&mut self, z: f64) -> Result<(), StepError> {
-        self.rig
-            .focus
-            .move_z_um(z)
-            .map_err(|e| StepError::device(Device::Focus, &e))
+        let r = self.rig.focus.move_z_um(z);
+        drain_focus(&mut self.rig.focus, self.sink);
+        r.map_err(|e| StepError::device(Device::Focus, &e))
+    }
+
+    /// Where the focus drive stands.
+    pub(crate) fn focus_position(&mut self) -> Result<f64, StepError> {
+        let r = self.rig.focus.z_um();
+        drain_focus(&mut self.rig.focus, self.sink);
+        r.map_err(|e| StepError::device(Device::Focus, &e))
     }
 
     /// Finds the tip in the current frame: within `radius_px` of `near` when given (tracking), else anywhere.

@@ -98,8 +98,10 @@ mod tests {
         let (w, h) = (320usize, 240usize);
         let px = rings(w, h, &[(70.0, 120.0), (240.0, 120.0)], 40.0);
         let view = ImageView::packed(&px, w, h).expect("view");
-        let mut cfg = JobConfig::default();
-        cfg.um_per_px = 8.0;
+        let mut cfg = JobConfig {
+            um_per_px: 8.0,
+            ..JobConfig::default()
+        };
         cfg.detect.um_per_px = 8.0;
         cfg.detect.diameter_um = (400.0, 900.0);
         // A template that matches nothing in this frame: a bright spot.

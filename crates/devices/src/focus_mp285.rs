@@ -107,19 +107,6 @@ impl<T: Read + Write, C: Clock> Mp285Focus<T, C> {
     pub fn set_velocity_um_s(&mut self, v: f64) -> Result<(), FocusError> {
         Ok(self.driver.set_velocity_um_s(v)?)
     }
-
-    /// Moves the exchanges with the controller since the last call into `out`.
-    pub fn drain_wire(&mut self, out: &mut Vec<WireRecord>) {
-        let mut events = Vec::new();
-        self.driver.drain_wire(&mut events);
-        out.extend(events.into_iter().map(|e| WireRecord {
-            t_ns: e.t_ns,
-            device: "focus",
-            sent: e.sent,
-            bytes: e.bytes,
-            note: e.note,
-        }));
-    }
 }
 
 impl<T: Read + Write, C: Clock> FocusDrive for Mp285Focus<T, C> {
@@ -150,6 +137,10 @@ impl<T: Read + Write, C: Clock> FocusDrive for Mp285Focus<T, C> {
         self.driver.move_to_um(target)?;
         self.held = Some(target);
         Ok(())
+    }
+
+    fn drain_wire(&mut self, out: &mut Vec<WireRecord>) {
+        crate::mp285::drain_driver(&mut self.driver, "focus", out);
     }
 }
 

@@ -101,16 +101,25 @@ impl<T: Read + Write, C: Clock> Manipulator for Mp285Manipulator<T, C> {
     }
 
     fn drain_wire(&mut self, out: &mut Vec<WireRecord>) {
-        let mut events = Vec::new();
-        self.driver.drain_wire(&mut events);
-        out.extend(events.into_iter().map(|e| WireRecord {
-            t_ns: e.t_ns,
-            device: "mp285",
-            sent: e.sent,
-            bytes: e.bytes,
-            note: e.note,
-        }));
+        drain_driver(&mut self.driver, "mp285", out);
     }
+}
+
+/// Moves a driver's wire events into `out` as the rig's records of `device`.
+pub(crate) fn drain_driver<T: Read + Write, C: Clock>(
+    driver: &mut Driver<T, C>,
+    device: &'static str,
+    out: &mut Vec<WireRecord>,
+) {
+    let mut events = Vec::new();
+    driver.drain_wire(&mut events);
+    out.extend(events.into_iter().map(|e| WireRecord {
+        t_ns: e.t_ns,
+        device,
+        sent: e.sent,
+        bytes: e.bytes,
+        note: e.note,
+    }));
 }
 
 #[cfg(test)]

@@ -22,6 +22,9 @@ impl<T: FocusDrive + ?Sized> FocusDrive for &mut T {
     fn move_z_um(&mut self, z: f64) -> Result<(), Self::Error> {
         (**self).move_z_um(z)
     }
+    fn drain_wire(&mut self, out: &mut Vec<WireRecord>) {
+        (**self).drain_wire(out)
+    }
 }
 
 impl<T: Manipulator + ?Sized> Manipulator for &mut T {

@@ -74,6 +74,10 @@ pub trait FocusDrive {
     fn z_um(&mut self) -> Result<f64, Self::Error>;
     /// Moves to `z` um and returns when the move has finished.
     fn move_z_um(&mut self, z: f64) -> Result<(), Self::Error>;
+    /// Moves the byte-level exchanges since the last call into `out`.
+    fn drain_wire(&mut self, out: &mut Vec<WireRecord>) {
+        let _ = out;
+    }
 }
 
 /// Stops a manipulator from any thread, at once, even during a move.
