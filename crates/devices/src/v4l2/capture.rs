@@ -157,6 +157,8 @@ impl<C: Clock> Camera for V4l2Camera<C> {
         frame.width = w;
         frame.height = h;
         let now = self.clock.now_ns();
+        // time_t and suseconds_t are narrower than i64 on some targets.
+        #[allow(clippy::unnecessary_cast)]
         let driver_ns = (meta.timestamp.sec as i64) * 1_000_000_000 + (meta.timestamp.usec as i64) * 1_000;
         let (c0, d0) = *self.origin.get_or_insert((now, driver_ns));
         let dt = driver_ns - d0;
