@@ -9,7 +9,6 @@ use clap::{Parser, Subcommand};
 
 mod annotate;
 mod cmd;
-mod config;
 mod console;
 mod error_line;
 mod signal;

@@ -64,7 +64,7 @@ fn parse_roi(s: &str) -> Result<Rect, String> {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let stack = rig::zstack::open(&args.stack).context("cannot open the z-stack")?;
+    let stack = devices::zstack::open(&args.stack).context("cannot open the z-stack")?;
     let (lo, hi) = stack.z_range();
     let (w, h) = stack.size();
     if let Some(r) = args.roi {
@@ -85,8 +85,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     cfg.start_um = args.start_um.unwrap_or(lo);
     cfg.frame_budget = args.budget;
     cfg.validate().context("bad autofocus settings")?;
-    let (mut camera, mut focus) = stack.split();
     let clock = SimClock::new();
+    let (mut camera, mut focus) = stack.split(clock.clone());
     let mut frame = Frame::new();
     let run = run_autofocus(
         &mut camera,

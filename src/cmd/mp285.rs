@@ -140,7 +140,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
 /// Opens the port and runs the driver's opening sequence (`s`, then `a`).
 fn open(port: &str, baud: u32, cfg: Config) -> anyhow::Result<mp285::serial::SerialDriver> {
-    mp285::serial::open(port, baud, cfg).map_err(|e| match e {
+    mp285::serial::open(port, baud, cfg, rig::SystemClock::new()).map_err(|e| match e {
         // Its text names the port already.
         mp285::Error::Open { .. } => anyhow!("{e}"),
         e => anyhow!("{e}").context(format!("opening the MP-285 on {port}")),

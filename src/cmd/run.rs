@@ -20,10 +20,10 @@ use std::process::ExitCode;
 use anyhow::Context;
 use control::calibrate::Calibration;
 use control::{Job, JobConfig, JobReport, Rig};
-use rig::sim::{SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
 use rig::SystemClock;
+use sim::{SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
 
-use crate::config::{now_unix_s, write_calibration, CalibrationRecord, RigConfig};
+use config::{now_unix_s, write_calibration, CalibrationRecord, RigConfig};
 use sink::RunSink;
 
 /// Arguments of `microinject run`.
@@ -111,7 +111,7 @@ fn run_sim_with<W: Write + Seek>(
     };
     let mut sim = SimRig::new(run.seed, &opts).map_err(|e| anyhow::anyhow!("the simulated rig: {e}"))?;
     let cfg = match rig_cfg {
-        // focus.range_um describes a real drive's travel (RIG.md's by default);
+        // focus.range_um describes a real drive's travel (0-3 mm by default);
         // the simulated drive searches its own, where the simulated dish is.
         Some(c) => JobConfig {
             fields_um: sim.fields_um(),

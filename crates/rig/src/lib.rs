@@ -6,17 +6,9 @@
 //! simulated rig and real hardware.
 #![warn(missing_docs)]
 
-pub mod focus_mp285;
 mod frame;
-pub mod imagefile;
-pub mod injector_serial;
 mod lend;
-pub mod mp285;
 pub mod oriented;
-pub mod sequence;
-pub mod sim;
-pub mod v4l2;
-pub mod zstack;
 
 pub use clock::{Clock, Nanos, SimClock, SystemClock};
 pub use frame::Frame;
@@ -82,6 +74,10 @@ pub trait FocusDrive {
     fn z_um(&mut self) -> Result<f64, Self::Error>;
     /// Moves to `z` um and returns when the move has finished.
     fn move_z_um(&mut self, z: f64) -> Result<(), Self::Error>;
+    /// Moves the byte-level exchanges since the last call into `out`.
+    fn drain_wire(&mut self, out: &mut Vec<WireRecord>) {
+        let _ = out;
+    }
 }
 
 /// Stops a manipulator from any thread, at once, even during a move.

@@ -15,7 +15,7 @@ use std::io::{Read, Write};
 use clock::{Clock, Nanos};
 use thiserror::Error;
 
-use crate::{ErrorKind, Injector, WireRecord};
+use rig::{ErrorKind, Injector, WireRecord};
 
 /// Longest pulse either backend accepts unless configured otherwise, in ms.
 pub const DEFAULT_MAX_PULSE_MS: f64 = 10_000.0;
@@ -107,7 +107,7 @@ pub enum InjectorError {
     },
 }
 
-impl crate::Error for InjectorError {
+impl rig::Error for InjectorError {
     fn kind(&self) -> ErrorKind {
         match self {
             Self::BadDuration { .. } => ErrorKind::OutOfRange,
@@ -236,6 +236,11 @@ impl<P: ControlLines, C: Clock> LineTrigger<P, C> {
         let note = format!("{} idle ({}) at open", me.cfg.line, level_name(idle));
         me.log(note);
         Ok(me)
+    }
+
+    /// The control line it drives.
+    pub fn line(&self) -> Line {
+        self.cfg.line
     }
 
     /// How many pulses were fired.

@@ -11,7 +11,7 @@ use std::io::{Read, Write};
 use clock::Clock;
 use thiserror::Error;
 
-use crate::{ErrorKind, FocusDrive, WireRecord};
+use rig::{ErrorKind, FocusDrive, WireRecord};
 
 /// Why the MP-285 focus drive refused or failed a move.
 #[derive(Debug, Error)]
@@ -37,21 +37,12 @@ pub enum FocusError {
     Driver(#[from] mp285::Error),
 }
 
-impl crate::Error for FocusError {
+impl rig::Error for FocusError {
     fn kind(&self) -> ErrorKind {
         match self {
             Self::OutOfRange { .. } => ErrorKind::OutOfRange,
             Self::Setup { .. } => ErrorKind::InvalidInput,
-            Self::Driver(e) => match e.kind() {
-                mp285::ErrorKind::Timeout => ErrorKind::Timeout,
-                mp285::ErrorKind::Protocol => ErrorKind::Protocol,
-                mp285::ErrorKind::Controller(_) => ErrorKind::Device,
-                mp285::ErrorKind::OutOfEnvelope => ErrorKind::OutOfRange,
-                mp285::ErrorKind::InvalidArgument => ErrorKind::InvalidInput,
-                mp285::ErrorKind::Interrupted => ErrorKind::Interrupted,
-                mp285::ErrorKind::Disconnected => ErrorKind::Disconnected,
-                _ => ErrorKind::Other,
-            },
+            Self::Driver(e) => crate::mp285::kind_of(e),
         }
     }
 }
@@ -116,19 +107,6 @@ impl<T: Read + Write, C: Clock> Mp285Focus<T, C> {
     pub fn set_velocity_um_s(&mut self, v: f64) -> Result<(), FocusError> {
         Ok(self.driver.set_velocity_um_s(v)?)
     }
-
-    /// Moves the exchanges with the controller since the last call into `out`.
-    pub fn drain_wire(&mut self, out: &mut Vec<WireRecord>) {
-        let mut events = Vec::new();
-        self.driver.drain_wire(&mut events);
-        out.extend(events.into_iter().map(|e| WireRecord {
-            t_ns: e.t_ns,
-            device: "focus",
-            sent: e.sent,
-            bytes: e.bytes,
-            note: e.note,
-        }));
-    }
 }
 
 impl<T: Read + Write, C: Clock> FocusDrive for Mp285Focus<T, C> {
@@ -160,14 +138,18 @@ impl<T: Read + Write, C: Clock> FocusDrive for Mp285Focus<T, C> {
         self.held = Some(target);
         Ok(())
     }
+
+    fn drain_wire(&mut self, out: &mut Vec<WireRecord>) {
+        crate::mp285::drain_driver(&mut self.driver, "focus", out);
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Error as _;
     use clock::SimClock;
     use mp285::sim::{in_memory, SimConfig};
+    use rig::Error as _;
 
     #[test]
     fn moves_one_axis_and_holds_the_others() {

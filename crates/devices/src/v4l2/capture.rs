@@ -9,7 +9,7 @@ use v4l::video::Capture;
 use v4l::{Device, FourCC};
 
 use super::{choose_format, grey_into, mjpeg_luma_into, yuyv_luma_into, PixelFormat, V4l2Config, V4l2Error};
-use crate::{Camera, Frame};
+use rig::{Camera, Frame};
 
 /// A V4L2 camera giving 8-bit mono frames.
 pub struct V4l2Camera<C: Clock> {
@@ -157,6 +157,8 @@ impl<C: Clock> Camera for V4l2Camera<C> {
         frame.width = w;
         frame.height = h;
         let now = self.clock.now_ns();
+        // time_t and suseconds_t are narrower than i64 on some targets.
+        #[allow(clippy::unnecessary_cast)]
         let driver_ns = (meta.timestamp.sec as i64) * 1_000_000_000 + (meta.timestamp.usec as i64) * 1_000;
         let (c0, d0) = *self.origin.get_or_insert((now, driver_ns));
         let dt = driver_ns - d0;
