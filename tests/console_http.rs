@@ -387,3 +387,132 @@ fn emergency_stop_mid_run_stops_safely_and_exit_mid_run_closes_the_log() {
         serde_json::from_slice(&std::fs::read(c.run_dir.join("report.json")).expect("report")).expect("JSON");
     assert_eq!(report["runs"].as_array().map(Vec::len), Some(2), "{report}");
 }
+
+#[test]
+fn a_post_from_another_sites_page_is_refused() {
+    let c = Console::start(&["--token", TOKEN]);
+    let (k, v) = auth();
+    let json = ("Content-Type", "application/json");
+    for origin in ["http://evil.example", "null", "http://127.0.0.1:1"] {
+        let h = [(k, v.as_str()), json, ("Origin", origin)];
+        let r = request(c.addr, "POST", "/api/action/stop", &h, Some("{}"));
+        assert_eq!(r.status, 403, "Origin {origin}");
+        let r = request(c.addr, "POST", "/api/claim", &h, Some(r#"{"name":"mallory"}"#));
+        assert_eq!(r.status, 403, "claim from Origin {origin}");
+    }
+    let s = state(&c, None);
+    assert_eq!(s["stopped"], false, "a foreign STOP changed the state");
+    assert_eq!(s["operator"]["held"], false, "a foreign claim took control");
+    // The console's own page (the Origin a browser sends for it) is served.
+    let own = format!("http://{}", c.addr);
+    let h = [(k, v.as_str()), json, ("Origin", own.as_str())];
+    assert_eq!(
+        request(c.addr, "POST", "/api/action/stop", &h, Some("{}")).status,
+        202
+    );
+    assert_eq!(state(&c, None)["stopped"], true);
+}
+
+#[test]
+fn the_auth_scheme_is_accepted_in_any_case() {
+    let c = Console::start(&["--token", TOKEN]);
+    for scheme in ["Bearer", "bearer", "BEARER"] {
+        let v = format!("{scheme} {TOKEN}");
+        let r = request(c.addr, "GET", "/api/state", &[("Authorization", &v)], None);
+        assert_eq!(r.status, 200, "{scheme}");
+    }
+    let v = format!("Basic {TOKEN}");
+    let r = request(c.addr, "GET", "/api/state", &[("Authorization", &v)], None);
+    assert_eq!(r.status, 401, "another scheme");
+    assert_eq!(r.header("www-authenticate"), Some("Bearer"));
+}
+
+#[test]
+fn the_token_comes_from_a_file_or_the_environment() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let file = dir.path().join("token");
+    std::fs::write(&file, format!("{TOKEN}\n")).expect("write the token file");
+    let path = file.to_string_lossy().into_owned();
+    let from_file = Console::start(&["--token-file", &path]);
+    let from_env = Console::start_env("127.0.0.1:0", &[], &[("MICROINJECT_TOKEN", TOKEN)]);
+    for c in [&from_file, &from_env] {
+        assert!(c.url.ends_with(&format!("/?token={TOKEN}")), "{}", c.url);
+        assert_eq!(request(c.addr, "GET", "/api/state", &[], None).status, 401);
+        let (k, v) = auth();
+        assert_eq!(request(c.addr, "GET", "/api/state", &[(k, &v)], None).status, 200);
+    }
+}
+
+/// Runs `microinject serve ARGS`, which must refuse to start before
+/// listening (it is killed after 20 s if it does start); gives stderr.
+fn refused(args: &[&str], env: &[(&str, &str)]) -> String {
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_microinject"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--out"])
+        .arg(std::env::temp_dir().join("microinject-refused-serve"))
+        .args(args)
+        .env_remove("MICROINJECT_TOKEN")
+        .envs(env.iter().copied())
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run");
+    let t0 = std::time::Instant::now();
+    while matches!(child.try_wait(), Ok(None)) && t0.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Still running: it started serving. Kill it; the asserts below say so.
+    let _ = child.kill();
+    let out = child.wait_with_output().expect("output");
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!out.status.success(), "{args:?} started: {err}");
+    assert!(out.stdout.is_empty(), "{args:?} printed a URL");
+    err
+}
+
+#[test]
+fn bad_token_sources_are_refused_naming_the_source() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let short = dir.path().join("short");
+    std::fs::write(&short, "abc\n").expect("write");
+    let short = short.to_string_lossy().into_owned();
+    let missing = dir.path().join("missing").to_string_lossy().into_owned();
+    let folder = dir.path().to_string_lossy().into_owned();
+    for (args, says) in [
+        (vec!["--token-file", short.as_str()], short.as_str()),
+        (vec!["--token-file", missing.as_str()], missing.as_str()),
+        (vec!["--token-file", folder.as_str()], "not a regular file"),
+        (vec!["--token-file", "/dev/zero"], "not a regular file"),
+        (
+            vec!["--token", TOKEN, "--token-file", short.as_str()],
+            "cannot be used with",
+        ),
+    ] {
+        let err = refused(&args, &[]);
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    let err = refused(&[], &[("MICROINJECT_TOKEN", "<script>")]);
+    assert!(err.contains("MICROINJECT_TOKEN"), "{err}");
+}
+
+#[test]
+fn help_says_that_a_token_argument_shows_in_ps() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_microinject"))
+        .args(["serve", "--help"])
+        .output()
+        .expect("run");
+    let help = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        help.contains("--token-file") && help.contains("MICROINJECT_TOKEN"),
+        "{help}"
+    );
+    assert!(help.contains("`ps`"), "{help}");
+}
+
+#[test]
+fn an_embryo_count_outside_1_to_200_is_refused() {
+    for n in ["0", "201", "100000000", "-1"] {
+        let err = refused(&[&format!("--embryos={n}")], &[]);
+        assert!(err.contains("--embryos"), "{n}: {err}");
+    }
+}

@@ -1,17 +1,29 @@
 //! `microinject serve`: the operator console in a browser.
 //!
 //! Binds 127.0.0.1:8285 by default. Any other address needs `--bind` and a
-//! token: `--token T`, or one is generated and printed. With a token every
-//! request must carry it; the printed URL does.
+//! token: from `--token-file FILE`, the `MICROINJECT_TOKEN` environment
+//! variable or `--token T` (which every user of the machine sees in `ps`),
+//! or one is generated and printed. With a token every request must carry
+//! it; the printed URL does.
 
-use std::io::Write as _;
+use std::io::{Read as _, Write as _};
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context as _;
 
 use crate::console;
+
+/// How many embryos a simulated dish may hold: more than a dish of real
+/// embryos in one field, and few enough to render.
+const EMBRYOS: std::ops::RangeInclusive<u64> = 1..=200;
+
+/// The environment variable that may hold the access token.
+pub const TOKEN_ENV: &str = "MICROINJECT_TOKEN";
+
+/// Longest token file read (a token is at most 128 characters).
+const TOKEN_FILE_MAX: u64 = 4096;
 
 /// Arguments of `microinject serve`.
 #[derive(Debug, clap::Args)]
@@ -23,14 +35,19 @@ pub struct Args {
     #[arg(long, default_value = "127.0.0.1:8285", value_name = "ADDR")]
     pub bind: SocketAddr,
     /// Access token (8-128 characters of A-Z a-z 0-9 - _ . ~); generated when binding beyond loopback.
-    #[arg(long, value_name = "T")]
+    /// Every user of the machine sees it in `ps`: prefer --token-file or MICROINJECT_TOKEN.
+    #[arg(long, value_name = "T", conflicts_with = "token_file")]
     pub token: Option<String>,
+    /// Read the access token from FILE (surrounding whitespace ignored); with neither
+    /// --token nor --token-file, the MICROINJECT_TOKEN environment variable is read.
+    #[arg(long, value_name = "FILE")]
+    pub token_file: Option<PathBuf>,
     /// Seed of the simulated rig.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Embryos in the simulated dish.
-    #[arg(long, default_value_t = 3)]
-    pub embryos: usize,
+    /// Embryos in the simulated dish (1-200).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(EMBRYOS))]
+    pub embryos: u64,
     /// Run directory for saved images, the report and (by default) the log.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -42,13 +59,52 @@ pub struct Args {
     pub speed: f64,
 }
 
+/// Reads a token file, bounded, refusing anything but a regular file.
+fn read_token_file(path: &Path) -> anyhow::Result<String> {
+    let shown = path.display();
+    let meta = std::fs::metadata(path).with_context(|| format!("--token-file {shown}"))?;
+    if !meta.is_file() {
+        anyhow::bail!("--token-file {shown}: not a regular file");
+    }
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(TOKEN_FILE_MAX + 1).read_to_string(&mut text))
+        .with_context(|| format!("--token-file {shown}"))?;
+    if text.len() as u64 > TOKEN_FILE_MAX {
+        anyhow::bail!(
+            "--token-file {shown}: longer than {TOKEN_FILE_MAX} bytes; a token is 8-128 characters"
+        );
+    }
+    Ok(text.trim().to_string())
+}
+
+/// The token from the first source given: --token, --token-file, then the environment.
+fn given_token(args: &Args) -> anyhow::Result<Option<(String, String)>> {
+    if let Some(t) = &args.token {
+        return Ok(Some((t.clone(), "--token".into())));
+    }
+    if let Some(path) = &args.token_file {
+        let t = read_token_file(path)?;
+        return Ok(Some((t, format!("--token-file {}", path.display()))));
+    }
+    match std::env::var(TOKEN_ENV) {
+        Ok(t) => Ok(Some((t.trim().to_string(), TOKEN_ENV.to_string()))),
+        Err(std::env::VarError::NotPresent) => Ok(None),
+        Err(std::env::VarError::NotUnicode(_)) => {
+            anyhow::bail!(
+                "{TOKEN_ENV} must be 8-128 characters of A-Z a-z 0-9 - _ . ~ (it is not even UTF-8)"
+            )
+        }
+    }
+}
+
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let token = match (&args.token, args.bind.ip().is_loopback()) {
-        (Some(t), _) if !console::token_is_safe(t) => {
-            anyhow::bail!("--token must be 8-128 characters of A-Z a-z 0-9 - _ . ~")
+    let token = match (given_token(&args)?, args.bind.ip().is_loopback()) {
+        (Some((t, from)), _) if !console::token_is_safe(&t) => {
+            anyhow::bail!("{from}: the token must be 8-128 characters of A-Z a-z 0-9 - _ . ~")
         }
-        (Some(t), _) => Some(t.clone()),
+        (Some((t, _)), _) => Some(t),
         (None, true) => None,
         (None, false) => {
             Some(console::access::random_hex(16).context("cannot generate a token (reading /dev/urandom)")?)
@@ -60,7 +116,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let run_dir = args.out.clone().unwrap_or_else(console::worker::default_run_dir);
     std::fs::create_dir_all(&run_dir).with_context(|| format!("cannot create {}", run_dir.display()))?;
     let log_path = args.log.clone().unwrap_or_else(|| run_dir.join("console.mcap"));
-    let backend = console::sim::SimBackend::new(args.seed, args.embryos, args.speed, &log_path)?;
+    let backend = console::sim::SimBackend::new(args.seed, args.embryos as usize, args.speed, &log_path)?;
     let cfg = console::Config {
         bind: args.bind,
         token,

@@ -45,6 +45,39 @@ pub fn token_ok(expected: Option<&str>, bearer: Option<&str>, query_token: Optio
     }
 }
 
+/// The token in an `Authorization` header value of the Bearer scheme; the
+/// scheme's name is matched in any case (RFC 9110 makes it case-insensitive).
+pub fn bearer_token(authorization: &str) -> Option<&str> {
+    let (scheme, token) = authorization.trim().split_once([' ', '\t'])?;
+    let token = token.trim();
+    (scheme.eq_ignore_ascii_case("bearer") && !token.is_empty()).then_some(token)
+}
+
+/// Whether a request's `Origin` (if any) is this console's own: a page of
+/// another site may not drive the rig even with the operator's browser.
+///
+/// No `Origin` is fine (scripts and command-line clients send none, and a
+/// browser always sends one with a cross-site POST). Otherwise it must be
+/// `http://` or `https://` followed by the request's `Host`, which must be
+/// one of `hosts` when that list is not empty.
+pub fn origin_ok(origin: Option<&str>, host: Option<&str>, hosts: &[String]) -> bool {
+    let Some(origin) = origin else {
+        return true;
+    };
+    let Some(authority) = origin
+        .strip_prefix("http://")
+        .or_else(|| origin.strip_prefix("https://"))
+    else {
+        // "null" (a sandboxed frame, a file:// page) and every other scheme.
+        return false;
+    };
+    let Some(host) = host else {
+        return false;
+    };
+    authority.eq_ignore_ascii_case(host)
+        && (hosts.is_empty() || hosts.iter().any(|h| h.eq_ignore_ascii_case(host)))
+}
+
 /// The current holder of control.
 #[derive(Debug, Clone)]
 struct Holder {
@@ -150,6 +183,41 @@ mod tests {
         assert!(token_ok(Some("abc"), None, Some("abc")));
         assert!(token_ok(Some("abc"), Some("abc"), None));
         assert!(!same_secret("abc", "abcd"));
+    }
+
+    #[test]
+    fn the_bearer_scheme_is_matched_in_any_case() {
+        assert_eq!(bearer_token("Bearer abc"), Some("abc"));
+        assert_eq!(bearer_token("bearer abc"), Some("abc"));
+        assert_eq!(bearer_token("BEARER  abc "), Some("abc"));
+        assert_eq!(bearer_token("Basic abc"), None);
+        assert_eq!(bearer_token("Bearer"), None);
+        assert_eq!(bearer_token("Bearer "), None);
+        assert_eq!(bearer_token("Bearerabc"), None);
+    }
+
+    #[test]
+    fn only_the_consoles_own_origin_may_post() {
+        let local = vec!["127.0.0.1:8285".to_string(), "localhost:8285".to_string()];
+        let h = Some("127.0.0.1:8285");
+        assert!(origin_ok(None, h, &local), "no Origin: a script");
+        assert!(origin_ok(Some("http://127.0.0.1:8285"), h, &local));
+        assert!(origin_ok(
+            Some("http://LOCALHOST:8285"),
+            Some("localhost:8285"),
+            &local
+        ));
+        assert!(!origin_ok(Some("http://evil.example"), h, &local));
+        assert!(
+            !origin_ok(Some("http://127.0.0.1:9999"), h, &local),
+            "another port is another site"
+        );
+        assert!(!origin_ok(Some("null"), h, &local));
+        assert!(!origin_ok(Some("file://"), h, &local));
+        assert!(!origin_ok(Some("http://127.0.0.1:8285"), None, &local), "no Host");
+        // Beyond loopback any Host is served, but the Origin must still match it.
+        assert!(origin_ok(Some("http://rig.lab:8285"), Some("rig.lab:8285"), &[]));
+        assert!(!origin_ok(Some("http://evil.example"), Some("rig.lab:8285"), &[]));
     }
 
     #[test]

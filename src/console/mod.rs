@@ -2,10 +2,12 @@
 //! the paper's buttons, the live view with overlays, the focus curve, the
 //! info blocks and the results table.
 //!
-//! Threads: a few HTTP threads ([`server`]) that only read the shared state
-//! and queue actions, and one worker ([`worker`]) that owns the rig through
-//! a [`backend::Backend`]; every rig action goes through the control code
-//! and the run's MCAP log there. The console decides nothing about the rig.
+//! Threads: the HTTP server ([`server::http`], two threads of a small tokio
+//! runtime, every client bounded in time and size) whose routes
+//! ([`server`]) only read the shared state, queue actions and trigger the
+//! emergency stop; and one worker ([`worker`]) that owns the rig through a
+//! [`backend::Backend`]; every rig action goes through the control code and
+//! the run's MCAP log there. The console decides nothing about the rig.
 
 pub mod access;
 pub mod backend;
@@ -21,7 +23,6 @@ mod tests;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::time::Duration;
 
@@ -32,8 +33,6 @@ use state::Shared;
 
 /// How long the page may still read the final state after Exit.
 const GRACE: Duration = Duration::from_millis(1500);
-/// Request threads: the page polls state and frames at once, plus viewers.
-const HTTP_THREADS: usize = 4;
 
 /// How the console is started.
 #[derive(Debug, Clone)]
@@ -61,24 +60,6 @@ pub fn token_is_safe(token: &str) -> bool {
 /// # Errors
 /// When the address cannot be bound.
 pub fn serve(cfg: Config, backend: Box<dyn Backend>, started: impl FnOnce(&str)) -> anyhow::Result<()> {
-    let server = tiny_http::Server::http(cfg.bind)
-        .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", cfg.bind))?;
-    let addr = server
-        .server_addr()
-        .to_ip()
-        .context("the console server is not on an IP address")?;
-    let hosts = if addr.ip().is_loopback() {
-        // Only the names a local browser uses: a page from another site that
-        // resolves its own name to 127.0.0.1 (DNS rebinding) is refused.
-        let p = addr.port();
-        vec![
-            format!("127.0.0.1:{p}"),
-            format!("localhost:{p}"),
-            format!("[::1]:{p}"),
-        ]
-    } else {
-        Vec::new()
-    };
     let shared = Arc::new(Shared::new(
         cfg.run_dir.clone(),
         cfg.log_path.clone(),
@@ -86,39 +67,23 @@ pub fn serve(cfg: Config, backend: Box<dyn Backend>, started: impl FnOnce(&str))
     ));
     let finish = Finish::new();
     let (tx, rx) = mpsc::channel();
+    let listener =
+        std::net::TcpListener::bind(cfg.bind).with_context(|| format!("cannot listen on {}", cfg.bind))?;
+    let addr = listener
+        .local_addr()
+        .context("the console server has no local address")?;
     let ctx = Arc::new(server::Ctx {
         shared: shared.clone(),
         token: cfg.token.clone(),
-        hosts,
+        hosts: allowed_hosts(addr),
         lease: Mutex::new(access::Lease::new()),
-        worker: Mutex::new(tx),
+        worker: tx,
         stop: backend.stop_handle(),
         finish: finish.clone(),
-        shutdown: AtomicBool::new(false),
     });
-    let server = Arc::new(server);
-    let mut threads = Vec::new();
-    for i in 0..HTTP_THREADS {
-        let (server, ctx) = (server.clone(), ctx.clone());
-        threads.push(
-            std::thread::Builder::new()
-                .name(format!("console-http-{i}"))
-                .spawn(move || server::serve_loop(&server, &ctx))
-                .context("cannot start an HTTP thread")?,
-        );
-    }
-    let host = if addr.ip().is_unspecified() {
-        "127.0.0.1".to_string()
-    } else {
-        addr.ip().to_string()
-    };
-    let host = if addr.is_ipv6() { format!("[{host}]") } else { host };
-    let query = cfg
-        .token
-        .as_ref()
-        .map(|t| format!("?token={t}"))
-        .unwrap_or_default();
-    started(&format!("http://{host}:{}/{query}", addr.port()));
+    let server = server::http::Server::start(listener, server::http::Limits::default(), server::handler(ctx))
+        .context("cannot start the console's HTTP server")?;
+    started(&page_url(server.local_addr(), cfg.token.as_deref()));
 
     let worker_shared = shared.clone();
     let worker = std::thread::Builder::new()
@@ -130,11 +95,7 @@ pub fn serve(cfg: Config, backend: Box<dyn Backend>, started: impl FnOnce(&str))
         shared.lock().exited = true;
     }
     std::thread::sleep(GRACE);
-    ctx.shutdown.store(true, Ordering::SeqCst);
-    server.unblock();
-    for t in threads {
-        let _ = t.join();
-    }
+    server.shutdown();
     if worker_result.is_err() {
         anyhow::bail!("the rig worker panicked; the log may be incomplete");
     }
@@ -143,4 +104,31 @@ pub fn serve(cfg: Config, backend: Box<dyn Backend>, started: impl FnOnce(&str))
         anyhow::bail!("{}", s.status);
     }
     Ok(())
+}
+
+/// The Host header values a loopback console answers to: only the names a
+/// local browser uses, so a page from another site that resolves its own
+/// name to 127.0.0.1 (DNS rebinding) is refused. Any, beyond loopback.
+fn allowed_hosts(addr: SocketAddr) -> Vec<String> {
+    if !addr.ip().is_loopback() {
+        return Vec::new();
+    }
+    let p = addr.port();
+    vec![
+        format!("127.0.0.1:{p}"),
+        format!("localhost:{p}"),
+        format!("[::1]:{p}"),
+    ]
+}
+
+/// The URL to open: the listening address (127.0.0.1 for a wildcard) and the token.
+fn page_url(addr: SocketAddr, token: Option<&str>) -> String {
+    let host = if addr.ip().is_unspecified() {
+        "127.0.0.1".to_string()
+    } else {
+        addr.ip().to_string()
+    };
+    let host = if addr.is_ipv6() { format!("[{host}]") } else { host };
+    let query = token.map(|t| format!("?token={t}")).unwrap_or_default();
+    format!("http://{host}:{}/{query}", addr.port())
 }

@@ -1,7 +1,8 @@
-//! The HTTP side: a few threads answering requests on one tiny_http
-//! server. They check the token, the Host header and the operator lease,
-//! answer from the shared state, and hand accepted actions to the worker.
-//! Nothing here touches the rig except the emergency stop.
+//! The console's routes: they check the Host header, the token, the
+//! `Origin` of POSTs and the operator lease, answer from the shared state,
+//! and hand accepted actions to the worker. Nothing here touches the rig
+//! except the emergency stop. The HTTP transport, with its timeouts and
+//! limits, is [`http`]; this module only turns request heads into replies.
 //!
 //! Routes (all need the token when one is set):
 //! - `GET /`, `/console.js`, `/console.css`: the embedded page;
@@ -12,19 +13,25 @@
 //!
 //! Every POST must be `Content-Type: application/json` with a JSON object
 //! body: a cross-site form cannot send that without a CORS preflight, which
-//! this server never grants. Actions other than `stop` need the caller's
-//! lease in `X-Lease`; `stop` is open to every viewer who passed the token,
-//! because stopping motion is never the unsafe choice.
+//! this server never grants; and a POST whose `Origin` is not this console
+//! is refused. Actions other than `stop` need the caller's lease in
+//! `X-Lease`; `stop` is open to every viewer who passed the token, because
+//! stopping motion is never the unsafe choice. STOP triggers the
+//! manipulator's interrupt (an atomic flag) before it takes any lock, and
+//! then only the display state's, which nobody holds for long.
 
-use std::io::Read;
-use std::sync::atomic::{AtomicBool, Ordering};
+pub mod http;
+
 use std::sync::mpsc::Sender;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
+use hyper::body::Bytes;
+use hyper::http::request::Parts;
+use hyper::Method;
 use rig::StopHandle;
-use tiny_http::{Header, Method, Request, Response};
 
+use self::http::{Answer, BodyError, Reply};
 use super::access::{self, Lease, LeaseRefusal};
 use super::backend::Finish;
 use super::state::{Action, Shared};
@@ -33,10 +40,7 @@ const PAGE: &str = include_str!("page.html");
 const SCRIPT: &str = include_str!("page.js");
 const STYLE: &str = include_str!("page.css");
 
-/// The longest request body accepted.
-const MAX_BODY: u64 = 4096;
-
-/// What the request threads share.
+/// What the routes share.
 pub struct Ctx {
     /// The displayed state.
     pub shared: Arc<Shared>,
@@ -47,13 +51,11 @@ pub struct Ctx {
     /// The operator lease.
     pub lease: Mutex<Lease>,
     /// To the worker.
-    pub worker: Mutex<Sender<Action>>,
+    pub worker: Sender<Action>,
     /// Interrupts manipulator motion.
     pub stop: Arc<dyn StopHandle>,
     /// Asks a long action to end at the next safe point.
     pub finish: Finish,
-    /// Set when the request threads should return.
-    pub shutdown: AtomicBool,
 }
 
 impl std::fmt::Debug for Ctx {
@@ -64,82 +66,42 @@ impl std::fmt::Debug for Ctx {
     }
 }
 
-/// A reply before it is sent.
-struct Reply {
-    status: u16,
-    content_type: &'static str,
-    body: Vec<u8>,
+fn json(status: u16, value: &serde_json::Value) -> Reply {
+    Reply::new(status, "application/json", value.to_string())
 }
 
-impl Reply {
-    fn json(status: u16, value: &serde_json::Value) -> Self {
-        Self {
-            status,
-            content_type: "application/json",
-            body: value.to_string().into_bytes(),
-        }
-    }
-    fn error(status: u16, why: &str) -> Self {
-        Self::json(status, &serde_json::json!({ "error": why }))
-    }
-    fn text(content_type: &'static str, body: String) -> Self {
-        Self {
-            status: 200,
-            content_type,
-            body: body.into_bytes(),
-        }
-    }
+fn error(status: u16, why: &str) -> Reply {
+    json(status, &serde_json::json!({ "error": why }))
 }
 
-fn header(name: &str, value: &str) -> Option<Header> {
-    Header::from_bytes(name.as_bytes(), value.as_bytes()).ok()
+/// The transport's handler for the console: every reply carries the
+/// security headers.
+pub fn handler(ctx: Arc<Ctx>) -> http::Handle {
+    Arc::new(move |head: &Parts| match route(head, &ctx) {
+        Answer::Now(reply) => Answer::Now(secured(reply)),
+        Answer::WithBody(then) => Answer::WithBody(Box::new(move |body| secured(then(body)))),
+    })
 }
 
-/// Answers requests until [`Ctx::shutdown`] is set.
-pub fn serve_loop(server: &tiny_http::Server, ctx: &Ctx) {
-    while !ctx.shutdown.load(Ordering::SeqCst) {
-        match server.recv_timeout(Duration::from_millis(100)) {
-            Ok(Some(request)) => respond(request, ctx),
-            Ok(None) => {}
-            Err(e) => {
-                eprintln!("microinject serve: accepting a request failed: {e}");
-                std::thread::sleep(Duration::from_millis(100));
-            }
-        }
-    }
-}
-
-fn respond(mut request: Request, ctx: &Ctx) {
-    let reply = route(&mut request, ctx);
-    let mut response = Response::from_data(reply.body).with_status_code(reply.status);
+fn secured(mut reply: Reply) -> Reply {
     let csp = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self'; connect-src 'self'; \
                frame-ancestors 'none'; base-uri 'none'; form-action 'none'";
     for (name, value) in [
-        ("Content-Type", reply.content_type),
         ("Cache-Control", "no-store"),
         ("X-Content-Type-Options", "nosniff"),
         ("Referrer-Policy", "no-referrer"),
         ("Content-Security-Policy", csp),
     ] {
-        if let Some(h) = header(name, value) {
-            response.add_header(h);
-        }
+        reply.headers.push((name, value.to_string()));
     }
     if reply.status == 401 {
-        if let Some(h) = header("WWW-Authenticate", "Bearer") {
-            response.add_header(h);
-        }
+        reply.headers.push(("WWW-Authenticate", "Bearer".to_string()));
     }
-    // The client may have gone away; there is nobody to tell.
-    let _ = request.respond(response);
+    reply
 }
 
-fn header_value<'r>(request: &'r Request, name: &str) -> Option<&'r str> {
-    request
-        .headers()
-        .iter()
-        .find(|h| h.field.as_str().as_str().eq_ignore_ascii_case(name))
-        .map(|h| h.value.as_str())
+fn header_value<'r>(head: &'r Parts, name: &str) -> Option<&'r str> {
+    head.headers.get(name).and_then(|v| v.to_str().ok())
 }
 
 /// Splits `path?query` and reads `key=value` pairs; `None` when malformed.
@@ -160,49 +122,62 @@ fn split_url(url: &str) -> Option<(&str, Vec<(&str, &str)>)> {
     Some((path, pairs))
 }
 
-fn route(request: &mut Request, ctx: &Ctx) -> Reply {
-    let url = request.url().to_string();
-    let Some((path, query)) = split_url(&url) else {
-        return Reply::error(400, "malformed query string");
+fn route(head: &Parts, ctx: &Arc<Ctx>) -> Answer {
+    let url = head.uri.path_and_query().map_or("/", |p| p.as_str());
+    let Some((path, query)) = split_url(url) else {
+        return Answer::Now(error(400, "malformed query string"));
     };
-    if !ctx.hosts.is_empty() {
-        let host = header_value(request, "Host").unwrap_or("");
-        if !ctx.hosts.iter().any(|h| h.eq_ignore_ascii_case(host)) {
-            return Reply::error(403, "unexpected Host header");
-        }
+    let host = header_value(head, "Host");
+    if !ctx.hosts.is_empty()
+        && !ctx
+            .hosts
+            .iter()
+            .any(|h| host.is_some_and(|v| h.eq_ignore_ascii_case(v)))
+    {
+        return Answer::Now(error(403, "unexpected Host header"));
     }
     let query_token = query.iter().find(|(k, _)| *k == "token").map(|(_, v)| *v);
-    let bearer = header_value(request, "Authorization")
-        .and_then(|v| v.strip_prefix("Bearer "))
-        .or_else(|| header_value(request, "X-Microinject-Token"));
+    let bearer = header_value(head, "Authorization")
+        .and_then(access::bearer_token)
+        .or_else(|| header_value(head, "X-Microinject-Token"));
     if !access::token_ok(ctx.token.as_deref(), bearer, query_token) {
-        return Reply::error(
+        return Answer::Now(error(
             401,
             "a valid token is required (?token=... or Authorization: Bearer ...)",
-        );
+        ));
     }
-    let lease_id = header_value(request, "X-Lease").map(str::to_string);
-    match (request.method(), path) {
-        (Method::Get, "/") => Reply::text("text/html; charset=utf-8", page(query_token)),
-        (Method::Get, "/console.js") => Reply::text("text/javascript; charset=utf-8", SCRIPT.to_string()),
-        (Method::Get, "/console.css") => Reply::text("text/css; charset=utf-8", STYLE.to_string()),
-        (Method::Get, "/api/state") => state_json(ctx, lease_id.as_deref()),
-        (Method::Get, "/api/frame.jpg") => frame_jpeg(ctx),
-        (Method::Post, p) if p == "/api/claim" || p == "/api/release" || p.starts_with("/api/action/") => {
-            let body = match json_body(request) {
-                Ok(b) => b,
-                Err(reply) => return reply,
-            };
-            post(ctx, p, &body, lease_id.as_deref())
+    let lease_id = header_value(head, "X-Lease").map(str::to_string);
+    let reply = match (&head.method, path) {
+        (&Method::GET, "/") => Reply::new(200, "text/html; charset=utf-8", page(query_token)),
+        (&Method::GET, "/console.js") => Reply::new(200, "text/javascript; charset=utf-8", SCRIPT),
+        (&Method::GET, "/console.css") => Reply::new(200, "text/css; charset=utf-8", STYLE),
+        (&Method::GET, "/api/state") => state_json(ctx, lease_id.as_deref()),
+        (&Method::GET, "/api/frame.jpg") => frame_jpeg(ctx),
+        (&Method::POST, p) if p == "/api/claim" || p == "/api/release" || p.starts_with("/api/action/") => {
+            if !access::origin_ok(header_value(head, "Origin"), host, &ctx.hosts) {
+                return Answer::Now(error(
+                    403,
+                    "a request from another site's page is refused (Origin)",
+                ));
+            }
+            if !is_json(head) {
+                return Answer::Now(error(415, "the body must be application/json"));
+            }
+            let (ctx, path) = (ctx.clone(), p.to_string());
+            return Answer::WithBody(Box::new(move |body| match json_object(body) {
+                Ok(body) => post(&ctx, &path, &body, lease_id.as_deref()),
+                Err(reply) => reply,
+            }));
         }
         (
             _,
             "/" | "/console.js" | "/console.css" | "/api/state" | "/api/frame.jpg" | "/api/claim"
             | "/api/release",
-        ) => Reply::error(405, "method not allowed"),
-        (_, p) if p.starts_with("/api/action/") => Reply::error(405, "actions are POST"),
-        _ => Reply::error(404, "no such page"),
-    }
+        ) => error(405, "method not allowed"),
+        (_, p) if p.starts_with("/api/action/") => error(405, "actions are POST"),
+        _ => error(404, "no such page"),
+    };
+    Answer::Now(reply)
 }
 
 fn page(query_token: Option<&str>) -> String {
@@ -211,31 +186,25 @@ fn page(query_token: Option<&str>) -> String {
     PAGE.replace("{{QUERY}}", &suffix)
 }
 
-fn json_body(request: &mut Request) -> Result<serde_json::Map<String, serde_json::Value>, Reply> {
-    let json = header_value(request, "Content-Type").is_some_and(|v| {
+fn is_json(head: &Parts) -> bool {
+    header_value(head, "Content-Type").is_some_and(|v| {
         v.split(';')
             .next()
             .is_some_and(|m| m.trim().eq_ignore_ascii_case("application/json"))
-    });
-    if !json {
-        return Err(Reply::error(415, "the body must be application/json"));
-    }
-    let mut bytes = Vec::new();
-    if request
-        .as_reader()
-        .take(MAX_BODY + 1)
-        .read_to_end(&mut bytes)
-        .is_err()
-    {
-        return Err(Reply::error(400, "the body could not be read"));
-    }
-    if bytes.len() as u64 > MAX_BODY {
-        return Err(Reply::error(413, "the body is too large"));
-    }
+    })
+}
+
+fn json_object(body: Result<Bytes, BodyError>) -> Result<serde_json::Map<String, serde_json::Value>, Reply> {
+    let bytes = match body {
+        Ok(b) => b,
+        Err(BodyError::TooLarge) => return Err(error(413, "the body is too large")),
+        Err(BodyError::Timeout) => return Err(error(408, "the body did not arrive in time")),
+        Err(BodyError::Broken) => return Err(error(400, "the body could not be read")),
+    };
     match serde_json::from_slice::<serde_json::Value>(&bytes) {
         Ok(serde_json::Value::Object(map)) => Ok(map),
-        Ok(_) => Err(Reply::error(400, "the body must be a JSON object")),
-        Err(e) => Err(Reply::error(400, &format!("the body is not JSON: {e}"))),
+        Ok(_) => Err(error(400, "the body must be a JSON object")),
+        Err(e) => Err(error(400, &format!("the body is not JSON: {e}"))),
     }
 }
 
@@ -250,11 +219,11 @@ fn post(
         let name = match body.get("name") {
             None => "operator",
             Some(serde_json::Value::String(s)) if !s.is_empty() && s.len() <= 40 => s.as_str(),
-            Some(_) => return Reply::error(400, "name must be a string of 1 to 40 characters"),
+            Some(_) => return error(400, "name must be a string of 1 to 40 characters"),
         };
         let fresh = match access::random_hex(16) {
             Ok(id) => id,
-            Err(e) => return Reply::error(500, &format!("no random source for a lease: {e}")),
+            Err(e) => return error(500, &format!("no random source for a lease: {e}")),
         };
         return match ctx
             .lease
@@ -262,9 +231,9 @@ fn post(
             .unwrap_or_else(|p| p.into_inner())
             .claim(now, lease, name, fresh)
         {
-            Ok(id) => Reply::json(200, &serde_json::json!({ "lease": id })),
-            Err(LeaseRefusal::HeldBy(who)) => Reply::error(409, &format!("control is held by {who}")),
-            Err(LeaseRefusal::NotHolder) => Reply::error(403, "not the holder"),
+            Ok(id) => json(200, &serde_json::json!({ "lease": id })),
+            Err(LeaseRefusal::HeldBy(who)) => error(409, &format!("control is held by {who}")),
+            Err(LeaseRefusal::NotHolder) => error(403, "not the holder"),
         };
     }
     if path == "/api/release" {
@@ -274,20 +243,20 @@ fn post(
             .unwrap_or_else(|p| p.into_inner())
             .release(now, lease)
         {
-            Ok(()) => Reply::json(200, &serde_json::json!({ "released": true })),
-            Err(_) => Reply::error(403, "you do not hold control"),
+            Ok(()) => json(200, &serde_json::json!({ "released": true })),
+            Err(_) => error(403, "you do not hold control"),
         };
     }
     let slug = path.trim_start_matches("/api/action/");
     let Some(action) = Action::from_slug(slug) else {
-        return Reply::error(404, "no such action");
+        return error(404, "no such action");
     };
     if !body.is_empty() {
-        return Reply::error(400, "actions take an empty JSON object");
+        return error(400, "actions take an empty JSON object");
     }
     if action == Action::Stop {
         emergency_stop(ctx);
-        return Reply::json(202, &serde_json::json!({ "accepted": "stop" }));
+        return json(202, &serde_json::json!({ "accepted": "stop" }));
     }
     if ctx
         .lease
@@ -296,27 +265,22 @@ fn post(
         .check(now, lease)
         .is_err()
     {
-        return Reply::error(403, "take control first: another operator or none holds it");
+        return error(403, "take control first: another operator or none holds it");
     }
     if let Err(why) = ctx.shared.accept(action) {
-        return Reply::error(409, why);
+        return error(409, why);
     }
     if action == Action::Exit {
         ctx.finish.request();
     }
-    if ctx
-        .worker
-        .lock()
-        .unwrap_or_else(|p| p.into_inner())
-        .send(action)
-        .is_err()
-    {
-        return Reply::error(503, "the rig worker has stopped");
+    if ctx.worker.send(action).is_err() {
+        return error(503, "the rig worker has stopped");
     }
-    Reply::json(202, &serde_json::json!({ "accepted": action.slug() }))
+    json(202, &serde_json::json!({ "accepted": action.slug() }))
 }
 
 fn emergency_stop(ctx: &Ctx) {
+    // Motion first: the interrupt is a flag the driver polls, no lock.
     ctx.stop.stop();
     let mut s = ctx.shared.lock();
     s.stopped = true;
@@ -374,7 +338,7 @@ fn state_json(ctx: &Ctx, lease: Option<&str>) -> Reply {
         "enabled": enabled,
         "operator": { "held": holder.is_some(), "name": holder, "you": you },
     });
-    Reply::json(200, &value)
+    json(200, &value)
 }
 
 fn frame_jpeg(ctx: &Ctx) -> Reply {
@@ -383,7 +347,7 @@ fn frame_jpeg(ctx: &Ctx) -> Reply {
         (s.shot.clone(), s.jpeg.clone())
     };
     let Some(shot) = shot else {
-        return Reply::error(404, "no frame yet: press Start Live");
+        return error(404, "no frame yet: press Start Live");
     };
     let bytes = match cached {
         Some((seq, bytes)) if seq == shot.frame.seq => bytes,
@@ -393,17 +357,22 @@ fn frame_jpeg(ctx: &Ctx) -> Reply {
             let mut encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 85);
             let (w, h) = (shot.frame.width as u32, shot.frame.height as u32);
             if let Err(e) = encoder.encode(&shot.frame.data, w, h, image::ExtendedColorType::L8) {
-                return Reply::error(500, &format!("cannot encode the frame: {e}"));
+                return error(500, &format!("cannot encode the frame: {e}"));
             }
             let bytes = Arc::new(out);
             ctx.shared.lock().jpeg = Some((shot.frame.seq, bytes.clone()));
             bytes
         }
     };
-    Reply {
-        status: 200,
-        content_type: "image/jpeg",
-        body: bytes.as_ref().clone(),
+    Reply::new(200, "image/jpeg", Bytes::from_owner(Jpeg(bytes)))
+}
+
+/// The cached JPEG, sent without a copy.
+struct Jpeg(Arc<Vec<u8>>);
+
+impl AsRef<[u8]> for Jpeg {
+    fn as_ref(&self) -> &[u8] {
+        self.0.as_slice()
     }
 }
 

@@ -30,6 +30,8 @@ impl Reply {
     }
 }
 
+pub mod hostile;
+
 /// Sends one request as raw bytes and reads the whole reply.
 pub fn raw(addr: SocketAddr, request: &[u8]) -> std::io::Result<Reply> {
     let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5))?;
@@ -40,8 +42,8 @@ pub fn raw(addr: SocketAddr, request: &[u8]) -> std::io::Result<Reply> {
     let mut bytes = Vec::new();
     let mut buf = [0u8; 65536];
     loop {
-        if complete(&bytes) {
-            break;
+        if let Some(r) = parse_reply(&bytes, true) {
+            return Ok(r);
         }
         let n = s.read(&mut buf)?;
         if n == 0 {
@@ -49,7 +51,7 @@ pub fn raw(addr: SocketAddr, request: &[u8]) -> std::io::Result<Reply> {
         }
         bytes.extend_from_slice(&buf[..n]);
     }
-    parse(&bytes)
+    parse_reply(&bytes, false)
         .ok_or_else(|| std::io::Error::other(format!("bad reply: {:?}", String::from_utf8_lossy(&bytes))))
 }
 
@@ -71,7 +73,11 @@ fn complete(bytes: &[u8]) -> bool {
     false
 }
 
-fn parse(bytes: &[u8]) -> Option<Reply> {
+/// Parses a response; with `whole`, only once the body it announces is all there.
+pub fn parse_reply(bytes: &[u8], whole: bool) -> Option<Reply> {
+    if whole && !complete(bytes) {
+        return None;
+    }
     let split = bytes.windows(4).position(|w| w == b"\r\n\r\n")?;
     let head = std::str::from_utf8(&bytes[..split]).ok()?;
     let mut lines = head.split("\r\n");
@@ -147,12 +153,20 @@ impl Console {
 
     /// Starts the console on `bind` with `extra` arguments.
     pub fn start_bind(bind: &str, extra: &[&str]) -> Console {
+        Self::start_env(bind, extra, &[])
+    }
+
+    /// Starts the console on `bind` with `extra` arguments and `env`
+    /// variables (the token variable is unset unless `env` sets it).
+    pub fn start_env(bind: &str, extra: &[&str], env: &[(&str, &str)]) -> Console {
         let tmp = tempfile::tempdir().expect("temp dir");
         let run_dir = tmp.path().join("run");
         let mut child = Command::new(env!("CARGO_BIN_EXE_microinject"))
             .args(["serve", "--sim", "--bind", bind, "--out"])
             .arg(&run_dir)
             .args(extra)
+            .env_remove("MICROINJECT_TOKEN")
+            .envs(env.iter().copied())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
