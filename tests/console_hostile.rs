@@ -122,6 +122,7 @@ fn a_huge_header_or_url_is_refused_without_growing_the_server() {
         grown_mib < 16.0,
         "the server's peak memory grew by {grown_mib:.1} MiB ({before} -> {after} KiB)"
     );
+    eprintln!("peak RSS {before} -> {after} KiB after a 128 MiB header line and a 16 MiB URL");
     // A URL inside the head limit but longer than any route is refused by name.
     let long = format!(
         "GET /api/state?pad={} HTTP/1.1\r\nHost: {}\r\nAuthorization: Bearer {TOKEN}\r\nConnection: close\r\n\r\n",

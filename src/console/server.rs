@@ -80,6 +80,7 @@ pub fn handler(ctx: Arc<Ctx>) -> http::Handle {
     Arc::new(move |head: &Parts| match route(head, &ctx) {
         Answer::Now(reply) => Answer::Now(secured(reply)),
         Answer::WithBody(then) => Answer::WithBody(Box::new(move |body| secured(then(body)))),
+        Answer::Slow(work) => Answer::Slow(Box::new(move || secured(work()))),
     })
 }
 
@@ -152,7 +153,7 @@ fn route(head: &Parts, ctx: &Arc<Ctx>) -> Answer {
         (&Method::GET, "/console.js") => Reply::new(200, "text/javascript; charset=utf-8", SCRIPT),
         (&Method::GET, "/console.css") => Reply::new(200, "text/css; charset=utf-8", STYLE),
         (&Method::GET, "/api/state") => state_json(ctx, lease_id.as_deref()),
-        (&Method::GET, "/api/frame.jpg") => frame_jpeg(ctx),
+        (&Method::GET, "/api/frame.jpg") => return frame_jpeg(ctx),
         (&Method::POST, p) if p == "/api/claim" || p == "/api/release" || p.starts_with("/api/action/") => {
             if !access::origin_ok(header_value(head, "Origin"), host, &ctx.hosts) {
                 return Answer::Now(error(
@@ -341,29 +342,42 @@ fn state_json(ctx: &Ctx, lease: Option<&str>) -> Reply {
     json(200, &value)
 }
 
-fn frame_jpeg(ctx: &Ctx) -> Reply {
+fn frame_jpeg(ctx: &Arc<Ctx>) -> Answer {
     let (shot, cached) = {
         let s = ctx.shared.lock();
         (s.shot.clone(), s.jpeg.clone())
     };
     let Some(shot) = shot else {
-        return error(404, "no frame yet: press Start Live");
+        return Answer::Now(error(404, "no frame yet: press Start Live"));
     };
-    let bytes = match cached {
-        Some((seq, bytes)) if seq == shot.frame.seq => bytes,
+    match cached {
+        Some((seq, bytes)) if seq == shot.frame.seq => Answer::Now(jpeg_reply(bytes)),
+        // Encoding takes milliseconds: off the threads that answer STOP, and
+        // outside the lock.
         _ => {
-            // Encode outside the lock; a concurrent request may do the same frame, harmlessly.
-            let mut out = Vec::new();
-            let mut encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 85);
-            let (w, h) = (shot.frame.width as u32, shot.frame.height as u32);
-            if let Err(e) = encoder.encode(&shot.frame.data, w, h, image::ExtendedColorType::L8) {
-                return error(500, &format!("cannot encode the frame: {e}"));
-            }
-            let bytes = Arc::new(out);
-            ctx.shared.lock().jpeg = Some((shot.frame.seq, bytes.clone()));
-            bytes
+            let ctx = ctx.clone();
+            Answer::Slow(Box::new(move || {
+                // An encode queued before this one may have done this frame.
+                if let Some((seq, bytes)) = ctx.shared.lock().jpeg.clone() {
+                    if seq == shot.frame.seq {
+                        return jpeg_reply(bytes);
+                    }
+                }
+                let mut out = Vec::new();
+                let mut encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 85);
+                let (w, h) = (shot.frame.width as u32, shot.frame.height as u32);
+                if let Err(e) = encoder.encode(&shot.frame.data, w, h, image::ExtendedColorType::L8) {
+                    return error(500, &format!("cannot encode the frame: {e}"));
+                }
+                let bytes = Arc::new(out);
+                ctx.shared.lock().jpeg = Some((shot.frame.seq, bytes.clone()));
+                jpeg_reply(bytes)
+            }))
         }
-    };
+    }
+}
+
+fn jpeg_reply(bytes: Arc<Vec<u8>>) -> Reply {
     Reply::new(200, "image/jpeg", Bytes::from_owner(Jpeg(bytes)))
 }
 

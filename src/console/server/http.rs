@@ -11,14 +11,15 @@
 //! - a URL longer than `max_url` gets 414;
 //! - a body is read only when the handler asks for it, at most `max_body`
 //!   bytes (413) within `body_timeout` (408);
-//! - a connection that moves no byte either way for `stall_timeout` (a
-//!   client that stops reading its reply) is closed;
+//! - a connection whose reply cannot be written for `stall_timeout` (a
+//!   client that stops reading) is closed;
 //! - at most `max_connections` connections are kept; a new one closes the
 //!   oldest, so a flood of held connections cannot lock out a fresh
 //!   request such as STOP, which is answered in well under a millisecond.
 //!
-//! Each connection is its own task and handlers never block, so a slow
-//! connection delays no other.
+//! Each connection is its own task and handlers never block (slow work,
+//! such as encoding a frame, goes to one blocking thread of its own), so a
+//! slow connection or a busy viewer delays no other request.
 
 use std::collections::VecDeque;
 use std::convert::Infallible;
@@ -56,7 +57,7 @@ pub struct Limits {
     pub max_body: usize,
     /// The whole body must arrive within this.
     pub body_timeout: Duration,
-    /// A connection with no byte read or written for this long is closed.
+    /// A connection whose reply has not moved for this long (the client stopped reading) is closed.
     pub stall_timeout: Duration,
     /// Connections kept open at once; a new one closes the oldest.
     pub max_connections: usize,
@@ -115,12 +116,18 @@ pub enum BodyError {
 /// Turns a request body into a reply (runs once the body is read).
 pub type WithBody = Box<dyn FnOnce(Result<Bytes, BodyError>) -> Reply + Send>;
 
+/// Work that takes milliseconds (encoding an image): it runs on the
+/// transport's one blocking thread, never on the threads that answer STOP.
+pub type Slow = Box<dyn FnOnce() -> Reply + Send>;
+
 /// What the handler makes of a request head.
 pub enum Answer {
     /// The reply, without reading any body.
     Now(Reply),
     /// Read the body (within the limits), then reply.
     WithBody(WithBody),
+    /// Make the reply off the answering threads (see [`Slow`]).
+    Slow(Slow),
 }
 
 impl std::fmt::Debug for Answer {
@@ -128,6 +135,7 @@ impl std::fmt::Debug for Answer {
         match self {
             Answer::Now(r) => f.debug_tuple("Now").field(r).finish(),
             Answer::WithBody(_) => f.write_str("WithBody(..)"),
+            Answer::Slow(_) => f.write_str("Slow(..)"),
         }
     }
 }
@@ -230,10 +238,10 @@ async fn accept_loop(
 async fn connection(stream: TcpStream, limits: Limits, handle: Handle) {
     // Small replies go out at once rather than after Nagle's delay.
     let _ = stream.set_nodelay(true);
-    let progress = Arc::new(Progress::new());
+    let stall = Arc::new(WriteStall::new());
     let io = TokioIo::new(Watched {
         inner: stream,
-        progress: progress.clone(),
+        stall: stall.clone(),
     });
     let service = hyper::service::service_fn(move |request| {
         let handle = handle.clone();
@@ -252,7 +260,7 @@ async fn connection(stream: TcpStream, limits: Limits, handle: Handle) {
         // Errors here are the client's (a reset, a bad head, a timeout): hyper
         // has already answered what can be answered.
         _ = served => {}
-        _ = progress.stalled(limits.stall_timeout) => {}
+        _ = stall.stalled(limits.stall_timeout) => {}
     }
 }
 
@@ -264,6 +272,10 @@ async fn respond(request: Request<Incoming>, handle: &Handle, limits: &Limits) -
     }
     match handle(&head) {
         Answer::Now(reply) => into_response(reply),
+        Answer::Slow(work) => match tokio::task::spawn_blocking(work).await {
+            Ok(reply) => into_response(reply),
+            Err(_) => text(500, "the reply could not be made"),
+        },
         Answer::WithBody(then) => {
             let read = read_body(body, limits).await;
             let failed = read.is_err();
@@ -323,47 +335,63 @@ fn into_response(reply: Reply) -> Response<Full<Bytes>> {
     response
 }
 
-/// When a connection last moved a byte.
+/// Since when a connection's reply has been waiting for the client to read.
 #[derive(Debug)]
-struct Progress {
+struct WriteStall {
     start: Instant,
-    last_ms: AtomicU64,
+    /// Milliseconds after `start` plus one; 0 while writes go through.
+    blocked_ms: AtomicU64,
 }
 
-impl Progress {
+impl WriteStall {
     fn new() -> Self {
-        Progress {
+        WriteStall {
             start: Instant::now(),
-            last_ms: AtomicU64::new(0),
+            blocked_ms: AtomicU64::new(0),
         }
     }
 
-    fn touch(&self) {
-        let ms = self.start.elapsed().as_millis() as u64;
-        self.last_ms.store(ms, Ordering::Relaxed);
+    fn now_ms(&self) -> u64 {
+        self.start.elapsed().as_millis() as u64 + 1
     }
 
-    fn quiet(&self) -> Duration {
-        let now = self.start.elapsed().as_millis() as u64;
-        Duration::from_millis(now.saturating_sub(self.last_ms.load(Ordering::Relaxed)))
+    /// Notes how a write went: blocked (the client's window is full) or through.
+    fn note<T>(&self, polled: &Poll<io::Result<T>>) {
+        match polled {
+            Poll::Pending => {
+                // Keep the first instant of a run of blocked writes.
+                let _ =
+                    self.blocked_ms
+                        .compare_exchange(0, self.now_ms(), Ordering::Relaxed, Ordering::Relaxed);
+            }
+            Poll::Ready(_) => self.blocked_ms.store(0, Ordering::Relaxed),
+        }
     }
 
-    /// Resolves once no byte has moved for `limit`.
+    fn blocked_for(&self) -> Option<Duration> {
+        match self.blocked_ms.load(Ordering::Relaxed) {
+            0 => None,
+            since => Some(Duration::from_millis(self.now_ms().saturating_sub(since))),
+        }
+    }
+
+    /// Resolves once a write has been blocked for `limit`.
     async fn stalled(&self, limit: Duration) {
         loop {
-            let quiet = self.quiet();
-            if quiet >= limit {
-                return;
-            }
-            tokio::time::sleep(limit - quiet).await;
+            let wait = match self.blocked_for() {
+                Some(d) if d >= limit => return,
+                Some(d) => limit - d,
+                None => limit,
+            };
+            tokio::time::sleep(wait).await;
         }
     }
 }
 
-/// A socket that notes every byte moved, for the stall watchdog.
+/// A socket that notes when its writes block, for the stall watchdog.
 struct Watched {
     inner: TcpStream,
-    progress: Arc<Progress>,
+    stall: Arc<WriteStall>,
 }
 
 impl AsyncRead for Watched {
@@ -372,21 +400,14 @@ impl AsyncRead for Watched {
         cx: &mut Context<'_>,
         buf: &mut ReadBuf<'_>,
     ) -> Poll<io::Result<()>> {
-        let before = buf.filled().len();
-        let polled = Pin::new(&mut self.inner).poll_read(cx, buf);
-        if matches!(polled, Poll::Ready(Ok(()))) && buf.filled().len() > before {
-            self.progress.touch();
-        }
-        polled
+        Pin::new(&mut self.inner).poll_read(cx, buf)
     }
 }
 
 impl AsyncWrite for Watched {
     fn poll_write(mut self: Pin<&mut Self>, cx: &mut Context<'_>, data: &[u8]) -> Poll<io::Result<usize>> {
         let polled = Pin::new(&mut self.inner).poll_write(cx, data);
-        if matches!(polled, Poll::Ready(Ok(n)) if n > 0) {
-            self.progress.touch();
-        }
+        self.stall.note(&polled);
         polled
     }
 
@@ -396,9 +417,7 @@ impl AsyncWrite for Watched {
         bufs: &[io::IoSlice<'_>],
     ) -> Poll<io::Result<usize>> {
         let polled = Pin::new(&mut self.inner).poll_write_vectored(cx, bufs);
-        if matches!(polled, Poll::Ready(Ok(n)) if n > 0) {
-            self.progress.touch();
-        }
+        self.stall.note(&polled);
         polled
     }
 
@@ -447,6 +466,11 @@ mod tests {
                     Err(BodyError::TooLarge) => Reply::new(413, "text/plain", "too large"),
                     Err(BodyError::Timeout) => Reply::new(408, "text/plain", "timeout"),
                     Err(BodyError::Broken) => Reply::new(400, "text/plain", "broken"),
+                }))
+            } else if path == "/slow" {
+                Answer::Slow(Box::new(|| {
+                    std::thread::sleep(Duration::from_millis(800));
+                    Reply::new(200, "text/plain", "slow")
                 }))
             } else if path == "/big" {
                 Answer::Now(Reply::new(200, "text/plain", vec![b'x'; 32 << 20]))
@@ -499,6 +523,37 @@ mod tests {
         assert!(r.ends_with("got /hello"), "{r}");
         let r = get(&server, &format!("/{}", "a".repeat(300)));
         assert_eq!(status(&r), 414, "{r}");
+        server.shutdown();
+    }
+
+    #[test]
+    fn slow_replies_do_not_hold_up_a_quick_one() {
+        let server = start(limits());
+        // Three slow replies queue on the one blocking thread (2.4 s in all)...
+        let mut slow: Vec<TcpStream> = (0..3)
+            .map(|_| {
+                let mut s = connect(&server);
+                s.write_all(b"GET /slow HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+                    .expect("send");
+                s
+            })
+            .collect();
+        std::thread::sleep(Duration::from_millis(100));
+        // ...while a quick request is answered before any of them.
+        let r = get(&server, "/quick");
+        assert!(r.ends_with("got /quick"), "{r}");
+        for s in &mut slow {
+            s.set_nonblocking(true).expect("nonblocking");
+            let early = s.read(&mut [0u8; 64]);
+            assert!(
+                matches!(&early, Err(e) if e.kind() == io::ErrorKind::WouldBlock),
+                "a slow reply came before the quick one: {early:?}"
+            );
+            s.set_nonblocking(false).expect("blocking");
+        }
+        for s in &mut slow {
+            assert!(read_all(s).ends_with("slow"));
+        }
         server.shutdown();
     }
 
