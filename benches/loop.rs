@@ -1,21 +1,81 @@
-//! Frame-to-command latency of one visual-servo iteration on the simulated
-//! rig: with a frame in hand, track the tip in its window, turn the pixel
-//! error into a manipulator target through the calibrated map, check the
-//! envelope and send the move through the real MP-285 driver (to the
-//! in-memory simulated controller: simulated time, no real waiting).
-//! Also the same with the camera grab (the synthetic microscope's render).
+//! One visual-servo iteration as a run takes it: control's own
+//! `Job::servo_step` on the simulated rig (the move commanded through the
+//! calibrated map with the envelope checked, sent by the real MP-285 driver
+//! to the in-memory simulated controller; the frame grabbed, which on the
+//! simulator means rendered; the tip tracked; the map corrected), with
+//! every event the step emits written to an MCAP log (the frame as
+//! `foxglove.RawImage`, zstd level 1, into a discarding writer so the disk
+//! is not measured). The render alone is measured too, to tell it apart.
+//!
+//! Criterion reports the mean; the step's p50 and p99 over every timed
+//! iteration are printed at the end.
+//!
+//! `cargo bench --bench loop`
 
+use std::cell::RefCell;
 use std::hint::black_box;
-use std::time::Duration;
+use std::io::Sink as Discard;
+use std::rc::Rc;
+use std::time::{Duration, Instant};
 
-use control::calibrate::Affine;
+use control::calibrate::{Affine, Calibration};
+use control::{Event, Job, JobConfig, Rig, Sink};
 use criterion::{criterion_group, criterion_main, Criterion};
+use record::json::{Position, ServoError};
+use record::{palette, topics, Annotations, Recorder};
 use rig::sim::{SimOptions, SimRig};
 use rig::{Camera, FocusDrive, Frame, Stage};
 use vision::TipFinder;
 
-fn finder() -> TipFinder {
-    TipFinder::new(rig::sim::tip_template().expect("the simulated tip template renders"))
+/// What a run logs of the events a servo step emits (the frame, the tip
+/// match, the servo error, the commanded position, the MP-285 bytes).
+struct LogSink {
+    rec: Recorder<Discard>,
+    template_px: (f64, f64),
+}
+
+impl Sink for LogSink {
+    fn event(&mut self, t: u64, e: &Event<'_>) {
+        let r = match *e {
+            Event::Frame(f) => self.rec.frame_seq(
+                topics::CAMERA_IMAGE,
+                t,
+                f.seq,
+                f.width as u32,
+                f.height as u32,
+                &f.data,
+            ),
+            Event::Tip { tip: Some(m), .. } => {
+                let mut a = Annotations::new();
+                let (w, h) = self.template_px;
+                a.rect(m.top_left.0, m.top_left.1, w, h, palette::TEMPLATE)
+                    .point(m.tip, 6.0, palette::TIP);
+                self.rec.annotations(topics::VISION_ANNOTATIONS, t, &a)
+            }
+            Event::ServoError {
+                target_px, tip_px, ..
+            } => self.rec.publish(
+                t,
+                &ServoError::new(target_px.0 - tip_px.0, target_px.1 - tip_px.1, 0),
+            ),
+            Event::Manipulator { position_um: p } => self.rec.publish(
+                t,
+                &Position {
+                    x_um: p[0],
+                    y_um: p[1],
+                    z_um: p[2],
+                },
+            ),
+            Event::Wire(w) => self.rec.wire(w.t_ns, w.device, w.sent, &w.bytes, &w.note),
+            _ => Ok(()),
+        };
+        r.expect("the log takes every event");
+    }
+}
+
+fn percentile(sorted: &[Duration], p: f64) -> Duration {
+    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
 }
 
 fn bench_loop(c: &mut Criterion) {
@@ -34,46 +94,75 @@ fn bench_loop(c: &mut Criterion) {
     sim.manipulator
         .move_to_um([start[0], start[1], z])
         .expect("lower");
-    let mut frame = Frame::new();
-    sim.camera.grab(&mut frame).expect("grab");
     let tip0 = map.to_px([start[0], start[1]]);
-    let mut finder = finder();
-    let env = sim.manipulator.envelope_um();
-    let mut flip = 1.0;
-    let iteration = |frame: &Frame, sim: &mut SimRig, finder: &mut TipFinder, flip: f64| {
-        let view = frame.view().expect("frame");
-        let tip = finder
-            .track(&view, (tip0[0], tip0[1]), 60, 0.5)
-            .expect("track")
-            .map_or((tip0[0], tip0[1]), |t| t.tip);
-        let target_px = [tip.0 + flip, tip.1];
-        let xy = map.to_um(target_px).expect("invertible");
-        let target = [xy[0], xy[1], z];
-        let inside = target
-            .iter()
-            .zip(env.iter())
-            .all(|(v, (lo, hi))| v >= lo && v <= hi);
-        if inside {
-            sim.manipulator.move_to_um(target).expect("move");
-        }
-        black_box(target)
+    let cfg = JobConfig {
+        um_per_px: rig::sim::UM_PER_PX,
+        fields_um: sim.fields_um(),
+        focus_range_um: rig::sim::FOCUS_RANGE_UM,
+        ..JobConfig::default()
     };
+    let template = rig::sim::tip_template().expect("the simulated tip template renders");
+    let (w, h) = rig::sim::TIP_TEMPLATE_SIZE;
+    let mut sink = LogSink {
+        rec: Recorder::new(std::io::sink()).expect("recorder"),
+        template_px: (w as f64, h as f64),
+    };
+    let mut render = Frame::new();
     let mut g = c.benchmark_group("servo");
     g.sample_size(30).measurement_time(Duration::from_secs(8));
-    g.bench_function("frame_to_command", |b| {
+    g.bench_function("sim_render_only", |b| {
         b.iter(|| {
-            flip = -flip;
-            iteration(&frame, &mut sim, &mut finder, flip)
+            sim.camera.grab(&mut render).expect("grab");
+            black_box(render.seq)
         })
     });
-    g.bench_function("grab_track_command", |b| {
-        b.iter(|| {
-            flip = -flip;
-            sim.camera.grab(&mut frame).expect("grab");
-            iteration(&frame, &mut sim, &mut finder, flip)
-        })
-    });
+    let steps: Rc<RefCell<Vec<Duration>>> = Rc::default();
+    {
+        let rig = Rig {
+            camera: &mut sim.camera,
+            focus: &mut sim.focus,
+            manipulator: &mut sim.manipulator,
+            stage: &mut sim.stage,
+            injector: &mut sim.injector,
+            clock: sim.clock.clone(),
+        };
+        let mut job = Job::new(rig, cfg, TipFinder::new(template), &mut sink).expect("valid job");
+        job.set_calibration(Calibration {
+            map,
+            rms_px: 0.0,
+            max_px: 0.0,
+            samples: 0,
+        });
+        let mut flip = 1.0;
+        let times = steps.clone();
+        g.bench_function("servo_step_with_log", |b| {
+            b.iter_custom(|iters| {
+                let mut total = Duration::ZERO;
+                for _ in 0..iters {
+                    flip = -flip;
+                    let target = (tip0[0] + flip, tip0[1]);
+                    let t0 = Instant::now();
+                    let tip = job.servo_step(1, target, z).expect("servo step");
+                    let dt = t0.elapsed();
+                    black_box(tip);
+                    total += dt;
+                    times.borrow_mut().push(dt);
+                }
+                total
+            })
+        });
+    }
     g.finish();
+    let mut all = steps.borrow().clone();
+    all.sort();
+    if !all.is_empty() {
+        println!(
+            "servo_step_with_log over {} iterations: p50 {:.2} ms, p99 {:.2} ms",
+            all.len(),
+            percentile(&all, 0.50).as_secs_f64() * 1e3,
+            percentile(&all, 0.99).as_secs_f64() * 1e3
+        );
+    }
 }
 
 criterion_group!(benches, bench_loop);

@@ -38,6 +38,8 @@ enum Command {
     Autofocus(cmd::autofocus::Args),
     /// Re-run the vision on a recorded log and report the first divergence.
     Replay(cmd::replay::Args),
+    /// Rewrite a log cut short by a crash into a complete one.
+    Recover(cmd::recover::Args),
     /// Check every configured device.
     Doctor(cmd::doctor::Args),
     /// Talk to an MP-285 controller on a serial port.
@@ -58,6 +60,7 @@ fn main() -> ExitCode {
         Command::Threshold(a) => cmd::threshold::run(a),
         Command::Autofocus(a) => cmd::autofocus::run(a),
         Command::Replay(a) => cmd::replay::run(a),
+        Command::Recover(a) => cmd::recover::run(a),
         Command::Doctor(a) => cmd::doctor::run(a),
         Command::Mp285(a) => cmd::mp285::run(a),
         Command::Mp285Sim(a) => cmd::mp285_sim::run(a),

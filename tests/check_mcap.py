@@ -10,10 +10,20 @@ Reads the log twice, by two routes that share no code with the Rust writer:
      a mono8 frame holds width*height bytes.
 
 Then compares per-topic message counts and schema names with what the caller
-expects, and prints a summary.
+expects, validates every JSON message against its channel's JSON Schema (with
+a small validator written here), and prints a summary. With --run-log it also
+checks what every `microinject run` log must hold: a microinject.RunConfig as
+the first message, logged at the run's epoch, and every /vision/detections
+frame_seq equal to the sequence of the /camera/image message it follows.
+
+With --stream the file may be cut short (a crash): it is read front to back
+by the package's StreamReader with CRC validation, as far as it goes, and
+one JSON object says how many messages were read, the last log time, the
+number of chunks, whether the footer was reached, and what stopped the reader.
 
 Usage:
-  check_mcap.py FILE [--expect JSON_OR_PATH] [--count TOPIC=N ...] [--schema TOPIC=NAME ...] [--json]
+  check_mcap.py FILE [--expect JSON_OR_PATH] [--count TOPIC=N ...] [--schema TOPIC=NAME ...] [--run-log] [--json]
+  check_mcap.py FILE --stream
 
 The expectation JSON is {"counts": {topic: n}, "schemas": {topic: name}}; a
 topic may appear in both. Exit status 0 when every check passes, 1 with one
@@ -193,6 +203,98 @@ def walk(buf, failures):
     return counts, chunks, stats
 
 
+def schema_errors(value, schema, where):
+    """The ways value breaks schema (the JSON Schema subset our schemas use)."""
+    errors = []
+    types = schema.get("type")
+    if types is not None:
+        names = types if isinstance(types, list) else [types]
+        ok = {
+            "object": lambda v: isinstance(v, dict),
+            "array": lambda v: isinstance(v, list),
+            "string": lambda v: isinstance(v, str),
+            "boolean": lambda v: isinstance(v, bool),
+            "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
+            "number": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+            "null": lambda v: v is None,
+        }
+        if not any(ok[n](value) for n in names):
+            return [f"{where}: {value!r} is not of type {types}"]
+    if "enum" in schema and value not in schema["enum"]:
+        errors.append(f"{where}: {value!r} is not one of {schema['enum']}")
+    if isinstance(value, dict):
+        for name in schema.get("required", []):
+            if name not in value:
+                errors.append(f"{where}: required field {name!r} is missing")
+        for name, sub in schema.get("properties", {}).items():
+            if name in value:
+                errors.extend(schema_errors(value[name], sub, f"{where}.{name}"))
+    if isinstance(value, list):
+        if "minItems" in schema and len(value) < schema["minItems"]:
+            errors.append(f"{where}: {len(value)} items, at least {schema['minItems']} expected")
+        if "maxItems" in schema and len(value) > schema["maxItems"]:
+            errors.append(f"{where}: {len(value)} items, at most {schema['maxItems']} expected")
+        if "items" in schema:
+            for i, item in enumerate(value):
+                errors.extend(schema_errors(item, schema["items"], f"{where}[{i}]"))
+    return errors
+
+
+def stream(path):
+    """Reads a possibly cut file with the package's StreamReader, as far as it goes."""
+    from mcap.records import Chunk, Footer, Message
+    from mcap.stream_reader import StreamReader
+
+    result = {"messages": 0, "last_log_time": None, "chunks": 0, "complete": False, "stopped": None}
+    try:
+        with open(path, "rb") as f:
+            # emit_chunks=False: the reader opens each chunk itself, validating its CRC.
+            reader = StreamReader(f, validate_crcs=True)
+            for record in reader.records:
+                if isinstance(record, Message):
+                    result["messages"] += 1
+                    result["last_log_time"] = record.log_time
+                elif isinstance(record, Footer):
+                    result["complete"] = True
+    except Exception as e:  # the reader's errors name no common base class
+        result["stopped"] = f"{type(e).__name__}: {e}"
+    try:
+        with open(path, "rb") as f:
+            for record in StreamReader(f, emit_chunks=True).records:
+                if isinstance(record, Chunk):
+                    result["chunks"] += 1
+    except Exception:
+        pass
+    return result
+
+
+def run_log_checks(reader, failures):
+    """The checks every `microinject run` log must pass (see --run-log)."""
+    first = True
+    image_seq = None
+    for schema, channel, message in reader.iter_messages():
+        if first:
+            first = False
+            if channel.topic != "/run/config" or schema is None or schema.name != "microinject.RunConfig":
+                failures.append(f"first message is on {channel.topic}, not /run/config (microinject.RunConfig)")
+            else:
+                cfg = json.loads(message.data)
+                if message.log_time != cfg.get("epoch_ns"):
+                    failures.append(f"/run/config logged at {message.log_time}, its epoch_ns is {cfg.get('epoch_ns')}")
+                if not isinstance(cfg.get("job"), dict) or not cfg["job"]:
+                    failures.append("/run/config holds no job settings")
+        if channel.topic == "/camera/image":
+            image_seq = message.sequence
+        elif channel.topic == "/vision/detections":
+            seq = json.loads(message.data).get("frame_seq")
+            if seq != image_seq:
+                failures.append(
+                    f"/vision/detections at {message.log_time}: frame_seq {seq}, the image before it is {image_seq}"
+                )
+    if first:
+        failures.append("the log holds no message")
+
+
 def parse_expectations(args):
     counts, schemas = {}, {}
     if args.expect:
@@ -219,7 +321,21 @@ def main():
     p.add_argument("--count", action="append", default=[], metavar="TOPIC=N")
     p.add_argument("--schema", action="append", default=[], metavar="TOPIC=NAME")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--run-log", action="store_true", help="also check what every run log must hold")
+    p.add_argument("--stream", action="store_true", help="read a possibly cut file as far as it goes")
     args = p.parse_args()
+    if args.stream:
+        try:
+            with open(args.file, "rb") as f:
+                head = f.read(8)
+        except OSError as e:
+            print(f"check_mcap: {args.file}: {e}", file=sys.stderr)
+            return 2
+        if head != MAGIC:
+            print(f"check_mcap: {args.file}: not an MCAP file (no MCAP magic at the start)", file=sys.stderr)
+            return 1
+        print(json.dumps(stream(args.file), sort_keys=True))
+        return 0
     try:
         want_counts, want_schemas = parse_expectations(args)
     except (ValueError, OSError, json.JSONDecodeError) as e:
@@ -248,15 +364,23 @@ def main():
     try:
         reader = make_reader(io.BytesIO(buf), validate_crcs=True)
         header = reader.get_header()
+        for schema in reader.get_summary().schemas.values():
+            if schema.encoding == "jsonschema" and json.loads(schema.data).get("type") != "object":
+                failures.append(f"schema {schema.name}: JSON Schema is not of type object")
+        invalid = 0
         for schema, channel, message in reader.iter_messages():
             t = topics.setdefault(channel.topic, {"schema": schema.name if schema else None, "count": 0})
             t["count"] += 1
             if channel.message_encoding == "json":
-                if not isinstance(json.loads(message.data), dict):
+                value = json.loads(message.data)
+                if not isinstance(value, dict):
                     failures.append(f"{channel.topic}: JSON message at {message.log_time} is not an object")
-        for schema in reader.get_summary().schemas.values():
-            if schema.encoding == "jsonschema" and json.loads(schema.data).get("type") != "object":
-                failures.append(f"schema {schema.name}: JSON Schema is not of type object")
+                elif schema is not None and schema.encoding == "jsonschema" and invalid < 10:
+                    errors = schema_errors(value, json.loads(schema.data), channel.topic)
+                    invalid += len(errors)
+                    failures.extend(f"message at {message.log_time}: {e}" for e in errors)
+        if args.run_log:
+            run_log_checks(make_reader(io.BytesIO(buf), validate_crcs=True), failures)
     except Exception as e:  # the reader's own errors name no common base class
         print(f"check_mcap: {args.file}: the mcap reader failed: {type(e).__name__}: {e}", file=sys.stderr)
         return 1

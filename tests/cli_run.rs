@@ -1,7 +1,8 @@
 //! End-to-end tests of `microinject run --sim` and `microinject replay`:
 //! the table, the files in --out, byte-identical logs for the same seed,
 //! replay passing on a log and failing on a tampered one, the log read back
-//! by the independent Python checker, and bad input.
+//! by the independent Python checker (schemas, the configuration first,
+//! frame numbers), the annotation colours, and bad input.
 
 use std::path::Path;
 use std::process::Command;
@@ -102,22 +103,28 @@ fn same_seed_gives_byte_identical_logs_and_replay_passes_then_fails_when_tampere
     // is a divergence, named, found by re-running the vision.
     let t = dir.path().join("tampered.mcap");
     {
+        use record::json::{Detections, RunConfig};
         let reader = record::LogReader::open(&a).expect("reads");
         let mut rec = record::create_file(&t).expect("creates");
         let mut done = false;
         for m in reader.messages() {
             match m.expect("message") {
                 record::Message::Frame(f) => rec
-                    .frame(&f.topic, f.t_ns, f.width, f.height, &f.data)
+                    .frame_seq(&f.topic, f.t_ns, f.seq.into(), f.width, f.height, &f.data)
                     .expect("frame"),
-                record::Message::Json(mut j) => {
-                    if j.topic == "/vision/detections" && !done {
-                        if let Some(x) = j.value["embryos"][0]["center"][0].as_f64() {
-                            j.value["embryos"][0]["center"][0] = serde_json::json!(x + 5.0);
+                record::Message::Json(j) => {
+                    if let Some(c) = j.parse::<RunConfig>() {
+                        rec.publish(j.t_ns, &c.expect("config")).expect("config");
+                    } else if let Some(d) = j.parse::<Detections>() {
+                        let mut d = d.expect("detections");
+                        if let (Some(e), false) = (d.embryos.first_mut(), done) {
+                            e.center_px[0] += 5.0;
                             done = true;
                         }
+                        rec.publish(j.t_ns, &d).expect("detections");
+                    } else {
+                        rec.json(&j.topic, j.t_ns, &j.value).expect("json")
                     }
-                    rec.json(&j.topic, j.t_ns, &j.value).expect("json")
                 }
                 _ => {}
             }
@@ -175,6 +182,11 @@ fn the_log_reads_back_with_the_independent_python_checker() {
         .arg("/camera/image=foxglove.RawImage")
         .arg("--schema")
         .arg("/log=foxglove.Log")
+        .arg("--schema")
+        .arg("/vision/detections=microinject.Detections")
+        .arg("--schema")
+        .arg("/run/config=microinject.RunConfig")
+        .arg("--run-log")
         .output()
         .expect("python3 runs (CI installs it with the mcap package)");
     assert!(
@@ -206,4 +218,48 @@ fn bad_input_is_one_clear_line_and_the_log_is_closed() {
     let o = bin().arg("replay").arg(&junk).output().expect("runs");
     assert!(!o.status.success());
     assert!(!String::from_utf8_lossy(&o.stderr).contains("panicked"));
+}
+
+#[test]
+fn the_log_draws_with_the_readme_palette_and_numbers_embryos_from_one() {
+    use record::{palette, PointsKind};
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("run.mcap");
+    assert!(run(4, 2, &log, None).status.success());
+    let reader = record::LogReader::open(&log).expect("reads");
+    let (mut ellipses, mut rects, mut dots) = (0, 0, 0);
+    let mut injected = Vec::new();
+    for m in reader.messages() {
+        match m.expect("message") {
+            record::Message::Annotations(a) => {
+                for p in &a.annotations.points {
+                    match (p.kind, p.points.len()) {
+                        (PointsKind::LineLoop, 4) => {
+                            rects += 1;
+                            assert_eq!(p.outline, palette::TEMPLATE);
+                        }
+                        (PointsKind::LineLoop, _) => {
+                            ellipses += 1;
+                            assert!(p.outline == palette::EMBRYO || p.outline == palette::DEAD_EMBRYO);
+                        }
+                        (PointsKind::Points, 1) => {
+                            dots += 1;
+                            assert!(p.outline == palette::TARGET || p.outline == palette::TIP);
+                        }
+                        other => panic!("unexpected shape {other:?}"),
+                    }
+                }
+            }
+            record::Message::Json(j) if j.topic == record::topics::INJECTOR => {
+                injected.push(j.value["embryo"].as_u64().expect("embryo"));
+            }
+            _ => {}
+        }
+    }
+    assert!(ellipses > 0 && rects > 0 && dots > 0, "{ellipses} {rects} {dots}");
+    assert_eq!(
+        injected,
+        vec![1, 2],
+        "embryos are numbered from 1 on /injector too"
+    );
 }

@@ -66,8 +66,8 @@ fn a_simulated_rig_file_runs_injects_and_gets_its_calibration_written_back() {
     assert!(stderr.contains("inject"), "{stderr}");
     assert!(std::fs::metadata(&log).expect("log written").len() > 1000);
 
-    // The log is whole; replay checks its vision but does not re-derive the
-    // commands, which came from the file's settings, not the seed alone.
+    // The log is whole and records the file's settings: replay runs the
+    // same job again with them and finds every command the same.
     let r = Command::new(env!("CARGO_BIN_EXE_microinject"))
         .arg("replay")
         .arg(&log)
@@ -75,7 +75,7 @@ fn a_simulated_rig_file_runs_injects_and_gets_its_calibration_written_back() {
         .expect("replay runs");
     let (rout, rerr) = text(&r);
     assert!(r.status.success(), "{rout}\n{rerr}");
-    assert!(rout.contains("not re-derived"), "{rout}");
+    assert!(rout.contains("replay matches"), "{rout}");
 
     let written = std::fs::read_to_string(&cfg).expect("read back");
     assert!(

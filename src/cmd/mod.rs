@@ -6,6 +6,7 @@ pub mod doctor;
 pub mod focus;
 pub mod mp285;
 pub mod mp285_sim;
+pub mod recover;
 pub mod replay;
 pub mod run;
 pub mod serve;

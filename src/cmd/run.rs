@@ -7,21 +7,23 @@
 //! FILE` the rig file's settings drive the job, on its real devices unless
 //! every device is `sim`, and an accepted calibration is written back to it.
 
+pub mod header;
 mod real;
 pub(crate) mod report;
 pub mod sink;
 pub mod template;
 
 use std::fs::File;
-use std::io::{BufWriter, Seek, Write};
+use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
 use control::calibrate::Calibration;
-use control::{Job, JobConfig, JobReport, Rig};
+use control::{Job, JobConfig, JobReport, Rig, Sink};
 use rig::sim::{SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
 use rig::SystemClock;
+use vision::TipFinder;
 
 use crate::config::{now_unix_s, write_calibration, CalibrationRecord, RigConfig};
 use sink::RunSink;
@@ -61,56 +63,22 @@ pub struct SimRun {
     pub embryos: usize,
 }
 
-impl SimRun {
-    /// The header logged at the start of the run.
-    pub fn header(&self) -> serde_json::Value {
-        serde_json::json!({ "rig": "sim", "seed": self.seed, "embryos": self.embryos, "version": env!("CARGO_PKG_VERSION") })
-    }
-
-    /// Reads a header back.
-    pub fn from_header(v: &serde_json::Value) -> Option<SimRun> {
-        // A run with a rig file's settings cannot be re-derived from seed and size alone.
-        if v["rig"] != "sim" || !v["config"].is_null() {
-            return None;
-        }
-        Some(SimRun {
-            seed: v["seed"].as_u64()?,
-            embryos: usize::try_from(v["embryos"].as_u64()?).ok()?,
-        })
-    }
-}
-
-/// Runs the simulated job into `sink`; `stopwatch` times detection for the table.
+/// The simulated dish of `run`.
 ///
 /// # Errors
-/// When the simulated rig or the job cannot be set up.
-pub fn run_sim<W: Write + Seek>(
-    run: SimRun,
-    sink: &mut RunSink<W>,
-    stopwatch: bool,
-) -> anyhow::Result<(JobReport, SimRig)> {
-    let (report, sim, _) = run_sim_with(run, None, sink, stopwatch)?;
-    Ok((report, sim))
-}
-
-/// As [`run_sim`], with the job settings of a rig file (`None`: the
-/// simulator's own); the fields always come from the simulated dish. Also
-/// returns the calibration the job accepted.
-///
-/// # Errors
-/// When the simulated rig or the job cannot be set up.
-fn run_sim_with<W: Write + Seek>(
-    run: SimRun,
-    rig_cfg: Option<&RigConfig>,
-    sink: &mut RunSink<W>,
-    stopwatch: bool,
-) -> anyhow::Result<(JobReport, SimRig, Option<Calibration>)> {
+/// When the simulated rig cannot be built.
+pub fn sim_rig(run: SimRun) -> anyhow::Result<SimRig> {
     let opts = SimOptions {
         embryos: run.embryos,
         ..SimOptions::default()
     };
-    let mut sim = SimRig::new(run.seed, &opts).map_err(|e| anyhow::anyhow!("the simulated rig: {e}"))?;
-    let cfg = match rig_cfg {
+    SimRig::new(run.seed, &opts).map_err(|e| anyhow::anyhow!("the simulated rig: {e}"))
+}
+
+/// The job settings of a simulated run: a rig file's (`None`: the
+/// simulator's own), with the fields always from the simulated dish.
+pub fn sim_job_config(sim: &SimRig, rig_cfg: Option<&RigConfig>) -> JobConfig {
+    match rig_cfg {
         // focus.range_um describes a real drive's travel (RIG.md's by default);
         // the simulated drive searches its own, where the simulated dish is.
         Some(c) => JobConfig {
@@ -124,36 +92,58 @@ fn run_sim_with<W: Write + Seek>(
             focus_range_um: FOCUS_RANGE_UM,
             ..JobConfig::default()
         },
-    };
-    let finder = template::sim_tip_finder()?;
-    let mut header = run.header();
-    if let Some(c) = rig_cfg {
-        let file = c
-            .path
-            .as_ref()
-            .map_or_else(|| "built-in".into(), |p| p.display().to_string());
-        header["config"] = serde_json::json!(file);
     }
-    sink.header(&header);
-    let (report, calibration) = {
-        let rig = Rig {
-            camera: &mut sim.camera,
-            focus: &mut sim.focus,
-            manipulator: &mut sim.manipulator,
-            stage: &mut sim.stage,
-            injector: &mut sim.injector,
-            clock: sim.clock.clone(),
-        };
-        let job = Job::new(rig, cfg, finder, sink).context("job settings")?;
-        let mut job = if stopwatch {
-            job.with_stopwatch(Box::new(SystemClock::new()))
-        } else {
-            job
-        };
-        let report = job.run();
-        (report, job.calibration().cloned())
+}
+
+/// Runs the job with `cfg` on the simulated rig into `sink`; `stopwatch`
+/// times detection for the table. Returns the report and the calibration
+/// the job accepted.
+///
+/// # Errors
+/// When the job settings are refused.
+pub fn run_on_sim(
+    sim: &mut SimRig,
+    cfg: JobConfig,
+    finder: TipFinder,
+    sink: &mut dyn Sink,
+    stopwatch: bool,
+) -> anyhow::Result<(JobReport, Option<Calibration>)> {
+    let rig = Rig {
+        camera: &mut sim.camera,
+        focus: &mut sim.focus,
+        manipulator: &mut sim.manipulator,
+        stage: &mut sim.stage,
+        injector: &mut sim.injector,
+        clock: sim.clock.clone(),
     };
-    Ok((report, sim, calibration))
+    let job = Job::new(rig, cfg, finder, sink).context("job settings")?;
+    let mut job = if stopwatch {
+        job.with_stopwatch(Box::new(SystemClock::new()))
+    } else {
+        job
+    };
+    let report = job.run();
+    Ok((report, job.calibration().cloned()))
+}
+
+/// The simulated run of `run`: its log header first, then the job.
+fn run_sim<W: Write>(
+    run: SimRun,
+    rig_cfg: Option<&RigConfig>,
+    sink: &mut RunSink<W>,
+) -> anyhow::Result<(JobReport, Option<Calibration>)> {
+    let mut sim = sim_rig(run)?;
+    let cfg = sim_job_config(&sim, rig_cfg);
+    let template = rig::sim::tip_template()?;
+    let file = rig_cfg.and_then(|c| c.path.as_deref());
+    sink.start(&header::sim_config(
+        header::COMMAND_RUN,
+        run,
+        &cfg,
+        &template,
+        file,
+    )?);
+    run_on_sim(&mut sim, cfg, TipFinder::new(template), sink, true)
 }
 
 /// Runs the subcommand.
@@ -178,18 +168,22 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let tw = template::size_px();
     let mut sink: RunSink<BufWriter<File>> = RunSink::new(rec, tw, true);
+    if let Some(out) = &args.out {
+        sink = sink.with_pictures(out.clone());
+    }
     let run = SimRun {
         seed: args.seed,
         embryos: args.embryos,
     };
     let outcome = match &rig_cfg {
         Some(c) if !c.is_simulated() => real::run_real(c, &mut sink),
-        _ => run_sim_with(run, rig_cfg.as_ref(), &mut sink, true).map(|(r, _sim, cal)| (r, cal)),
+        _ => run_sim(run, rig_cfg.as_ref(), &mut sink),
     };
     // Close the log cleanly whatever happened.
     let closed = sink.finish();
     let (report, calibration) = outcome?;
     closed?;
+    sink.pictures_result()?;
     if let (Some(c), Some(cal)) = (&rig_cfg, calibration) {
         if let Some(path) = &c.path {
             let rec = CalibrationRecord::new(&cal, now_unix_s());
@@ -200,7 +194,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     print!("{}", report::table(&report));
     if let Some(out) = &args.out {
-        report::write_out(out, &report, &sink.snapshots, &sink.focus_curves, tw)?;
+        report::write_out(out, &report, &sink.focus_curves)?;
     }
     Ok(if report.all_ok() {
         ExitCode::SUCCESS

@@ -20,7 +20,7 @@ use super::backend::{Backend, Finish, Publish};
 use super::guard::{Flags, GuardCamera, GuardManipulator, HaltingStop};
 use super::sink::{ConsoleSink, Pace};
 use super::state::{Event, Shot};
-use crate::cmd::run::{sink::RunSink, template};
+use crate::cmd::run::{header, sink::RunSink, template, SimRun};
 
 /// The run's log sink (the same adapter `microinject run` uses).
 type LogSink = RunSink<BufWriter<File>>;
@@ -85,6 +85,17 @@ impl SimBackend {
         let rec =
             record::create_file(log_path).with_context(|| format!("cannot create {}", log_path.display()))?;
         let mut log = RunSink::new(Some(rec), template_px, false);
+        let run = SimRun {
+            seed,
+            embryos: embryos.max(1),
+        };
+        log.start(&header::sim_config(
+            header::COMMAND_SERVE,
+            run,
+            &cfg,
+            finder.template(),
+            None,
+        )?);
         let flags = Arc::new(Flags::default());
         let stop: Arc<dyn StopHandle> = Arc::new(HaltingStop {
             inner: sim.manipulator.stop_handle(),

@@ -6,7 +6,7 @@ use vision::DetectConfig;
 use crate::error::ControlError;
 
 /// Settings of a whole job.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct JobConfig {
     /// Object-space pixel size, um/px.
     pub um_per_px: f64,

@@ -314,10 +314,7 @@ where
         let tol = self.cfg.servo_tol_px;
         let mut last_err = f64::INFINITY;
         for it in 0..=self.cfg.servo_max_iter {
-            let um = self.px_to_um(p, z)?;
-            self.move_manip(um)?;
-            self.grab()?;
-            let Some(m) = self.track_near(p)? else {
+            let Some(tip) = self.servo_step(index, p, z)? else {
                 if acc == Accuracy::ClosedOrMapped && it == 0 {
                     self.log(
                         Level::Warn,
@@ -329,15 +326,9 @@ where
                     min_score: self.cfg.tip_min_score,
                 });
             };
-            self.servo_report(index, p, m.tip);
-            last_err = dist(p, m.tip);
+            last_err = dist(p, tip);
             if last_err <= tol {
-                return Ok(m.tip);
-            }
-            // The tip shows where the map says `p`'s command lands: shift the offset.
-            if let Some(c) = self.calibration.as_mut() {
-                c.map.t[0] += m.tip.0 - p.0;
-                c.map.t[1] += m.tip.1 - p.1;
+                return Ok(tip);
             }
         }
         Err(StepError::NotConverged {
@@ -345,6 +336,40 @@ where
             error_px: last_err,
             tol_px: tol,
         })
+    }
+
+    /// One iteration of the visual servo (the loop `servo` repeats): the
+    /// manipulator commanded so the calibrated map puts the tip on pixel
+    /// `target_px` in plane `z_um` (envelope checked first), a frame
+    /// grabbed, the tip tracked near the target and reported, and the map's
+    /// offset corrected when the tip is off by more than the tolerance.
+    /// Returns where the tip was seen, `None` when it was not. Public so the
+    /// loop bench times the very step a run takes; needs a calibration
+    /// ([`Job::set_calibration`] or the job's own).
+    ///
+    /// # Errors
+    /// No calibration, a target outside the envelope, a device failure.
+    pub fn servo_step(
+        &mut self,
+        embryo: usize,
+        target_px: (f64, f64),
+        z_um: f64,
+    ) -> Result<Option<(f64, f64)>, StepError> {
+        let um = self.px_to_um(target_px, z_um)?;
+        self.move_manip(um)?;
+        self.grab()?;
+        let Some(m) = self.track_near(target_px)? else {
+            return Ok(None);
+        };
+        self.servo_report(embryo, target_px, m.tip);
+        if dist(target_px, m.tip) > self.cfg.servo_tol_px {
+            // The tip shows where the map says the target's command lands: shift the offset.
+            if let Some(c) = self.calibration.as_mut() {
+                c.map.t[0] += m.tip.0 - target_px.0;
+                c.map.t[1] += m.tip.1 - target_px.1;
+            }
+        }
+        Ok(Some(m.tip))
     }
 
     /// Straight back out to the approach point, then raised.

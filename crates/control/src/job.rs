@@ -125,6 +125,12 @@ where
         self.calibration.as_ref()
     }
 
+    /// Uses `cal` as the image <-> manipulator map (for
+    /// [`Job::servo_step`] outside a run; [`Job::run`] calibrates itself).
+    pub fn set_calibration(&mut self, cal: Calibration) {
+        self.calibration = Some(cal);
+    }
+
     /// Runs every field and embryo; failures of one embryo are reported in its
     /// row and the job goes on; a fault that makes going on unsafe withdraws
     /// the pipette (if it can) and stops.

@@ -10,7 +10,7 @@
 use crate::error::ControlError;
 
 /// The optics of a rig.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Optics {
     /// Numerical aperture of the objective.
     pub na: f64,

@@ -36,15 +36,15 @@ pub struct Rgba {
 impl Rgba {
     /// Fully transparent: "no fill".
     pub const NONE: Rgba = Rgba::new(0.0, 0.0, 0.0, 0.0);
-    /// Opaque red (the target).
+    /// Opaque red.
     pub const RED: Rgba = Rgba::new(1.0, 0.0, 0.0, 1.0);
-    /// Opaque green (the embryo outline).
+    /// Opaque green.
     pub const GREEN: Rgba = Rgba::new(0.0, 1.0, 0.0, 1.0);
     /// Opaque blue.
     pub const BLUE: Rgba = Rgba::new(0.0, 0.4, 1.0, 1.0);
-    /// Opaque yellow (the pipette tip).
+    /// Opaque yellow.
     pub const YELLOW: Rgba = Rgba::new(1.0, 0.9, 0.0, 1.0);
-    /// Opaque cyan (the template rectangle).
+    /// Opaque cyan.
     pub const CYAN: Rgba = Rgba::new(0.0, 0.9, 0.9, 1.0);
     /// Opaque white (text).
     pub const WHITE: Rgba = Rgba::new(1.0, 1.0, 1.0, 1.0);

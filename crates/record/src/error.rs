@@ -82,8 +82,9 @@ pub enum RecordError {
         /// What the reader met at the cut.
         reason: String,
     },
-    /// The file is damaged: a bad CRC, a record that does not parse, a bad index.
-    #[error("{path}: corrupt MCAP after {after_messages} messages (last log time {last_t_ns} ns): {source}")]
+    /// The file is damaged: a bad chunk CRC, a record that does not parse,
+    /// a length that runs past the end of its record or of the file.
+    #[error("{path}: corrupt MCAP after {after_messages} messages (last log time {last_t_ns} ns): {reason}")]
     Corrupt {
         /// The file.
         path: PathBuf,
@@ -91,9 +92,8 @@ pub enum RecordError {
         after_messages: u64,
         /// Log time of the last good message (0 when none).
         last_t_ns: u64,
-        /// The MCAP reader's error.
-        #[source]
-        source: mcap::McapError,
+        /// What is wrong, and at which byte.
+        reason: String,
     },
     /// A section's CRC does not match its bytes.
     #[error(
@@ -108,6 +108,12 @@ pub enum RecordError {
         stored: u32,
         /// The CRC of the bytes as they are.
         computed: u32,
+    },
+    /// `recover` was asked to write over the file it reads.
+    #[error("{path}: recover would overwrite the log it reads; name another output file")]
+    SameFile {
+        /// The file.
+        path: PathBuf,
     },
     /// A message's bytes do not decode as its channel's schema says.
     #[error("{path}: message {index} on {topic} (log time {t_ns} ns): {reason}")]

@@ -1,6 +1,7 @@
-//! The typed JSON messages of a run (focus score, positions, servo error,
-//! MP-285 wire bytes, injections, events), each with a JSON Schema so that
-//! Foxglove lists their fields for plots without any plugin.
+//! The typed JSON messages of a run (its configuration, focus score,
+//! positions, servo error, detections, MP-285 wire bytes, injections,
+//! events), each with a JSON Schema so that Foxglove lists their fields for
+//! plots without any plugin.
 //!
 //! Field names carry their unit (`z_um`, `dx_px`) because a plot axis shows
 //! only the name.
@@ -158,7 +159,7 @@ impl JsonMessage for Wire {
 /// One injection pulse into one embryo.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Injection {
-    /// Which embryo of the run, from 0.
+    /// Which embryo of the run, from 1 (as on `/events` and in the table).
     pub embryo: u32,
     /// Pulse pressure in kPa.
     pub pressure_kpa: f64,
@@ -177,20 +178,129 @@ impl JsonMessage for Injection {
 /// A state change or outcome of the sequence.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Event {
-    /// What happened, in snake case (`autofocus_done`, `embryo_skipped`).
+    /// What happened, in snake case (`state`, `row`, `calibration`).
     pub kind: String,
-    /// Which embryo, when it concerns one.
+    /// Which embryo, from 1, when it concerns one.
     pub embryo: Option<u32>,
     /// The sequence state it happened in (`autofocus`, `servo`).
     pub state: String,
-    /// Free text for a person.
-    pub detail: String,
+    /// What a viewer or a script reads about it: a JSON object whose fields
+    /// depend on `kind` (a result row's columns, a calibration's numbers),
+    /// `{}` when there is nothing more to say.
+    pub detail: serde_json::Value,
+}
+
+impl Event {
+    /// An event with no detail (`{}`).
+    pub fn new(kind: &str, embryo: Option<u32>, state: &str) -> Self {
+        Event {
+            kind: kind.to_owned(),
+            embryo,
+            state: state.to_owned(),
+            detail: serde_json::Value::Object(serde_json::Map::new()),
+        }
+    }
 }
 
 impl JsonMessage for Event {
     const SCHEMA_NAME: &'static str = "microinject.Event";
     const TOPIC: &'static str = topics::EVENTS;
-    const JSON_SCHEMA: &'static str = r#"{"title":"microinject.Event","type":"object","properties":{"kind":{"type":"string"},"embryo":{"type":["integer","null"]},"state":{"type":"string"},"detail":{"type":"string"}},"required":["kind","embryo","state","detail"]}"#;
+    const JSON_SCHEMA: &'static str = r#"{"title":"microinject.Event","type":"object","properties":{"kind":{"type":"string"},"embryo":{"type":["integer","null"]},"state":{"type":"string"},"detail":{"type":"object"}},"required":["kind","embryo","state","detail"]}"#;
+}
+
+/// One embryo found in a frame, with the numbers `replay` recomputes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Detection {
+    /// Centre (x, y) in px (origin at the centre of the top-left pixel).
+    pub center_px: [f64; 2],
+    /// Full axis lengths (major, minor) of the membrane ellipse, px.
+    pub axes_px: [f64; 2],
+    /// Angle of the major axis from +x towards +y, degrees.
+    pub angle_deg: f64,
+    /// The adaptive-threshold block size that found it, px.
+    pub block: u64,
+    /// The threshold offset that found it, grey levels.
+    pub param1: f64,
+    /// The detector's confidence, 0..1.
+    pub confidence: f64,
+    /// True for an opaque (dead) embryo.
+    pub dead: bool,
+}
+
+/// The embryos detected in one frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Detections {
+    /// The frame: the MCAP sequence of its `/camera/image` message.
+    pub frame_seq: u64,
+    /// What was found, in the detector's order.
+    pub embryos: Vec<Detection>,
+}
+
+impl JsonMessage for Detections {
+    const SCHEMA_NAME: &'static str = "microinject.Detections";
+    const TOPIC: &'static str = topics::VISION_DETECTIONS;
+    const JSON_SCHEMA: &'static str = r#"{"title":"microinject.Detections","type":"object","properties":{"frame_seq":{"type":"integer"},"embryos":{"type":"array","items":{"type":"object","properties":{"center_px":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2},"axes_px":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2},"angle_deg":{"type":"number"},"block":{"type":"integer"},"param1":{"type":"number"},"confidence":{"type":"number"},"dead":{"type":"boolean"}},"required":["center_px","axes_px","angle_deg","block","param1","confidence","dead"]}}},"required":["frame_seq","embryos"]}"#;
+}
+
+/// The simulated dish a run was made on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SimDish {
+    /// The dish's seed.
+    pub seed: u64,
+    /// Embryos in the dish.
+    pub embryos: u64,
+}
+
+/// The pipette-tip template a run matched.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TipTemplateInfo {
+    /// SHA-256 of the template (width and height as u32 LE, the tip offset
+    /// as two u32 LE, then the mono8 pixels row by row), lower-case hex.
+    pub sha256: String,
+    /// Width, px.
+    pub width: u32,
+    /// Height, px.
+    pub height: u32,
+    /// Where the tip is in the template (column, row), px.
+    pub offset_px: [u32; 2],
+    /// Where it came from: `sim` (rendered) or the template file's path.
+    pub source: String,
+}
+
+/// Everything a run was made with: the first message of every log, so
+/// that `replay` can use the run's own settings.
+///
+/// `job` and `optics` are the binary's settings serialised as they are, so
+/// a setting added there is logged with no change here.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    /// The version of microinject that wrote the log.
+    pub version: String,
+    /// The command that wrote it: `run` (one job, which `replay` can run
+    /// again) or `serve` (the console's operator actions).
+    pub command: String,
+    /// `sim` or `real`.
+    pub rig: String,
+    /// The simulated dish, for a simulated rig.
+    pub sim: Option<SimDish>,
+    /// The rig file, if one was given.
+    pub config_file: Option<String>,
+    /// Log time of the rig clock's zero, ns since the Unix epoch (a fixed
+    /// date for simulated runs, so their logs stay byte-identical; the start
+    /// time for real ones). Every log time is this plus the rig clock.
+    pub epoch_ns: u64,
+    /// The microscope's optics.
+    pub optics: serde_json::Value,
+    /// The job's settings: pixel size, detection, autofocus, servo, target.
+    pub job: serde_json::Value,
+    /// The tip template.
+    pub tip_template: TipTemplateInfo,
+}
+
+impl JsonMessage for RunConfig {
+    const SCHEMA_NAME: &'static str = "microinject.RunConfig";
+    const TOPIC: &'static str = topics::RUN_CONFIG;
+    const JSON_SCHEMA: &'static str = r#"{"title":"microinject.RunConfig","type":"object","properties":{"version":{"type":"string"},"command":{"type":"string"},"rig":{"type":"string","enum":["sim","real"]},"sim":{"type":["object","null"],"properties":{"seed":{"type":"integer"},"embryos":{"type":"integer"}},"required":["seed","embryos"]},"config_file":{"type":["string","null"]},"epoch_ns":{"type":"integer"},"optics":{"type":"object"},"job":{"type":"object"},"tip_template":{"type":"object","properties":{"sha256":{"type":"string"},"width":{"type":"integer"},"height":{"type":"integer"},"offset_px":{"type":"array","items":{"type":"integer"},"minItems":2,"maxItems":2},"source":{"type":"string"}},"required":["sha256","width","height","offset_px","source"]}},"required":["version","command","rig","sim","config_file","epoch_ns","optics","job","tip_template"]}"#;
 }
 
 #[cfg(test)]
@@ -211,24 +321,86 @@ mod tests {
         schema_is_valid_json::<Wire>();
         schema_is_valid_json::<Injection>();
         schema_is_valid_json::<Event>();
+        schema_is_valid_json::<Detections>();
+        schema_is_valid_json::<RunConfig>();
     }
 
-    #[test]
-    fn schema_properties_match_serialized_fields() {
-        let w = Wire::new("mp285", true, b"c\r", "status");
-        let v = serde_json::to_value(&w).expect("serializes");
-        let s: serde_json::Value = serde_json::from_str(Wire::JSON_SCHEMA).expect("parses");
-        let fields: Vec<_> = v.as_object().expect("object").keys().cloned().collect();
-        let props: Vec<_> = s["properties"]
+    /// The schema's properties (and their required list) name exactly the serialised fields.
+    fn fields_match<T: JsonMessage>(msg: &T) {
+        let v = serde_json::to_value(msg).expect("serializes");
+        let s: serde_json::Value = serde_json::from_str(T::JSON_SCHEMA).expect("parses");
+        let mut fields: Vec<_> = v.as_object().expect("object").keys().cloned().collect();
+        let mut props: Vec<_> = s["properties"]
             .as_object()
             .expect("object")
             .keys()
             .cloned()
             .collect();
-        let (mut a, mut b) = (fields, props);
-        a.sort();
-        b.sort();
-        assert_eq!(a, b);
+        let mut required: Vec<_> = s["required"]
+            .as_array()
+            .expect("required")
+            .iter()
+            .map(|r| r.as_str().expect("name").to_owned())
+            .collect();
+        fields.sort();
+        props.sort();
+        required.sort();
+        assert_eq!(fields, props, "{}", T::SCHEMA_NAME);
+        assert_eq!(fields, required, "{}", T::SCHEMA_NAME);
+    }
+
+    #[test]
+    fn schema_properties_match_serialized_fields() {
+        fields_match(&Wire::new("mp285", true, b"c\r", "status"));
+        fields_match(&Event::new("state", Some(1), "inject"));
+        fields_match(&ServoError::new(1.0, 2.0, 3));
+        let d = Detection {
+            center_px: [1.0, 2.0],
+            axes_px: [3.0, 4.0],
+            angle_deg: 5.0,
+            block: 7,
+            param1: 5.0,
+            confidence: 0.9,
+            dead: false,
+        };
+        fields_match(&Detections {
+            frame_seq: 3,
+            embryos: vec![d.clone()],
+        });
+        let item: serde_json::Value = serde_json::from_str(Detections::JSON_SCHEMA).expect("parses");
+        let mut item_props: Vec<_> = item["properties"]["embryos"]["items"]["properties"]
+            .as_object()
+            .expect("object")
+            .keys()
+            .cloned()
+            .collect();
+        let mut d_fields: Vec<_> = serde_json::to_value(&d)
+            .expect("serializes")
+            .as_object()
+            .expect("object")
+            .keys()
+            .cloned()
+            .collect();
+        item_props.sort();
+        d_fields.sort();
+        assert_eq!(item_props, d_fields);
+        fields_match(&RunConfig {
+            version: "0".into(),
+            command: "run".into(),
+            rig: "sim".into(),
+            sim: Some(SimDish { seed: 1, embryos: 2 }),
+            config_file: None,
+            epoch_ns: 0,
+            optics: serde_json::json!({}),
+            job: serde_json::json!({}),
+            tip_template: TipTemplateInfo {
+                sha256: String::new(),
+                width: 1,
+                height: 1,
+                offset_px: [0, 0],
+                source: "sim".into(),
+            },
+        });
     }
 
     #[test]

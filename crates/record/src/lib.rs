@@ -7,13 +7,19 @@
 //!   protobuf, with the descriptor sets of the `foxglove` crate), and typed
 //!   JSON messages with JSON Schemas for plots and device traffic
 //!   ([`json`]). Chunks are zstd-compressed.
-//! - [`LogReader`] reads a log back into [`Message`]s, checking CRCs; a
-//!   truncated or damaged file is an error that says where.
-//! - [`replay::steps`] cuts a log into one step per frame.
+//! - [`LogReader`] reads a log back into [`Message`]s, checking CRCs,
+//!   streaming it from the file a chunk at a time; a truncated or damaged
+//!   file is an error that says where, and every length in it is checked
+//!   against the file before anything is allocated.
+//! - [`replay::steps`] cuts a log into one step per frame;
+//!   [`replay::LiveCompare`] compares a log being written with a logged one.
+//! - [`recover`] rewrites a log cut by a crash into a complete one.
 //!
-//! The crate never reads a clock: every call takes its log time (ns from
-//! the run's start, from the run's `Clock`), so the same calls give a
-//! byte-identical file. [`topics`] names the topics.
+//! The crate never reads a clock: every call takes its time on the run's
+//! `Clock`, logged after the recorder's epoch, so the same calls give a
+//! byte-identical file. Chunks close at least once a second of log time,
+//! so a crash loses less than that. [`topics`] names the topics and
+//! [`palette`] the colours of the annotations.
 //!
 //! ```
 //! use record::{json::FocusScore, topics, Annotations, Level, LogReader, Message, Recorder, Rgba};
@@ -39,16 +45,21 @@
 mod annotations;
 mod error;
 pub mod json;
+pub mod palette;
+mod raw;
 mod rawimage;
 mod reader;
+mod recover;
 pub mod replay;
 pub mod topics;
 mod writer;
 
 pub use annotations::{Annotations, Circle, Points, PointsKind, Rgba, Text};
 pub use error::RecordError;
+pub use raw::MAX_RECORD_BYTES;
 pub use reader::{
     AnnotationsMsg, ChannelSummary, FrameMsg, JsonMsg, LogMsg, LogReader, Message, Messages, OtherMsg,
     Summary,
 };
+pub use recover::{recover, Recovered};
 pub use writer::{create_file, Level, Options, Recorder, LIBRARY};

@@ -2,10 +2,14 @@
 //! loop), the reader (`microinject replay`) and the checks, so that a typo
 //! cannot split one stream into two.
 
+/// Everything the run was made with, its first message (JSON `microinject.RunConfig`).
+pub const RUN_CONFIG: &str = "/run/config";
 /// Camera frames (`foxglove.RawImage`, mono8).
 pub const CAMERA_IMAGE: &str = "/camera/image";
 /// What the vision found in the frame of the same time (`foxglove.ImageAnnotations`).
 pub const VISION_ANNOTATIONS: &str = "/vision/annotations";
+/// The embryos detected in a frame, with the exact numbers (JSON `microinject.Detections`).
+pub const VISION_DETECTIONS: &str = "/vision/detections";
 /// Focus score against focus-drive z (JSON `microinject.FocusScore`).
 pub const FOCUS_SCORE: &str = "/focus/score";
 /// Manipulator position in um (JSON `microinject.Position`).

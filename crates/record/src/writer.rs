@@ -6,15 +6,24 @@
 //! the same bytes. zstd runs single-threaded for the same reason: the
 //! multi-threaded encoder's output depends on the number of workers, which
 //! defaults to the machine's core count.
+//!
+//! A crash must cost little: chunks are written whole (the writer buffers a
+//! chunk and never seeks back into the file), a chunk is closed once it
+//! spans [`Options::chunk_span_ns`] of log time (one second by default) or
+//! holds [`Options::chunk_size`] bytes, and every close that the span
+//! forces, and every [`Recorder::flush`], reaches the operating system. A
+//! log cut by `kill -9` then reads up to its last closed chunk, and
+//! `recover` makes it whole.
 
 use std::collections::HashMap;
 use std::fs::File;
-use std::io::{BufWriter, Seek, Write};
+use std::io::{BufWriter, Write};
 use std::path::Path;
 
 use foxglove::messages::{log::Level as FoxLevel, Timestamp};
 use foxglove::Encode;
 use mcap::records::MessageHeader;
+use mcap::write::NoSeek;
 
 use crate::annotations::Annotations;
 use crate::json::{JsonMessage, Wire};
@@ -71,6 +80,11 @@ pub struct Options {
     /// Target uncompressed chunk size in bytes. A frame larger than this
     /// closes its chunk, so a 1280x1024 frame is one chunk.
     pub chunk_size: u64,
+    /// Longest log time one chunk may span, ns (0: no limit): a message
+    /// this much later than the open chunk's first closes it, and the
+    /// closed chunk is flushed to the file, so a crash loses less than this
+    /// much of the log.
+    pub chunk_span_ns: u64,
 }
 
 impl Default for Options {
@@ -81,6 +95,7 @@ impl Default for Options {
             zstd: true,
             zstd_level: 1,
             chunk_size: 1024 * 1024,
+            chunk_span_ns: 1_000_000_000,
         }
     }
 }
@@ -114,18 +129,25 @@ struct Channel {
     sequence: u32,
 }
 
-/// Writes one MCAP log; every call takes its log time in ns from the run's clock.
+/// Writes one MCAP log; every call takes its time in ns on the run's clock,
+/// and the log holds that time plus the recorder's epoch
+/// ([`Recorder::set_epoch_ns`]).
 ///
 /// Call [`Recorder::finish`] at the end to see any error; a recorder dropped
 /// without it still writes the summary and footer, ignoring errors.
-pub struct Recorder<W: Write + Seek> {
-    writer: mcap::Writer<W>,
+pub struct Recorder<W: Write> {
+    writer: mcap::Writer<NoSeek<W>>,
     channels: HashMap<String, Channel>,
     /// Reused encode buffer: a frame is copied once, into this.
     buf: Vec<u8>,
+    /// Log time of the run clock's zero, ns.
+    epoch_ns: u64,
+    /// Clock time of the first message written since the last flush.
+    unflushed_since: Option<u64>,
+    chunk_span_ns: u64,
 }
 
-impl<W: Write + Seek> std::fmt::Debug for Recorder<W> {
+impl<W: Write> std::fmt::Debug for Recorder<W> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Recorder")
             .field("channels", &self.channels.len())
@@ -143,7 +165,7 @@ pub fn create_file(path: impl AsRef<Path>) -> Result<Recorder<BufWriter<File>>, 
     Recorder::new(BufWriter::with_capacity(1 << 20, file))
 }
 
-impl<W: Write + Seek> Recorder<W> {
+impl<W: Write> Recorder<W> {
     /// A recorder over `w` with [`Options::default`]; writes the MCAP header now.
     pub fn new(w: W) -> Result<Self, RecordError> {
         Self::with_options(w, Options::default())
@@ -157,9 +179,10 @@ impl<W: Write + Seek> Recorder<W> {
             .compression_level(options.zstd_level)
             .compression_threads(0)
             .chunk_size(Some(options.chunk_size))
+            .disable_seeking(true)
             .profile("")
             .library(LIBRARY)
-            .create(w)
+            .create(NoSeek::new(w))
             .map_err(|source| RecordError::Write {
                 topic: "(header)".into(),
                 source,
@@ -168,17 +191,72 @@ impl<W: Write + Seek> Recorder<W> {
             writer,
             channels: HashMap::new(),
             buf: Vec::new(),
+            epoch_ns: 0,
+            unflushed_since: None,
+            chunk_span_ns: options.chunk_span_ns,
+        })
+    }
+
+    /// Sets the log time of the run clock's zero, ns since the Unix epoch:
+    /// every message from now on is logged at `epoch_ns + t_ns`. Set it
+    /// before the first message (a run logs its start there).
+    pub fn set_epoch_ns(&mut self, epoch_ns: u64) {
+        self.epoch_ns = epoch_ns;
+    }
+
+    /// The epoch set with [`Recorder::set_epoch_ns`] (0 by default).
+    pub fn epoch_ns(&self) -> u64 {
+        self.epoch_ns
+    }
+
+    /// Closes the open chunk and flushes the writer: everything logged so
+    /// far is in the file and survives a crash of the program.
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.unflushed_since = None;
+        self.writer.flush().map_err(|source| RecordError::Write {
+            topic: "(flush)".into(),
+            source,
         })
     }
 
     /// Logs a mono8 frame of `width` x `height` (rows packed, no padding) as
-    /// `foxglove.RawImage`, losslessly.
+    /// `foxglove.RawImage`, losslessly; its MCAP sequence counts the topic's
+    /// messages (see [`Recorder::frame_seq`] for the camera's numbers).
     pub fn frame(
         &mut self,
         topic: &str,
         t_ns: u64,
         width: u32,
         height: u32,
+        mono8: &[u8],
+    ) -> Result<(), RecordError> {
+        self.frame_with(topic, t_ns, None, (width, height), mono8)
+    }
+
+    /// As [`Recorder::frame`], with the camera's frame number `seq` as the
+    /// message's MCAP sequence, so that what refers to the frame by number
+    /// (`frame_seq` on `/vision/detections`) names the image's sequence.
+    /// MCAP sequences are 32-bit: `seq` is taken modulo 2^32.
+    pub fn frame_seq(
+        &mut self,
+        topic: &str,
+        t_ns: u64,
+        seq: u64,
+        width: u32,
+        height: u32,
+        mono8: &[u8],
+    ) -> Result<(), RecordError> {
+        // ok: the modulo is documented; the low bits still order the frames.
+        let seq = (seq & u64::from(u32::MAX)) as u32;
+        self.frame_with(topic, t_ns, Some(seq), (width, height), mono8)
+    }
+
+    fn frame_with(
+        &mut self,
+        topic: &str,
+        t_ns: u64,
+        seq: Option<u32>,
+        (width, height): (u32, u32),
         mono8: &[u8],
     ) -> Result<(), RecordError> {
         let expected = u64::from(width) * u64::from(height);
@@ -193,15 +271,17 @@ impl<W: Write + Seek> Recorder<W> {
         }
         let id = self.channel::<foxglove::messages::RawImage>(topic, Kind::Frame)?;
         self.buf.clear();
-        rawimage::encode_mono8(&mut self.buf, stamp(t_ns), width, height, mono8);
-        self.write(topic, id, t_ns)
+        let stamp = self.stamp(t_ns);
+        rawimage::encode_mono8(&mut self.buf, stamp, width, height, mono8);
+        self.write(topic, id, t_ns, seq)
     }
 
     /// Logs what the vision drew over a frame, as `foxglove.ImageAnnotations`.
     pub fn annotations(&mut self, topic: &str, t_ns: u64, a: &Annotations) -> Result<(), RecordError> {
         let id = self.channel::<foxglove::messages::ImageAnnotations>(topic, Kind::Annotations)?;
-        self.encode_proto(topic, &a.to_fox(stamp(t_ns)))?;
-        self.write(topic, id, t_ns)
+        let stamp = self.stamp(t_ns);
+        self.encode_proto(topic, &a.to_fox(stamp))?;
+        self.write(topic, id, t_ns, None)
     }
 
     /// Logs a human-readable line on [`topics::LOG`] as `foxglove.Log`;
@@ -210,7 +290,7 @@ impl<W: Write + Seek> Recorder<W> {
         let topic = topics::LOG;
         let id = self.channel::<foxglove::messages::Log>(topic, Kind::Log)?;
         let msg = foxglove::messages::Log {
-            timestamp: Some(stamp(t_ns)),
+            timestamp: Some(self.stamp(t_ns)),
             level: level.to_fox() as i32,
             message: message.to_owned(),
             name: name.to_owned(),
@@ -218,7 +298,7 @@ impl<W: Write + Seek> Recorder<W> {
             line: 0,
         };
         self.encode_proto(topic, &msg)?;
-        self.write(topic, id, t_ns)
+        self.write(topic, id, t_ns, None)
     }
 
     /// Logs any JSON value on a schemaless JSON channel (Foxglove plots its numeric fields).
@@ -229,7 +309,7 @@ impl<W: Write + Seek> Recorder<W> {
             topic: topic.to_owned(),
             reason: e.to_string(),
         })?;
-        self.write(topic, id, t_ns)
+        self.write(topic, id, t_ns, None)
     }
 
     /// Logs a typed JSON message on its default topic ([`JsonMessage::TOPIC`]).
@@ -245,7 +325,7 @@ impl<W: Write + Seek> Recorder<W> {
             topic: topic.to_owned(),
             reason: e.to_string(),
         })?;
-        self.write(topic, id, t_ns)
+        self.write(topic, id, t_ns, None)
     }
 
     /// Logs one byte exchange with `device` on `/<device>/wire` (see [`topics::wire`]).
@@ -267,7 +347,7 @@ impl<W: Write + Seek> Recorder<W> {
             topic: "(summary)".into(),
             source,
         })?;
-        let mut w = self.writer.into_inner();
+        let mut w = self.writer.into_inner().into_inner();
         w.flush().map_err(|source| RecordError::Write {
             topic: "(summary)".into(),
             source: mcap::McapError::Io(source),
@@ -363,20 +443,37 @@ impl<W: Write + Seek> Recorder<W> {
         })
     }
 
-    /// Writes `self.buf` as the next message of channel `id`.
-    fn write(&mut self, topic: &str, id: u16, t_ns: u64) -> Result<(), RecordError> {
-        let sequence = match self.channels.get_mut(topic) {
+    /// A run-clock time as the protobuf timestamp inside messages.
+    fn stamp(&self, t_ns: u64) -> Timestamp {
+        stamp(self.epoch_ns.saturating_add(t_ns))
+    }
+
+    /// Writes `self.buf` as the next message of channel `id`, with
+    /// `sequence` or else the channel's own count.
+    fn write(&mut self, topic: &str, id: u16, t_ns: u64, sequence: Option<u32>) -> Result<(), RecordError> {
+        let counted = match self.channels.get_mut(topic) {
             Some(c) => {
                 c.sequence = c.sequence.wrapping_add(1);
                 c.sequence
             }
             None => 0,
         };
+        // Close the open chunk before it spans more than the allowed log
+        // time, so a crash loses at most that much.
+        match self.unflushed_since {
+            Some(since) if self.chunk_span_ns > 0 && t_ns.saturating_sub(since) >= self.chunk_span_ns => {
+                self.flush()?;
+                self.unflushed_since = Some(t_ns);
+            }
+            None => self.unflushed_since = Some(t_ns),
+            Some(_) => {}
+        }
+        let log_time = self.epoch_ns.saturating_add(t_ns);
         let header = MessageHeader {
             channel_id: id,
-            sequence,
-            log_time: t_ns,
-            publish_time: t_ns,
+            sequence: sequence.unwrap_or(counted),
+            log_time,
+            publish_time: log_time,
         };
         self.writer
             .write_to_known_channel(&header, &self.buf)
@@ -390,8 +487,8 @@ impl<W: Write + Seek> Recorder<W> {
 /// A log time as the protobuf timestamp inside messages.
 fn stamp(t_ns: u64) -> Timestamp {
     const NS: u64 = 1_000_000_000;
-    // Log times count from the run's start, so seconds fit u32 for 136 years;
-    // saturate rather than wrap beyond that.
+    // Seconds since the Unix epoch fit u32 until 2106; saturate rather than
+    // wrap beyond that.
     let sec = u32::try_from(t_ns / NS).unwrap_or(u32::MAX);
     Timestamp::new(sec, (t_ns % NS) as u32)
 }

@@ -122,13 +122,7 @@ fn a_damaged_chunk_is_refused_on_opening_when_the_data_crc_is_absent() {
     // Opening reads every chunk then, so no message of the damaged chunk is handed out.
     let err = LogReader::from_bytes("chunk.mcap", bytes).expect_err("must fail");
     assert!(
-        matches!(
-            err,
-            RecordError::Corrupt {
-                source: mcap::McapError::BadChunkCrc { .. },
-                ..
-            }
-        ),
+        matches!(&err, RecordError::Corrupt { reason, .. } if reason.contains("chunk CRC mismatch")),
         "{err}"
     );
     assert!(

@@ -81,7 +81,7 @@ fn every_message_kind_round_trips_in_call_order() {
         30.0
     );
     let Message::Json(ev) = &tail[1] else { panic!() };
-    assert_eq!(ev.parse::<Event>().expect("ev").expect("parses").embryo, Some(0));
+    assert_eq!(ev.parse::<Event>().expect("ev").expect("parses").embryo, Some(1));
     let levels: Vec<Level> = tail[2..7]
         .iter()
         .map(|m| {

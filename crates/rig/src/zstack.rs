@@ -12,7 +12,7 @@
 //! # Ok::<(), rig::zstack::ZStackError>(())
 //! ```
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
@@ -23,6 +23,11 @@ use crate::{Camera, ErrorKind, FocusDrive, Frame, Nanos};
 
 /// The frame interval stamped on grabbed frames (25 fps, as the rig's camera).
 const FRAME_INTERVAL_NS: Nanos = 40_000_000;
+
+/// Decoded planes kept by default, in bytes: 200 planes of 1280x1024, so a
+/// focus search revisits planes without decoding them again, while a deep
+/// stack of large frames cannot fill the memory.
+pub const CACHE_BYTES: usize = 256 << 20;
 
 /// Why a z-stack could not be read.
 #[derive(Debug, Error)]
@@ -195,7 +200,7 @@ impl ZStack {
     pub fn split(self) -> (ZStackCamera, ZStackFocus) {
         let (z0, _) = self.z_range();
         let z = Arc::new(Mutex::new(z0));
-        let mut cache = HashMap::new();
+        let mut cache = PlaneCache::new(CACHE_BYTES);
         cache.insert(0, self.first);
         (
             ZStackCamera {
@@ -221,17 +226,80 @@ pub fn nearest_plane(planes: &[Plane], z: f64) -> usize {
     best
 }
 
+/// Decoded planes, least recently used dropped first beyond a byte budget.
+#[derive(Debug)]
+struct PlaneCache {
+    planes: HashMap<usize, Frame>,
+    /// Plane indices, least recently used first.
+    order: VecDeque<usize>,
+    bytes: usize,
+    limit: usize,
+}
+
+impl PlaneCache {
+    fn new(limit: usize) -> Self {
+        Self {
+            planes: HashMap::new(),
+            order: VecDeque::new(),
+            bytes: 0,
+            limit,
+        }
+    }
+
+    fn get(&mut self, i: usize) -> Option<&Frame> {
+        if let Some(at) = self.order.iter().position(|&k| k == i) {
+            self.order.remove(at);
+            self.order.push_back(i);
+        }
+        self.planes.get(&i)
+    }
+
+    fn insert(&mut self, i: usize, f: Frame) {
+        // The plane being shown always stays, even alone over the budget.
+        while self.bytes + f.data.len() > self.limit {
+            let Some(old) = self.order.pop_front() else { break };
+            if let Some(gone) = self.planes.remove(&old) {
+                self.bytes -= gone.data.len();
+            }
+        }
+        self.bytes += f.data.len();
+        self.order.push_back(i);
+        self.planes.insert(i, f);
+    }
+
+    fn set_limit(&mut self, limit: usize) {
+        self.limit = limit;
+        while self.bytes > limit && self.order.len() > 1 {
+            if let Some(gone) = self.order.pop_front().and_then(|k| self.planes.remove(&k)) {
+                self.bytes -= gone.data.len();
+            }
+        }
+    }
+}
+
 /// The stack's camera: each grab gives the plane nearest the focus drive's z.
 #[derive(Debug)]
 pub struct ZStackCamera {
     planes: Vec<Plane>,
     size: (usize, usize),
-    cache: HashMap<usize, Frame>,
+    cache: PlaneCache,
     z: Arc<Mutex<f64>>,
     seq: u64,
 }
 
 impl ZStackCamera {
+    /// Keeps at most `bytes` of decoded planes (default [`CACHE_BYTES`]);
+    /// the plane last shown is kept whatever its size.
+    pub fn with_cache_limit(mut self, bytes: usize) -> Self {
+        self.cache.set_limit(bytes);
+        self
+    }
+
+    /// How many decoded planes are kept now.
+    pub fn cached_planes(&self) -> usize {
+        self.cache.planes.len()
+    }
+
     /// The plane the next grab will show.
     pub fn current_plane(&self) -> &Plane {
         let z = self.z.lock().map_or(0.0, |z| *z);
@@ -249,7 +317,7 @@ impl Camera for ZStackCamera {
     fn grab(&mut self, frame: &mut Frame) -> Result<(), ZStackError> {
         let z = self.z.lock().map_or(0.0, |z| *z);
         let i = nearest_plane(&self.planes, z);
-        if !self.cache.contains_key(&i) {
+        if self.cache.get(i).is_none() {
             let path = &self.planes[i].path;
             let loaded = load_gray(path)?;
             if (loaded.width, loaded.height) != self.size {
@@ -263,7 +331,7 @@ impl Camera for ZStackCamera {
             }
             self.cache.insert(i, loaded);
         }
-        if let Some(plane) = self.cache.get(&i) {
+        if let Some(plane) = self.cache.get(i) {
             frame.reshape(plane.width, plane.height);
             frame.data.copy_from_slice(&plane.data);
         }
@@ -367,6 +435,46 @@ mod tests {
         assert!(err.to_string().contains("gone.png"), "{err}");
         let missing = open(&dir.join("nope")).expect_err("no csv");
         assert!(missing.to_string().contains("stack.csv"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn the_plane_cache_keeps_within_its_budget_and_drops_the_least_recent() {
+        let dir = std::env::temp_dir().join(format!("rig-zstack-cache-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let mut csv = String::from("file,z_um\n");
+        for k in 0..6u8 {
+            let data = vec![k * 40; 6];
+            let name = format!("p{k}.png");
+            save_gray_png(&dir.join(&name), &ImageView::packed(&data, 3, 2).expect("fits")).expect("write");
+            csv.push_str(&format!("{name},{}\n", k as f64 * 10.0));
+        }
+        std::fs::write(dir.join("stack.csv"), csv).expect("csv");
+        // Two 6-byte planes fit the budget.
+        let (cam, mut focus) = open(&dir).expect("opens").split();
+        let mut cam = cam.with_cache_limit(12);
+        let mut frame = Frame::new();
+        for (z, want) in [
+            (0.0, 0u8),
+            (10.0, 40),
+            (20.0, 80),
+            (50.0, 200),
+            (10.0, 40),
+            (0.0, 0),
+        ] {
+            focus.move_z_um(z).expect("moves");
+            cam.grab(&mut frame).expect("grabs");
+            assert_eq!(frame.data, vec![want; 6], "z {z}");
+            assert!(cam.cached_planes() <= 2, "{} planes kept", cam.cached_planes());
+        }
+        // Planes used last stay: 10 um was shown before 0 um.
+        std::fs::remove_file(dir.join("p1.png")).expect("remove");
+        focus.move_z_um(10.0).expect("moves");
+        cam.grab(&mut frame).expect("plane 1 is still cached");
+        assert_eq!(frame.data, vec![40; 6]);
+        std::fs::remove_file(dir.join("p3.png")).expect("remove");
+        focus.move_z_um(30.0).expect("moves");
+        assert!(cam.grab(&mut frame).is_err(), "plane 3 was never kept");
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -25,7 +25,7 @@ use crate::{ImageView, VisionError};
 use arcs::{group_arcs, split_into_arcs, Arc, Scale};
 
 /// Settings of the detector: optics, expected size and the threshold loop.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DetectConfig {
     /// Object-space pixel size in micrometres per pixel.
     pub um_per_px: f64,

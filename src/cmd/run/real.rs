@@ -10,7 +10,7 @@
 //! refuses any other position rather than pretending to move.
 
 use std::fmt::Display;
-use std::io::{Seek, Write};
+use std::io::Write;
 
 use anyhow::Context;
 use control::calibrate::Calibration;
@@ -227,7 +227,7 @@ fn refuse_sim_kinds(cfg: &RigConfig) -> anyhow::Result<()> {
 /// # Errors
 /// When a device is simulated, `[tip]` is missing, a device does not open
 /// (naming the key and port) or the job settings are refused.
-pub fn run_real<W: Write + Seek>(
+pub fn run_real<W: Write>(
     cfg: &RigConfig,
     sink: &mut RunSink<W>,
 ) -> anyhow::Result<(JobReport, Option<Calibration>)> {
@@ -248,20 +248,37 @@ pub fn run_real<W: Write + Seek>(
         },
     };
     let (camera, focus) = camera_and_focus(cfg)?;
-    sink.header(&serde_json::json!({
-        "rig": "real",
-        "config": cfg.path.as_ref().map(|p| p.display().to_string()),
-        "version": env!("CARGO_PKG_VERSION"),
-    }));
+    // The log's time starts with the rig clock, at the wall-clock time now.
+    let clock = SystemClock::new();
+    let epoch_ns = super::header::wall_epoch_ns();
+    let job_cfg = cfg.job_config();
+    let optics = serde_json::json!({
+        "um_per_px": cfg.optics.um_per_px,
+        "depth_of_field_um": cfg.optics.depth_of_field_um,
+        "embryo_diameter_um": [cfg.optics.embryo_diameter_um.0, cfg.optics.embryo_diameter_um.1],
+    });
+    let template_path = cfg
+        .tip
+        .as_ref()
+        .map(|t| t.template_path.clone())
+        .unwrap_or_default();
+    sink.start(&super::header::real_config(
+        &job_cfg,
+        optics,
+        finder.template(),
+        &template_path,
+        cfg.path.as_deref(),
+        epoch_ns,
+    )?);
     let rig = Rig {
         camera,
         focus,
         manipulator,
         stage: FixedStage,
         injector,
-        clock: SystemClock::new(),
+        clock,
     };
-    let mut job = Job::new(rig, cfg.job_config(), finder, sink)
+    let mut job = Job::new(rig, job_cfg, finder, sink)
         .context("job settings")?
         .with_stopwatch(Box::new(SystemClock::new()));
     let report = job.run();

@@ -8,7 +8,8 @@ use std::path::Path;
 use anyhow::Context;
 use control::{EmbryoReport, JobReport};
 
-use super::sink::Snapshot;
+use vision::{ImageView, TipMatch};
+
 use crate::annotate::{Canvas, GREEN, RED, YELLOW};
 
 fn opt(v: Option<f64>, digits: usize) -> String {
@@ -215,17 +216,12 @@ pub fn focus_svg(curves: &[Vec<(f64, f64)>]) -> String {
     s
 }
 
-/// Writes the table (CSV, JSON), one PNG per embryo and the focus SVG into `dir`.
+/// Writes the table (CSV, JSON) and the focus SVG into `dir` (the sink
+/// wrote each embryo's PNG as its row came).
 ///
 /// # Errors
 /// When the directory or a file cannot be written (named in the message).
-pub fn write_out(
-    dir: &Path,
-    report: &JobReport,
-    snaps: &[Snapshot],
-    curves: &[Vec<(f64, f64)>],
-    tw: (f64, f64),
-) -> anyhow::Result<()> {
+pub fn write_out(dir: &Path, report: &JobReport, curves: &[Vec<(f64, f64)>]) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let write = |name: &str, text: String| {
         let p = dir.join(name);
@@ -236,25 +232,32 @@ pub fn write_out(
     j.push('\n');
     write("table.json", j)?;
     write("focus.svg", focus_svg(curves))?;
-    for s in snaps {
-        let Ok(view) = s.frame.view() else { continue };
-        if view.is_empty() {
-            continue;
-        }
-        let mut c = Canvas::from_gray(&view);
-        let r = &s.row;
-        if let (Some(t), Some(axes), Some(angle)) = (r.target_px, r.axes_px, r.angle_deg) {
-            c.ellipse(t.0, t.1, axes.0, axes.1, angle, 3.0, GREEN);
-            c.dot(t.0, t.1, 6.0, RED);
-            c.cross(t.0, t.1, 14.0, 2.0, YELLOW);
-        }
-        if let Some(m) = s.tip {
-            c.rect(m.top_left.0, m.top_left.1, tw.0, tw.1, 2.0, RED);
-            c.dot(m.tip.0, m.tip.1, 4.0, GREEN);
-        }
-        let p = dir.join(format!("embryo{:02}.png", r.index));
-        rig::imagefile::save_rgb_png(&p, &c.rgb, c.width, c.height)
-            .with_context(|| format!("cannot write {}", p.display()))?;
-    }
     Ok(())
+}
+
+/// Writes `dir/embryoNN.png`: `frame` with row `r`'s embryo, target and
+/// the tip match `tip` (template `tw` px) drawn on it.
+///
+/// # Errors
+/// When the file cannot be written (named in the message).
+pub fn embryo_png(
+    dir: &Path,
+    r: &EmbryoReport,
+    frame: &ImageView<'_>,
+    tip: Option<&TipMatch>,
+    tw: (f64, f64),
+) -> anyhow::Result<()> {
+    let mut c = Canvas::from_gray(frame);
+    if let (Some(t), Some(axes), Some(angle)) = (r.target_px, r.axes_px, r.angle_deg) {
+        c.ellipse(t.0, t.1, axes.0, axes.1, angle, 3.0, GREEN);
+        c.dot(t.0, t.1, 6.0, RED);
+        c.cross(t.0, t.1, 14.0, 2.0, YELLOW);
+    }
+    if let Some(m) = tip {
+        c.rect(m.top_left.0, m.top_left.1, tw.0, tw.1, 2.0, RED);
+        c.dot(m.tip.0, m.tip.1, 4.0, GREEN);
+    }
+    let p = dir.join(format!("embryo{:02}.png", r.index));
+    rig::imagefile::save_rgb_png(&p, &c.rgb, c.width, c.height)
+        .with_context(|| format!("cannot write {}", p.display()))
 }

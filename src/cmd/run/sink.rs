@@ -1,52 +1,48 @@
 //! The run's sink: control events to the MCAP log (the record crate's
 //! topics and schemas, as the console writes them), progress lines on
-//! stderr, and what the `--out` pictures need (the frame and tip at each
-//! embryo's end, the focus curves).
+//! stderr, one annotated picture per finished embryo (written as the row
+//! arrives, so no frame is kept per row) and the focus curves.
 //!
-//! Log writing errors do not stop the rig mid-step: the first is kept and
-//! reported when the log is closed.
+//! The log opens with the run's whole configuration ([`RunSink::start`]);
+//! every step boundary closes the open chunk, so a crash loses at most the
+//! step under way (and never more than a second of log time). Log writing
+//! errors do not stop the rig mid-step: the first is kept and reported when
+//! the log is closed.
 
-use std::io::{Seek, Write};
+use std::io::Write;
+use std::path::PathBuf;
 
 use control::{EmbryoReport, Event as Ce, FocusAxis, Sink};
-use record::json::{Event as LogEvent, FocusScore, Injection, Position, ServoError};
-use record::{topics, Annotations, Level, Recorder, Rgba};
+use record::json::{
+    Detection, Detections, Event as LogEvent, FocusScore, Injection, Position, RunConfig, ServoError,
+};
+use record::{palette, topics, Annotations, Level, Recorder};
 use rig::{Frame, Nanos};
 use vision::{Embryo, TipMatch};
 
-/// The topic carrying each detection's exact numbers (for `replay`).
-pub const DETECTIONS: &str = "/vision/detections";
-
-/// A finished embryo's picture: the last frame, and what was seen in it.
-#[derive(Debug, Clone)]
-pub struct Snapshot {
-    /// The row.
-    pub row: EmbryoReport,
-    /// The last frame before the row (after the injection when there was one).
-    pub frame: Frame,
-    /// The last tip match seen.
-    pub tip: Option<TipMatch>,
-}
-
 /// Control events to a recorder, stderr and pictures.
-pub struct RunSink<W: Write + Seek> {
+pub struct RunSink<W: Write> {
     rec: Option<Recorder<W>>,
+    started: bool,
     error: Option<String>,
     template_px: (f64, f64),
     progress: bool,
+    /// Where each finished embryo's picture goes (`run --out`).
+    pictures: Option<PathBuf>,
+    picture_error: Option<String>,
+    /// The latest frame, copied only when pictures are wanted.
     last_frame: Frame,
     last_tip: Option<TipMatch>,
-    /// One picture per finished row.
-    pub snapshots: Vec<Snapshot>,
     /// Objective focus samples per field: (z um, score).
     pub focus_curves: Vec<Vec<(f64, f64)>>,
     in_focus_run: bool,
 }
 
-impl<W: Write + Seek> std::fmt::Debug for RunSink<W> {
+impl<W: Write> std::fmt::Debug for RunSink<W> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("RunSink")
-            .field("snapshots", &self.snapshots.len())
+            .field("logging", &self.rec.is_some())
+            .field("pictures", &self.pictures)
             .finish_non_exhaustive()
     }
 }
@@ -59,51 +55,58 @@ fn level(l: control::Level) -> Level {
     }
 }
 
-/// The detection list as logged on [`DETECTIONS`] (and recomputed by `replay`).
-pub fn detections_json(frame_seq: u64, embryos: &[Embryo]) -> serde_json::Value {
-    let list: Vec<serde_json::Value> = embryos
-        .iter()
-        .map(|e| {
-            serde_json::json!({
-                "center": [e.center.0, e.center.1],
-                "axes": [e.axes.0, e.axes.1],
-                "angle_deg": e.angle_deg,
-                "block": e.block,
-                "param1": e.param1,
-                "confidence": e.confidence,
-                "dead": e.dead,
+/// The detections of frame `frame_seq` as logged on
+/// [`topics::VISION_DETECTIONS`] (and recomputed by `replay`).
+pub fn detections(frame_seq: u64, embryos: &[Embryo]) -> Detections {
+    Detections {
+        frame_seq,
+        embryos: embryos
+            .iter()
+            .map(|e| Detection {
+                center_px: [e.center.0, e.center.1],
+                axes_px: [e.axes.0, e.axes.1],
+                angle_deg: e.angle_deg,
+                block: e.block as u64,
+                param1: e.param1,
+                confidence: e.confidence,
+                dead: e.dead,
             })
-        })
-        .collect();
-    serde_json::json!({ "frame_seq": frame_seq, "embryos": list })
+            .collect(),
+    }
 }
 
-impl<W: Write + Seek> RunSink<W> {
-    /// A sink writing to `rec` (none: no log), with progress lines when `progress`.
+impl<W: Write> RunSink<W> {
+    /// A sink writing to `rec` (none: no log), with progress lines when
+    /// `progress`; call [`RunSink::start`] before the first event.
     pub fn new(rec: Option<Recorder<W>>, template_px: (f64, f64), progress: bool) -> Self {
         Self {
             rec,
+            started: false,
             error: None,
             template_px,
             progress,
+            pictures: None,
+            picture_error: None,
             last_frame: Frame::new(),
             last_tip: None,
-            snapshots: Vec::new(),
             focus_curves: Vec::new(),
             in_focus_run: false,
         }
     }
 
-    /// Logs the run's parameters first, so `replay` can run it again.
-    pub fn header(&mut self, detail: &serde_json::Value) {
-        let ev = LogEvent {
-            kind: "run".into(),
-            embryo: None,
-            state: "prepare".into(),
-            detail: detail.to_string(),
-        };
+    /// Writes each finished embryo's annotated picture into `dir` as its row arrives.
+    pub fn with_pictures(mut self, dir: PathBuf) -> Self {
+        self.pictures = Some(dir);
+        self
+    }
+
+    /// Logs the run's configuration as the log's first message, at the
+    /// run's epoch, and puts it on disk at once.
+    pub fn start(&mut self, config: &RunConfig) {
+        self.started = true;
         if let Some(rec) = self.rec.as_mut() {
-            let r = rec.publish(0, &ev);
+            rec.set_epoch_ns(config.epoch_ns);
+            let r = rec.publish(0, config).and_then(|()| rec.flush());
             self.keep(r);
         }
     }
@@ -111,6 +114,17 @@ impl<W: Write + Seek> RunSink<W> {
     fn keep(&mut self, r: Result<(), record::RecordError>) {
         if let (Err(e), None) = (r, &self.error) {
             self.error = Some(e.to_string());
+        }
+    }
+
+    /// The first picture that could not be written, if any.
+    ///
+    /// # Errors
+    /// The file and the reason.
+    pub fn pictures_result(&self) -> anyhow::Result<()> {
+        match &self.picture_error {
+            Some(e) => anyhow::bail!("{e}"),
+            None => Ok(()),
         }
     }
 
@@ -140,22 +154,20 @@ impl<W: Write + Seek> RunSink<W> {
             return Ok(());
         };
         match *event {
-            Ce::Frame(f) => rec.frame(
+            Ce::Frame(f) => rec.frame_seq(
                 topics::CAMERA_IMAGE,
                 t_ns,
+                f.seq,
                 f.width as u32,
                 f.height as u32,
                 &f.data,
             ),
-            Ce::State { state, embryo } => rec.publish(
-                t_ns,
-                &LogEvent {
-                    kind: "state".into(),
-                    embryo: embryo.map(|e| e as u32),
-                    state: state.name().into(),
-                    detail: String::new(),
-                },
-            ),
+            Ce::State { state, embryo } => {
+                let ev = LogEvent::new("state", embryo.map(|e| e as u32), state.name());
+                rec.publish(t_ns, &ev)?;
+                // A step boundary: what the last step logged goes to disk now.
+                rec.flush()
+            }
             Ce::FocusSample {
                 axis, z_um, score, ..
             } => rec.publish(
@@ -173,18 +185,22 @@ impl<W: Write + Seek> RunSink<W> {
             Ce::Detections { frame_seq, embryos } => {
                 let mut a = Annotations::new();
                 for e in embryos {
-                    let c = if e.dead { Rgba::CYAN } else { Rgba::GREEN };
+                    let c = if e.dead {
+                        palette::DEAD_EMBRYO
+                    } else {
+                        palette::EMBRYO
+                    };
                     a.ellipse(e.center, e.axes, e.angle_deg, c)
-                        .point(e.center, 6.0, Rgba::RED);
+                        .point(e.center, 6.0, palette::TARGET);
                 }
                 rec.annotations(topics::VISION_ANNOTATIONS, t_ns, &a)?;
-                rec.json(DETECTIONS, t_ns, &detections_json(frame_seq, embryos))
+                rec.publish(t_ns, &detections(frame_seq, embryos))
             }
             Ce::Tip { tip: Some(m), .. } => {
                 let mut a = Annotations::new();
                 let (w, h) = self.template_px;
-                a.rect(m.top_left.0, m.top_left.1, w, h, Rgba::RED)
-                    .point(m.tip, 6.0, Rgba::GREEN);
+                a.rect(m.top_left.0, m.top_left.1, w, h, palette::TEMPLATE)
+                    .point(m.tip, 6.0, palette::TIP);
                 rec.annotations(topics::VISION_ANNOTATIONS, t_ns, &a)
             }
             Ce::Wire(w) => rec.wire(w.t_ns, w.device, w.sent, &w.bytes, &w.note),
@@ -210,44 +226,55 @@ impl<W: Write + Seek> RunSink<W> {
             } => rec.publish(
                 t_ns,
                 &Injection {
-                    embryo: embryo.saturating_sub(1) as u32,
+                    // From 1, as on /events and in the table.
+                    embryo: embryo as u32,
                     pressure_kpa,
                     duration_ms,
                     ok: true,
                 },
             ),
-            Ce::Row(r) => rec.publish(
-                t_ns,
-                &LogEvent {
-                    kind: "row".into(),
-                    embryo: Some(r.index as u32),
-                    state: r.outcome.word().into(),
-                    detail: r.outcome.reason(),
-                },
-            ),
-            Ce::Calibration(c) => rec.publish(
-                t_ns,
-                &LogEvent {
-                    kind: "calibration".into(),
-                    embryo: None,
-                    state: "calibrate".into(),
-                    detail: format!(
-                        "{:.4} px/um, rotation {:.2} deg, residual {:.3} px RMS over {} points",
-                        c.map.px_per_um(),
-                        c.map.rotation_deg(),
-                        c.rms_px,
-                        c.samples
-                    ),
-                },
-            ),
+            Ce::Row(r) => {
+                let mut ev = LogEvent::new("row", Some(r.index as u32), r.outcome.word());
+                ev.detail = super::report::row_json(r);
+                // Detection time is wall-clock time: in the table, never in
+                // the log, which must be the same bytes for the same seed.
+                if let Some(d) = ev.detail.as_object_mut() {
+                    d.remove("detect_ms");
+                }
+                rec.publish(t_ns, &ev)?;
+                rec.flush()
+            }
+            Ce::Calibration(c) => {
+                let mut ev = LogEvent::new("calibration", None, "calibrate");
+                ev.detail = serde_json::json!({
+                    "px_per_um": c.map.px_per_um(),
+                    "rotation_deg": c.map.rotation_deg(),
+                    "rms_px": c.rms_px,
+                    "max_px": c.max_px,
+                    "samples": c.samples,
+                });
+                rec.publish(t_ns, &ev)
+            }
             Ce::Log { level: l, message } => rec.log(t_ns, level(l), "control", message),
             _ => Ok(()),
         }
     }
 
+    /// Writes row `r`'s picture from the latest frame and tip.
+    fn picture(&mut self, r: &EmbryoReport) {
+        let Some(dir) = &self.pictures else { return };
+        let Ok(view) = self.last_frame.view() else { return };
+        if view.is_empty() || self.picture_error.is_some() {
+            return;
+        }
+        if let Err(e) = super::report::embryo_png(dir, r, &view, self.last_tip.as_ref(), self.template_px) {
+            self.picture_error = Some(format!("{e:#}"));
+        }
+    }
+
     fn observe(&mut self, t_ns: Nanos, event: &Ce<'_>) {
         match *event {
-            Ce::Frame(f) => self.last_frame.clone_from(f),
+            Ce::Frame(f) if self.pictures.is_some() => self.last_frame.clone_from(f),
             Ce::Tip { tip: Some(m), .. } => self.last_tip = Some(*m),
             Ce::State { state, embryo } => {
                 self.in_focus_run = state == control::State::Autofocus;
@@ -269,11 +296,7 @@ impl<W: Write + Seek> RunSink<W> {
                     c.push((z_um, score));
                 }
             }
-            Ce::Row(r) => self.snapshots.push(Snapshot {
-                row: r.clone(),
-                frame: self.last_frame.clone(),
-                tip: self.last_tip,
-            }),
+            Ce::Row(r) => self.picture(r),
             Ce::Log { level, message } if self.progress && level != control::Level::Info => {
                 eprintln!("[{:9.3} s] {message}", t_ns as f64 * 1e-9);
             }
@@ -282,8 +305,13 @@ impl<W: Write + Seek> RunSink<W> {
     }
 }
 
-impl<W: Write + Seek> Sink for RunSink<W> {
+impl<W: Write> Sink for RunSink<W> {
     fn event(&mut self, t_ns: Nanos, event: &Ce<'_>) {
+        if !self.started && self.error.is_none() && self.rec.is_some() {
+            // The configuration must come first; an event before it is a bug
+            // of the caller, reported when the log closes.
+            self.error = Some("an event came before the run's configuration was logged".into());
+        }
         self.observe(t_ns, event);
         let r = self.write(t_ns, event);
         self.keep(r);

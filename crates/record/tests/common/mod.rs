@@ -81,7 +81,7 @@ pub fn write_sample<W: std::io::Write + std::io::Seek>(rec: &mut Recorder<W>) {
     rec.publish(
         t,
         &Injection {
-            embryo: 0,
+            embryo: 1,
             pressure_kpa: 30.0,
             duration_ms: 40.0,
             ok: true,
@@ -92,9 +92,9 @@ pub fn write_sample<W: std::io::Write + std::io::Seek>(rec: &mut Recorder<W>) {
         t,
         &Event {
             kind: "injected".into(),
-            embryo: Some(0),
+            embryo: Some(1),
             state: "inject".into(),
-            detail: "done".into(),
+            detail: serde_json::json!({"volume_nl": 2.5}),
         },
     )
     .expect("event");
