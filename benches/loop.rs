@@ -5,10 +5,11 @@
 //! simulator means rendered; the tip tracked; the map corrected), with
 //! every event the step emits written to an MCAP log (the frame as
 //! `foxglove.RawImage`, zstd level 1, into a discarding writer so the disk
-//! is not measured). The render alone is measured too, to tell it apart.
+//! is not measured). The same step without the log, and the render alone,
+//! are measured too, to tell the parts apart.
 //!
-//! Criterion reports the mean; the step's p50 and p99 over every timed
-//! iteration are printed at the end.
+//! Criterion reports the mean; each step's p50 and p99 over every timed
+//! iteration are printed after it.
 //!
 //! `cargo bench --bench loop`
 
@@ -116,53 +117,62 @@ fn bench_loop(c: &mut Criterion) {
             black_box(render.seq)
         })
     });
-    let steps: Rc<RefCell<Vec<Duration>>> = Rc::default();
-    {
-        let rig = Rig {
-            camera: &mut sim.camera,
-            focus: &mut sim.focus,
-            manipulator: &mut sim.manipulator,
-            stage: &mut sim.stage,
-            injector: &mut sim.injector,
-            clock: sim.clock.clone(),
-        };
-        let mut job = Job::new(rig, cfg, TipFinder::new(template), &mut sink).expect("valid job");
-        job.set_calibration(Calibration {
-            map,
-            rms_px: 0.0,
-            max_px: 0.0,
-            samples: 0,
-        });
-        let mut flip = 1.0;
-        let times = steps.clone();
-        g.bench_function("servo_step_with_log", |b| {
-            b.iter_custom(|iters| {
-                let mut total = Duration::ZERO;
-                for _ in 0..iters {
-                    flip = -flip;
-                    let target = (tip0[0] + flip, tip0[1]);
-                    let t0 = Instant::now();
-                    let tip = job.servo_step(1, target, z).expect("servo step");
-                    let dt = t0.elapsed();
-                    black_box(tip);
-                    total += dt;
-                    times.borrow_mut().push(dt);
-                }
-                total
-            })
-        });
+    // The same step with the log (what a run does) and without it (its share).
+    let mut null = control::NullSink;
+    let sinks: [(&str, &mut dyn Sink); 2] = [
+        ("servo_step_with_log", &mut sink),
+        ("servo_step_no_log", &mut null),
+    ];
+    for (name, sink) in sinks {
+        let steps: Rc<RefCell<Vec<Duration>>> = Rc::default();
+        {
+            let rig = Rig {
+                camera: &mut sim.camera,
+                focus: &mut sim.focus,
+                manipulator: &mut sim.manipulator,
+                stage: &mut sim.stage,
+                injector: &mut sim.injector,
+                clock: sim.clock.clone(),
+            };
+            let finder = TipFinder::new(template.clone());
+            let mut job = Job::new(rig, cfg.clone(), finder, sink).expect("valid job");
+            job.set_calibration(Calibration {
+                map,
+                rms_px: 0.0,
+                max_px: 0.0,
+                samples: 0,
+            });
+            let mut flip = 1.0;
+            let times = steps.clone();
+            g.bench_function(name, |b| {
+                b.iter_custom(|iters| {
+                    let mut total = Duration::ZERO;
+                    for _ in 0..iters {
+                        flip = -flip;
+                        let target = (tip0[0] + flip, tip0[1]);
+                        let t0 = Instant::now();
+                        let tip = job.servo_step(1, target, z).expect("servo step");
+                        let dt = t0.elapsed();
+                        black_box(tip);
+                        total += dt;
+                        times.borrow_mut().push(dt);
+                    }
+                    total
+                })
+            });
+        }
+        let mut all = steps.borrow().clone();
+        all.sort();
+        if !all.is_empty() {
+            println!(
+                "{name} over {} iterations: p50 {:.2} ms, p99 {:.2} ms",
+                all.len(),
+                percentile(&all, 0.50).as_secs_f64() * 1e3,
+                percentile(&all, 0.99).as_secs_f64() * 1e3
+            );
+        }
     }
     g.finish();
-    let mut all = steps.borrow().clone();
-    all.sort();
-    if !all.is_empty() {
-        println!(
-            "servo_step_with_log over {} iterations: p50 {:.2} ms, p99 {:.2} ms",
-            all.len(),
-            percentile(&all, 0.50).as_secs_f64() * 1e3,
-            percentile(&all, 0.99).as_secs_f64() * 1e3
-        );
-    }
 }
 
 criterion_group!(benches, bench_loop);

@@ -685,9 +685,8 @@ fn header_strings(input: &mut dyn Input, len: u64) -> (String, String) {
         return Default::default();
     }
     let mut r = RawReader::new(input, len);
-    // The header is the first record: reading up to the first message (or
-    // any error) has read it if it is there.
-    let _ = r.next();
+    // The header is the first record; an unreadable one leaves the strings empty.
+    let _ = r.begin();
     r.header()
         .map(|(profile, library)| (library.clone(), profile.clone()))
         .unwrap_or_default()

@@ -317,3 +317,118 @@ impl<W: Write> Sink for RunSink<W> {
         self.keep(r);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use record::{LogReader, Message};
+    use std::io::Cursor;
+
+    fn config() -> RunConfig {
+        let px: Vec<u8> = (0..72 * 40).map(|i| (i % 72 * 3) as u8).collect();
+        let view = vision::ImageView::packed(&px, 72, 40).expect("view");
+        let t = vision::TipTemplate::new(&view, (24, 20)).expect("template");
+        let run = super::super::SimRun { seed: 1, embryos: 1 };
+        super::super::header::sim_config("run", run, &control::JobConfig::default(), &t, None)
+            .expect("config")
+    }
+
+    fn frame(seq: u64) -> Frame {
+        Frame {
+            data: vec![seq as u8; 64 * 48],
+            width: 64,
+            height: 48,
+            t_ns: seq * 40_000_000,
+            seq,
+        }
+    }
+
+    fn row(index: usize) -> EmbryoReport {
+        let mut r = EmbryoReport::new(index, 0);
+        r.target_px = Some((30.0, 20.0));
+        r.axes_px = Some((20.0, 16.0));
+        r.angle_deg = Some(10.0);
+        r
+    }
+
+    #[test]
+    fn each_picture_is_written_as_its_row_arrives_from_the_latest_frame() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let mut sink: RunSink<Cursor<Vec<u8>>> =
+            RunSink::new(None, (72.0, 40.0), false).with_pictures(dir.path().to_path_buf());
+        sink.start(&config());
+        for k in 1..=3u64 {
+            sink.event(k, &Ce::Frame(&frame(k)));
+            sink.event(k, &Ce::Row(&row(k as usize)));
+            // On disk now, not at the end of the run: no frame waits per row.
+            let png = rig::imagefile::load_gray(&dir.path().join(format!("embryo{k:02}.png"))).expect("png");
+            assert_eq!((png.width, png.height), (64, 48));
+            // The corner is far from every drawing: it is the row's own frame.
+            assert_eq!(png.data[0], k as u8);
+        }
+        sink.pictures_result().expect("all written");
+    }
+
+    #[test]
+    fn the_configuration_comes_first_at_the_epoch_and_frames_keep_their_numbers() {
+        let rec = Recorder::new(Cursor::new(Vec::new())).expect("recorder");
+        let mut sink = RunSink::new(Some(rec), (72.0, 40.0), false);
+        let cfg = config();
+        sink.start(&cfg);
+        sink.event(40_000_000, &Ce::Frame(&frame(7)));
+        let embryo = Embryo {
+            center: (30.0, 20.0),
+            axes: (20.0, 16.0),
+            angle_deg: 10.0,
+            block: 7,
+            param1: 5.0,
+            confidence: 0.9,
+            dead: false,
+        };
+        sink.event(
+            40_000_001,
+            &Ce::Detections {
+                frame_seq: 7,
+                embryos: std::slice::from_ref(&embryo),
+            },
+        );
+        let bytes = sink.finish().expect("closes").expect("a writer").into_inner();
+        let log = LogReader::from_bytes("sink", bytes).expect("reads");
+        let msgs: Vec<Message> = log.messages().collect::<Result<_, _>>().expect("decodes");
+        let Message::Json(first) = &msgs[0] else {
+            panic!("{:?}", msgs[0])
+        };
+        assert_eq!(first.topic, topics::RUN_CONFIG);
+        assert_eq!(first.t_ns, cfg.epoch_ns);
+        let back: RunConfig = first.parse().expect("a RunConfig").expect("parses");
+        assert_eq!(back, cfg);
+        let job: control::JobConfig = serde_json::from_value(back.job).expect("job settings read back");
+        assert_eq!(job, control::JobConfig::default());
+        let Message::Frame(f) = &msgs[1] else {
+            panic!("{:?}", msgs[1])
+        };
+        assert_eq!((f.seq, f.t_ns), (7, cfg.epoch_ns + 40_000_000));
+        let d = msgs
+            .iter()
+            .find_map(|m| match m {
+                Message::Json(j) => j.parse::<Detections>(),
+                _ => None,
+            })
+            .expect("detections")
+            .expect("parse");
+        assert_eq!(d.frame_seq, u64::from(f.seq));
+        assert_eq!(d.embryos[0].center_px, [30.0, 20.0]);
+    }
+
+    #[test]
+    fn an_event_before_the_configuration_is_an_error_when_the_log_closes() {
+        let rec = Recorder::new(Cursor::new(Vec::new())).expect("recorder");
+        let mut sink = RunSink::new(Some(rec), (72.0, 40.0), false);
+        sink.event(0, &Ce::Frame(&frame(0)));
+        let err = sink.finish().expect_err("refused");
+        assert!(
+            err.to_string().contains("before the run's configuration"),
+            "{err}"
+        );
+    }
+}
