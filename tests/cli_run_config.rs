@@ -203,6 +203,15 @@ fn a_real_rig_file_opens_its_devices_and_runs_the_job_on_them() {
     assert!(stdout.contains("autofocus"), "{stdout}");
     assert!(!arm.handle().commands().is_empty(), "the MP-285 was spoken to");
     assert!(std::fs::metadata(&log).expect("log").len() > 0);
+    // A real rig's log replays with its own settings (vision only) and exits 0.
+    let r = Command::new(env!("CARGO_BIN_EXE_microinject"))
+        .arg("replay")
+        .arg(&log)
+        .output()
+        .expect("replay runs");
+    let (rout, rerr) = text(&r);
+    assert!(r.status.success(), "{rout}\n{rerr}");
+    assert!(rout.contains("a real run log"), "{rout}");
     // No calibration was accepted, so the file is unchanged.
     assert_eq!(std::fs::read_to_string(&cfg).expect("read back"), body);
     let _ = arm.shutdown();
