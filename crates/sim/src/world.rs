@@ -20,6 +20,8 @@ pub const WIDTH: usize = 1280;
 pub const HEIGHT: usize = 1024;
 /// Object-space pixel size, um.
 pub const UM_PER_PX: f64 = 2.0;
+/// Numerical aperture of the simulated objective (the renderer's defocus model).
+pub const NA: f64 = synth::optics::NA;
 /// Focus drive travel, um.
 pub const FOCUS_RANGE_UM: (f64, f64) = (0.0, 12_000.0);
 /// Stage travel per axis, um.

@@ -7,7 +7,7 @@
 //! A rig file has no dish stage section yet (the operator moves the dish by
 //! hand), so the job gets `FixedStage`: one field of view at (0, 0).
 
-use std::io::{Seek, Write};
+use std::io::Write;
 use std::sync::Arc;
 
 use anyhow::Context;
@@ -25,20 +25,37 @@ use super::sink::RunSink;
 /// # Errors
 /// When a device is simulated, `[tip]` is missing, a device does not open
 /// (naming the key and port) or the job settings are refused.
-pub fn run_real<W: Write + Seek>(
+pub fn run_real<W: Write>(
     cfg: &RigConfig,
     sink: &mut RunSink<W>,
 ) -> anyhow::Result<(JobReport, Option<Calibration>)> {
     // Checks that need no device come first, so a mistake costs no port.
     open::refuse_sim_kinds(cfg)?;
     let finder = vision::TipFinder::new(open::tip_template(cfg)?);
+    // One clock for the devices, the drivers, the job and the log; the log's
+    // time starts with it, at the wall-clock time now.
     let clock = Arc::new(SystemClock::new());
+    let epoch_ns = super::header::wall_epoch_ns();
     let devices = open::real_devices(cfg, clock.clone())?;
-    sink.header(&serde_json::json!({
-        "rig": "real",
-        "config": cfg.path.as_ref().map(|p| p.display().to_string()),
-        "version": env!("CARGO_PKG_VERSION"),
-    }));
+    let job_cfg = cfg.job_config();
+    let optics = serde_json::json!({
+        "um_per_px": cfg.optics.um_per_px,
+        "depth_of_field_um": cfg.optics.depth_of_field_um,
+        "embryo_diameter_um": [cfg.optics.embryo_diameter_um.0, cfg.optics.embryo_diameter_um.1],
+    });
+    let template_path = cfg
+        .tip
+        .as_ref()
+        .map(|t| t.template_path.clone())
+        .unwrap_or_default();
+    sink.start(&super::header::real_config(
+        &job_cfg,
+        optics,
+        finder.template(),
+        &template_path,
+        cfg.path.as_deref(),
+        epoch_ns,
+    )?);
     let rig = Rig {
         camera: devices.camera,
         focus: devices.focus,
@@ -47,7 +64,7 @@ pub fn run_real<W: Write + Seek>(
         injector: devices.injector,
         clock: clock.clone(),
     };
-    let mut job = Job::new(rig, cfg.job_config(), finder, sink)
+    let mut job = Job::new(rig, job_cfg, finder, sink)
         .context("job settings")?
         .with_stopwatch(Box::new(clock));
     let report = job.run();
