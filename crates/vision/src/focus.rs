@@ -5,8 +5,11 @@
 //! variance metrics) happens in `f64`. The inner loops are plain safe Rust
 //! shaped so that the compiler vectorises them; on x86-64 the same source is
 //! also compiled for AVX2 and AVX-512BW and picked at run time, because the
-//! baseline (SSE2) code is 3-5x slower on the pixel loops. The versions differ
-//! in speed only: integer sums do not depend on the order of addition.
+//! baseline (SSE2) code is 3-5x slower on the pixel loops. Brenner and the
+//! pixel sums (normalised variance) have hand-written AVX-512BW kernels
+//! (`focus_avx512`), which is where the compiler's vectorisation fell short of
+//! OpenCV. The versions differ in speed only: integer sums do not depend on
+//! the order of addition, and the tests hold every version to the portable one.
 
 use crate::ImageView;
 
@@ -67,17 +70,16 @@ pub fn focus_score(view: &ImageView, metric: FocusMetric) -> f64 {
 pub fn brenner(view: &ImageView) -> u64 {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx512bw") {
-            // SAFETY: the CPU supports AVX-512BW (checked on the line above), the only
-            // requirement of this safely written function.
-            return unsafe { x86::brenner_avx512(view) };
+        if view.width() <= crate::focus_avx512::MAX_WIDTH && std::arch::is_x86_feature_detected!("avx512bw") {
+            // SAFETY: the CPU supports AVX-512BW and the rows fit, checked on the line above.
+            return unsafe { crate::focus_avx512::brenner(view) };
         }
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked on the line above.
             return unsafe { x86::brenner_avx2(view) };
         }
     }
-    brenner_generic(view)
+    brenner_portable(view)
 }
 
 /// Tenengrad: `sum (Gx^2 + Gy^2)` of the 3x3 Sobel gradients over the interior pixels, exact.
@@ -161,8 +163,9 @@ fn sq_diff_sum(a: &[u8], b: &[u8]) -> u64 {
     total
 }
 
+/// Brenner's sum in portable Rust: the reference every faster version must equal.
 #[inline(always)]
-fn brenner_generic(view: &ImageView) -> u64 {
+pub(crate) fn brenner_portable(view: &ImageView) -> u64 {
     let (w, h) = (view.width(), view.height());
     if w < 3 {
         return 0;
@@ -279,8 +282,9 @@ fn laplacian_sums_any(view: &ImageView) -> (i64, u64) {
 /// Largest run of pixels whose squares sum within an `i32` (255^2 * 32768 < 2^31).
 const PIXEL_CHUNK: usize = 32768;
 
+/// `(sum f, sum f^2)` in portable Rust: the reference every faster version must equal.
 #[inline(always)]
-fn pixel_sums_generic(view: &ImageView) -> (u64, u64) {
+pub(crate) fn pixel_sums_portable(view: &ImageView) -> (u64, u64) {
     let (mut s1, mut s2) = (0u64, 0u64);
     for y in 0..view.height() {
         let row = view.row(y);
@@ -304,12 +308,16 @@ fn pixel_sums_generic(view: &ImageView) -> (u64, u64) {
 pub(crate) fn pixel_sums(view: &ImageView) -> (u64, u64) {
     #[cfg(target_arch = "x86_64")]
     {
+        if view.width() <= crate::focus_avx512::MAX_WIDTH && std::arch::is_x86_feature_detected!("avx512bw") {
+            // SAFETY: the CPU supports AVX-512BW and the rows fit, checked on the line above.
+            return unsafe { crate::focus_avx512::pixel_sums(view) };
+        }
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked on the line above.
             return unsafe { x86::pixel_sums_avx2(view) };
         }
     }
-    pixel_sums_generic(view)
+    pixel_sums_portable(view)
 }
 
 /// The kernels above compiled for wider vector units; callers check the CPU first.
@@ -317,14 +325,9 @@ pub(crate) fn pixel_sums(view: &ImageView) -> (u64, u64) {
 mod x86 {
     use super::*;
 
-    #[target_feature(enable = "avx512bw")]
-    pub(super) fn brenner_avx512(view: &ImageView) -> u64 {
-        brenner_generic(view)
-    }
-
     #[target_feature(enable = "avx2")]
     pub(super) fn brenner_avx2(view: &ImageView) -> u64 {
-        brenner_generic(view)
+        brenner_portable(view)
     }
 
     #[target_feature(enable = "avx512bw")]
@@ -349,7 +352,7 @@ mod x86 {
 
     #[target_feature(enable = "avx2")]
     pub(super) fn pixel_sums_avx2(view: &ImageView) -> (u64, u64) {
-        pixel_sums_generic(view)
+        pixel_sums_portable(view)
     }
 }
 
@@ -527,7 +530,8 @@ mod tests {
                 prop_assert_eq!(tenengrad(&view), naive_tenengrad(&view));
                 prop_assert!(close(laplacian_variance(&view), naive_laplacian_var(&view)));
                 prop_assert!(close(normalized_variance(&view), naive_normvar(&view)));
-                prop_assert_eq!(brenner_generic(&view), brenner(&view));
+                prop_assert_eq!(brenner_portable(&view), brenner(&view));
+                prop_assert_eq!(pixel_sums_portable(&view), pixel_sums(&view));
                 prop_assert_eq!(tenengrad_generic(&view), tenengrad(&view));
             }
         }

@@ -19,9 +19,13 @@ pub mod detect;
 pub mod ellipse;
 mod error;
 pub mod focus;
+#[cfg(target_arch = "x86_64")]
+mod focus_avx512;
 pub mod ncc;
 pub mod pyramid;
 pub mod threshold;
+#[cfg(target_arch = "x86_64")]
+mod threshold_avx512;
 pub mod tip;
 mod view;
 

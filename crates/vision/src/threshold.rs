@@ -18,7 +18,7 @@ pub const MAX_BLOCK: usize = 2047;
 /// # Errors
 /// [`VisionError::InvalidParameter`] naming the rule broken.
 pub fn check_block(block: usize) -> Result<(), VisionError> {
-    if block < 3 || block % 2 == 0 || block > MAX_BLOCK {
+    if block < 3 || block.is_multiple_of(2) || block > MAX_BLOCK {
         return Err(VisionError::InvalidParameter {
             what: format!("block size {block}: must be odd, at least 3 and at most {MAX_BLOCK}"),
         });
@@ -99,62 +99,119 @@ impl Thresholder {
         if w == 0 || h == 0 {
             return Ok(());
         }
+        self.fill(src, block, param1, out, simd_ok(block));
+        Ok(())
+    }
+
+    /// The threshold proper, on checked arguments; `simd` picks the AVX-512 row kernels.
+    fn fill(&mut self, src: &ImageView, block: usize, param1: f64, out: &mut [u8], simd: bool) {
+        let (w, h) = (src.width(), src.height());
         let r = block / 2;
         let n = (block * block) as u64;
-        let table = bound_table(n, int_delta(param1));
+        let idelta = int_delta(param1);
+        let table = bound_table(n, idelta);
         let clamp_row = |y: isize| src.row(y.clamp(0, h as isize - 1) as usize);
 
-        // Column sums over rows -r..=r around row 0, border replicated.
+        // Column sums over rows -r..=r around row 0, border replicated, with `r`
+        // replicated columns on each side so that every window is a plain run.
+        let padded = w + 2 * r;
         self.cols.clear();
-        self.cols.resize(w, 0);
+        self.cols.resize(padded, 0);
         for dy in -(r as isize)..=(r as isize) {
-            for (c, &v) in self.cols.iter_mut().zip(clamp_row(dy)) {
+            for (c, &v) in self.cols[r..r + w].iter_mut().zip(clamp_row(dy)) {
                 *c += v as u32;
             }
         }
         self.prefix.clear();
-        self.prefix.resize(w + 2 * r + 1, 0);
+        self.prefix.resize(padded + 1, 0);
         for y in 0..h {
             if y > 0 {
                 let add = clamp_row((y + r) as isize);
                 let sub = clamp_row(y as isize - 1 - r as isize);
-                for ((c, &a), &s) in self.cols.iter_mut().zip(add).zip(sub) {
-                    *c = *c + a as u32 - s as u32;
-                }
+                slide_columns(&mut self.cols[r..r + w], add, sub, simd);
             }
-            // Prefix sums over the column sums padded by replication.
-            let first = self.cols[0];
-            let last = self.cols[w - 1];
-            let mut acc = 0u32;
-            let pre = &mut self.prefix;
-            let mut k = 1;
-            // Wrapping: only differences of prefixes are used, and a window
-            // sum (at most 255 * MAX_BLOCK^2) always fits in u32.
-            for _ in 0..r {
-                acc = acc.wrapping_add(first);
-                pre[k] = acc;
-                k += 1;
-            }
-            for &c in &self.cols {
-                acc = acc.wrapping_add(c);
-                pre[k] = acc;
-                k += 1;
-            }
-            for _ in 0..r {
-                acc = acc.wrapping_add(last);
-                pre[k] = acc;
-                k += 1;
-            }
-            let row = src.row(y);
+            let (first, last) = (self.cols[r], self.cols[r + w - 1]);
+            self.cols[..r].fill(first);
+            self.cols[r + w..].fill(last);
+            prefix_sums(&self.cols, &mut self.prefix, simd);
             let dst = &mut out[y * w..(y + 1) * w];
-            let hi = &pre[block..block + w];
-            let lo = &pre[..w];
-            for (((d, &v), &a), &b) in dst.iter_mut().zip(row).zip(hi).zip(lo) {
-                let twice = 2 * a.wrapping_sub(b);
-                *d = if twice < table[v as usize] { 255 } else { 0 };
-            }
+            compare_row(&self.prefix, block, src.row(y), n, idelta, &table, dst, simd);
         }
-        Ok(())
+    }
+}
+
+/// True when the AVX-512 row kernels can serve this block on this CPU.
+fn simd_ok(block: usize) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        block <= crate::threshold_avx512::MAX_SIMD_BLOCK && std::arch::is_x86_feature_detected!("avx512bw")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = block;
+        false
+    }
+}
+
+/// `cols[i] += add[i] - sub[i]`.
+fn slide_columns(cols: &mut [u32], add: &[u8], sub: &[u8], simd: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: `simd` comes from `simd_ok`, which checked AVX-512BW; rows are `w` long.
+        return unsafe { crate::threshold_avx512::slide_columns(cols, add, sub) };
+    }
+    let _ = simd;
+    for ((c, &a), &s) in cols.iter_mut().zip(add).zip(sub) {
+        *c = *c + a as u32 - s as u32;
+    }
+}
+
+/// `pre[0] = 0`, `pre[k + 1] = pre[k] + cols[k]`.
+///
+/// Wrapping: only differences of prefixes are used, and a window sum (at
+/// most 255 * MAX_BLOCK^2) always fits in u32.
+fn prefix_sums(cols: &[u32], pre: &mut [u32], simd: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: AVX-512BW checked by `simd_ok`; `pre` is one longer than `cols`.
+        return unsafe { crate::threshold_avx512::prefix_sums(cols, pre) };
+    }
+    let _ = simd;
+    let mut acc = 0u32;
+    pre[0] = 0;
+    for (p, &c) in pre[1..].iter_mut().zip(cols) {
+        acc = acc.wrapping_add(c);
+        *p = acc;
+    }
+}
+
+/// One output row: 255 where `2 * window sum < table[v]`, i.e. `v > round(mean) - d`.
+#[allow(clippy::too_many_arguments)] // the row kernel's inputs, each one used
+fn compare_row(
+    pre: &[u32],
+    block: usize,
+    row: &[u8],
+    n: u64,
+    idelta: i64,
+    table: &[u32; 256],
+    dst: &mut [u8],
+    simd: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // Exact in i32 lanes for blocks up to MAX_SIMD_BLOCK (see threshold_avx512).
+        let (two_n, bias) = ((2 * n) as i32, (n as i64 * (2 * idelta - 1)) as i32);
+        // SAFETY: AVX-512BW and the block limit checked by `simd_ok`; `pre` holds
+        // `w + block` entries and the row `w` pixels.
+        return unsafe { crate::threshold_avx512::compare_row(pre, block, row, two_n, bias, dst) };
+    }
+    let _ = (simd, n, idelta);
+    let w = dst.len();
+    let hi = &pre[block..block + w];
+    let lo = &pre[..w];
+    for (((d, &v), &a), &b) in dst.iter_mut().zip(row).zip(hi).zip(lo) {
+        let twice = 2 * a.wrapping_sub(b);
+        *d = if twice < table[v as usize] { 255 } else { 0 };
     }
 }
 
@@ -383,6 +440,29 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn simd_rows_equal_the_portable_rows(
+            w in 1usize..200, h in 1usize..12, pad in 0usize..40, seed in any::<u64>(),
+            half in 1usize..120, param1 in -300.0f64..300.0,
+        ) {
+            if !simd_ok(2 * half + 1) {
+                return Ok(());
+            }
+            let stride = w + pad;
+            let mut state = seed | 1;
+            let data: Vec<u8> = (0..(h - 1) * stride + w).map(|_| {
+                state ^= state << 13; state ^= state >> 7; state ^= state << 17;
+                (state >> 24) as u8
+            }).collect();
+            let v = ImageView::new(&data, w, h, stride).expect("fits");
+            let block = 2 * half + 1;
+            let (mut a, mut b) = (vec![7u8; w * h], vec![9u8; w * h]);
+            let mut t = Thresholder::new();
+            t.fill(&v, block, param1, &mut a, true);
+            t.fill(&v, block, param1, &mut b, false);
+            prop_assert_eq!(a, b);
+        }
+
         #[test]
         fn matches_naive_reference(
             w in 1usize..40, h in 1usize..40, seed in any::<u64>(),
