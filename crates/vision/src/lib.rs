@@ -23,11 +23,14 @@ pub mod focus;
 mod focus_avx512;
 pub mod ncc;
 pub mod pyramid;
+#[cfg(test)]
+mod testutil;
 pub mod threshold;
 #[cfg(target_arch = "x86_64")]
 mod threshold_avx512;
 pub mod tip;
 mod view;
+mod zncc;
 
 pub use contour::{trace_outer_contours, Contour, ContourTracer};
 pub use detect::{detect_embryos, DetectConfig, Detector, Embryo};
@@ -36,5 +39,5 @@ pub use error::VisionError;
 pub use focus::{brenner, focus_score, laplacian_variance, normalized_variance, tenengrad, FocusMetric};
 pub use ncc::{match_map_size, match_template, match_template_into, match_template_zncc_into};
 pub use threshold::{adaptive_threshold, adaptive_threshold_into, BoxSums, Thresholder};
-pub use tip::{TipFinder, TipMatch, TipTemplate};
+pub use tip::{Rival, TipFinder, TipMatch, TipTemplate};
 pub use view::{ImageView, Rect};

@@ -324,34 +324,8 @@ fn correlate(image: &ImageView, templ: &ImageView, pos: Positions, acc: &mut Vec
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testutil::naive_ncc;
     use proptest::prelude::*;
-
-    /// Straight from the definitions, in f64.
-    fn naive(image: &ImageView, templ: &ImageView, zero_mean: bool) -> Vec<f64> {
-        let (tw, th) = (templ.width(), templ.height());
-        let (w, h) = (image.width() - tw + 1, image.height() - th + 1);
-        let n = (tw * th) as f64;
-        let t: Vec<f64> = templ.rows().flatten().map(|&v| v as f64).collect();
-        let tm = if zero_mean { t.iter().sum::<f64>() / n } else { 0.0 };
-        let mut out = Vec::new();
-        for y in 0..h {
-            for x in 0..w {
-                let f: Vec<f64> = (0..th)
-                    .flat_map(|j| (0..tw).map(move |i| (i, j)))
-                    .map(|(i, j)| image.get(x + i, y + j).map_or(0.0, f64::from))
-                    .collect();
-                let fm = if zero_mean { f.iter().sum::<f64>() / n } else { 0.0 };
-                let (mut c, mut gg, mut ff) = (0.0, 0.0, 0.0);
-                for (g, v) in t.iter().zip(&f) {
-                    c += (g - tm) * (v - fm);
-                    gg += (g - tm) * (g - tm);
-                    ff += (v - fm) * (v - fm);
-                }
-                out.push(if gg * ff > 1e-9 { c / (gg * ff).sqrt() } else { 0.0 });
-            }
-        }
-        out
-    }
 
     #[test]
     fn a_cut_out_patch_scores_one_where_it_was_cut() {
@@ -431,7 +405,7 @@ mod tests {
         let templ = image.sub(2, 1, 300, 250).expect("inside");
         let mut map = vec![0.0; 5 * 3];
         match_template_into(&image, &templ, &mut map).expect("ok");
-        let want = naive(&image, &templ, false);
+        let want = naive_ncc(&image, &templ, false);
         for (a, b) in map.iter().zip(&want) {
             assert!((*a as f64 - b).abs() < 1e-6, "{a} vs {b}");
         }
@@ -454,11 +428,11 @@ mod tests {
             let (mw, mh) = match_map_size(&image, &templ).expect("fits");
             let mut map = vec![0.0; mw * mh];
             match_template_into(&image, &templ, &mut map).expect("ok");
-            for (a, b) in map.iter().zip(naive(&image, &templ, false)) {
+            for (a, b) in map.iter().zip(naive_ncc(&image, &templ, false)) {
                 prop_assert!((*a as f64 - b).abs() < 1e-5, "ccorr {} vs {}", a, b);
             }
             match_template_zncc_into(&image, &templ, &mut map).expect("ok");
-            for (a, b) in map.iter().zip(naive(&image, &templ, true)) {
+            for (a, b) in map.iter().zip(naive_ncc(&image, &templ, true)) {
                 prop_assert!((*a as f64 - b).abs() < 1e-4, "zncc {} vs {}", a, b);
             }
         }

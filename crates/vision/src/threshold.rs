@@ -166,14 +166,16 @@ fn slide_columns(cols: &mut [u32], add: &[u8], sub: &[u8], simd: bool) {
     }
 }
 
-/// `pre[0] = 0`, `pre[k + 1] = pre[k] + cols[k]`.
+/// `pre[0] = 0`, `pre[k + 1] = pre[k] + cols[k]`, with the AVX-512 scan when `simd`
+/// (which the caller sets only on a CPU that has AVX-512BW).
 ///
 /// Wrapping: only differences of prefixes are used, and a window sum (at
 /// most 255 * MAX_BLOCK^2) always fits in u32.
-fn prefix_sums(cols: &[u32], pre: &mut [u32], simd: bool) {
+#[inline(always)]
+pub(crate) fn prefix_sums(cols: &[u32], pre: &mut [u32], simd: bool) {
     #[cfg(target_arch = "x86_64")]
     if simd {
-        // SAFETY: AVX-512BW checked by `simd_ok`; `pre` is one longer than `cols`.
+        // SAFETY: `simd` is set only where AVX-512BW was detected; `pre` is one longer than `cols`.
         return unsafe { crate::threshold_avx512::prefix_sums(cols, pre) };
     }
     let _ = simd;

@@ -1,6 +1,7 @@
 //! The pipette tip by template matching: a template with the tip's offset
-//! inside it, found in a whole frame coarse-to-fine, or tracked in a window
-//! around its last position, with subpixel refinement.
+//! inside it, found anywhere in a frame or tracked in a window around its
+//! last position, with subpixel refinement and a warning when two places
+//! match about equally well.
 //!
 //! **What the score means.** [`TipMatch::score`] is the zero-mean normalised
 //! cross-correlation (OpenCV's `TM_CCOEFF_NORMED`) of the template with the
@@ -11,65 +12,37 @@
 //! absent" from "tip present"; the zero-mean score can, and its peak is
 //! sharper, so the finder searches and scores with it.
 //!
-//! **Search.** The frame (or the tracking window) is halved up to three times
-//! with 2x2 means, as far as the template keeps at least
-//! [`MIN_LEVEL_SIDE`] pixels a side. The coarsest level is scored at every
-//! position; its [`CANDIDATES`] best separated local maxima are each refined
-//! level by level in a small window around twice their position, and the best
-//! at full resolution wins. Keeping several candidates guards against the
-//! coarse level ranking a near-miss above the true peak.
+//! **Search.** The answer is the global maximum of the score over every
+//! position (of the frame, or of the tracking window), exactly: the same
+//! position OpenCV's `matchTemplate` + `minMaxLoc` report. It is found
+//! without scoring every position: each position's score is bounded from
+//! above by block sums of the frame (Cauchy-Schwarz on a partition of the
+//! template), and only positions whose bound reaches the best score found so
+//! far are scored (see the private `zncc` module). A coarse-to-fine pyramid
+//! would be faster still but can drop the true peak when the pipette's shaft
+//! is self-similar or the tip lies over dark yolk; an exact search cannot.
+//!
+//! **Ambiguity.** When another position whose template does not overlap the
+//! best one (at least a template width or height away) scores within
+//! [`TipFinder::margin`] of the best, the match carries that [`Rival`] and
+//! [`TipMatch::is_ambiguous`] is true: two places look like the tip and the
+//! caller should not act on either.
 
-use crate::ncc::{scores_into, Positions, Score, Scratch, TemplateStats};
-use crate::pyramid::downsample_2x_into;
+use crate::zncc::{self, Plan, Scratch};
 use crate::{ImageView, VisionError};
 
-/// A pyramid level keeps at least this many template pixels along its shorter side.
-pub const MIN_LEVEL_SIDE: usize = 8;
-/// Deepest pyramid level searched (1/8 resolution).
-pub const MAX_LEVEL: usize = 3;
-/// Coarse-level local maxima carried down to full resolution.
-pub const CANDIDATES: usize = 8;
-/// Half-size of the window searched around a candidate at each finer level.
-const REFINE_RADIUS: usize = 2;
-/// Half-size of the final full-resolution window: a tapered pipette's score ridges along its
-/// axis, and the true peak can sit a few pixels from where a coarse candidate lands.
-const FINAL_RADIUS: usize = 4;
+/// Default ambiguity margin: a rival within this much of the best score makes the match
+/// ambiguous (the scores of one tip in consecutive frames of a still scene differ by less
+/// than 0.01).
+pub const DEFAULT_MARGIN: f64 = 0.03;
 
-/// One pyramid level of the template.
-#[derive(Debug, Clone)]
-struct Level {
-    data: Vec<u8>,
-    width: usize,
-    height: usize,
-    stats: TemplateStats,
-}
+/// Longest template side accepted: keeps every exact sum of the search within 64 bits.
+pub const MAX_TEMPLATE_SIDE: usize = 2048;
 
-impl Level {
-    fn new(data: Vec<u8>, width: usize, height: usize) -> Result<Self, VisionError> {
-        let stats = TemplateStats::of(&ImageView::packed(&data, width, height)?);
-        Ok(Self {
-            data,
-            width,
-            height,
-            stats,
-        })
-    }
-
-    fn view(&self) -> ImageView<'_> {
-        packed(&self.data, self.width, self.height)
-    }
-}
-
-/// A view of a buffer this module sized to `w * h` itself.
-fn packed(data: &[u8], w: usize, h: usize) -> ImageView<'_> {
-    #[allow(clippy::expect_used)]
-    ImageView::packed(data, w, h).expect("buffer sized w * h") // ok: every caller allocated w * h bytes
-}
-
-/// The pipette template: an owned copy, its pyramid, and where the tip is inside it.
+/// The pipette template: an owned copy, prepared for the search, and where the tip is inside it.
 #[derive(Debug, Clone)]
 pub struct TipTemplate {
-    levels: Vec<Level>,
+    plan: Plan,
     tip_offset: (usize, usize),
 }
 
@@ -77,13 +50,19 @@ impl TipTemplate {
     /// A template from a view (copied) with the tip at column `L`, row `H` inside it.
     ///
     /// # Errors
-    /// [`VisionError::InvalidParameter`] when the template is empty, the offset lies outside it,
-    /// or the template is flat (no contrast to match).
+    /// [`VisionError::InvalidParameter`] when the template is empty or larger than
+    /// [`MAX_TEMPLATE_SIDE`] on a side, the offset lies outside it, or the template is flat
+    /// (no contrast to match).
     pub fn new(templ: &ImageView, tip_offset: (usize, usize)) -> Result<Self, VisionError> {
         let (w, h) = (templ.width(), templ.height());
         if templ.is_empty() {
             return Err(VisionError::InvalidParameter {
                 what: "the tip template has no pixels".into(),
+            });
+        }
+        if w > MAX_TEMPLATE_SIDE || h > MAX_TEMPLATE_SIDE {
+            return Err(VisionError::InvalidParameter {
+                what: format!("the tip template is {w}x{h}: at most {MAX_TEMPLATE_SIDE} px a side"),
             });
         }
         if tip_offset.0 >= w || tip_offset.1 >= h {
@@ -94,41 +73,23 @@ impl TipTemplate {
                 ),
             });
         }
-        let mut data = Vec::with_capacity(w * h);
-        for row in templ.rows() {
-            data.extend_from_slice(row);
-        }
-        let base = Level::new(data, w, h)?;
-        if base.stats.spread() == 0 {
+        let plan = Plan::new(templ);
+        if plan.spread == 0 {
             return Err(VisionError::InvalidParameter {
                 what: "the tip template is flat: it has no contrast to match".into(),
             });
         }
-        let mut levels = vec![base];
-        while levels.len() <= MAX_LEVEL {
-            let last = &levels[levels.len() - 1];
-            if last.width.min(last.height) / 2 < MIN_LEVEL_SIDE {
-                break;
-            }
-            let mut half = Vec::new();
-            let (hw, hh) = downsample_2x_into(&last.view(), &mut half);
-            let level = Level::new(half, hw, hh)?;
-            if level.stats.spread() == 0 {
-                break;
-            }
-            levels.push(level);
-        }
-        Ok(Self { levels, tip_offset })
+        Ok(Self { plan, tip_offset })
     }
 
     /// Template width in pixels.
     pub fn width(&self) -> usize {
-        self.levels[0].width
+        self.plan.tw
     }
 
     /// Template height in pixels.
     pub fn height(&self) -> usize {
-        self.levels[0].height
+        self.plan.th
     }
 
     /// The tip's position `(L, H)` inside the template: column, row.
@@ -138,13 +99,17 @@ impl TipTemplate {
 
     /// The template's pixels, packed.
     pub fn view(&self) -> ImageView<'_> {
-        self.levels[0].view()
+        self.plan.view()
     }
+}
 
-    /// How many pyramid levels below full resolution the template supports.
-    pub fn max_level(&self) -> usize {
-        self.levels.len() - 1
-    }
+/// A second place that matches the template within the margin of the best.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rival {
+    /// Where its tip would be, in frame pixels (integer position).
+    pub tip: (f64, f64),
+    /// Its zero-mean NCC score.
+    pub score: f64,
 }
 
 /// Where the tip was found.
@@ -156,34 +121,32 @@ pub struct TipMatch {
     pub top_left: (f64, f64),
     /// Zero-mean NCC at the peak, in `[-1, 1]` (see the module docs).
     pub score: f64,
+    /// The best match at least a template away, when it scores within the finder's margin.
+    pub rival: Option<Rival>,
+}
+
+impl TipMatch {
+    /// True when a [`Rival`] matches about as well: the tip is not known.
+    pub fn is_ambiguous(&self) -> bool {
+        self.rival.is_some()
+    }
 }
 
 /// Finds and tracks the tip; keeps its buffers from frame to frame.
 #[derive(Debug, Clone)]
 pub struct TipFinder {
     template: TipTemplate,
-    /// Pyramid levels 1.. of the searched region (level 0 is the caller's view).
-    pyramid: Vec<(Vec<u8>, usize, usize)>,
     scratch: Scratch,
-    scores: Vec<f32>,
-}
-
-/// A candidate position at some level, with its score.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Candidate {
-    x: usize,
-    y: usize,
-    score: f32,
+    margin: f64,
 }
 
 impl TipFinder {
-    /// A finder for `template`.
+    /// A finder for `template`, with the [`DEFAULT_MARGIN`].
     pub fn new(template: TipTemplate) -> Self {
         Self {
             template,
-            pyramid: Vec::new(),
             scratch: Scratch::default(),
-            scores: Vec::new(),
+            margin: DEFAULT_MARGIN,
         }
     }
 
@@ -192,8 +155,33 @@ impl TipFinder {
         &self.template
     }
 
-    /// The best match of the template anywhere in `frame`, or `None` when it scores below
-    /// `min_score`.
+    /// How many positions the last search scored exactly; the rest were ruled out by
+    /// their bounds (a measure of the pruning, for benchmarks and tests).
+    pub fn positions_scored(&self) -> usize {
+        self.scratch.scored_count()
+    }
+
+    /// The ambiguity margin (see the module docs).
+    pub fn margin(&self) -> f64 {
+        self.margin
+    }
+
+    /// Sets the ambiguity margin: 0 reports a rival only on an exact tie.
+    ///
+    /// # Errors
+    /// [`VisionError::InvalidParameter`] unless `0 <= margin <= 2`.
+    pub fn set_margin(&mut self, margin: f64) -> Result<(), VisionError> {
+        if !(0.0..=2.0).contains(&margin) {
+            return Err(VisionError::InvalidParameter {
+                what: format!("ambiguity margin {margin}: must be within 0..2"),
+            });
+        }
+        self.margin = margin;
+        Ok(())
+    }
+
+    /// The best match of the template anywhere in `frame` (the global maximum of the score),
+    /// or `None` when it scores below `min_score`.
     ///
     /// # Errors
     /// [`VisionError::InvalidParameter`] when the frame is smaller than the template or
@@ -201,11 +189,12 @@ impl TipFinder {
     pub fn find(&mut self, frame: &ImageView, min_score: f64) -> Result<Option<TipMatch>, VisionError> {
         let (nx, ny) = self.positions_in(frame)?;
         check_min_score(min_score)?;
-        self.search(frame, Positions { x: 0, y: 0, nx, ny }, min_score)
+        Ok(self.search(frame, (0, 0, nx, ny), min_score))
     }
 
     /// The best match with the tip within `radius_px` (per axis) of `last_tip`, or `None` when it
-    /// scores below `min_score` or the window lies wholly outside the frame.
+    /// scores below `min_score` or the window lies wholly outside the frame. The maximum and
+    /// the rival are exact within the window.
     ///
     /// # Errors
     /// As [`TipFinder::find`], and when `last_tip` is not finite.
@@ -239,7 +228,7 @@ impl TipFinder {
         ) else {
             return Ok(None);
         };
-        self.search(frame, Positions { x, y, nx: wx, ny: wy }, min_score)
+        Ok(self.search(frame, (x, y, wx, wy), min_score))
     }
 
     /// Number of template positions in each direction, or an error when the frame is too small.
@@ -247,182 +236,51 @@ impl TipFinder {
         crate::ncc::match_map_size(frame, &self.template.view())
     }
 
-    /// Coarse-to-fine search over the positions `pos` of `frame`.
+    /// The exact search over the positions `(x, y, nx, ny)` of `frame`, which fit the frame.
     fn search(
         &mut self,
         frame: &ImageView,
-        pos: Positions,
+        pos: (usize, usize, usize, usize),
         min_score: f64,
-    ) -> Result<Option<TipMatch>, VisionError> {
-        let (tw, th) = (self.template.width(), self.template.height());
-        let region = frame.sub(pos.x, pos.y, pos.nx + tw - 1, pos.ny + th - 1)?;
-        let levels = self.levels_for(pos);
-        self.build_pyramid(&region, levels);
-
-        // Every position of the coarsest level.
-        let mut cands = {
-            let (img, tl) = self.level(&region, levels);
-            let all = Positions {
-                x: 0,
-                y: 0,
-                nx: img.width() - tl.width + 1,
-                ny: img.height() - tl.height + 1,
-            };
-            self.score_window(&region, levels, all);
-            local_maxima(&self.scores, all.nx, all.ny, CANDIDATES)
-        };
-        // Each candidate refined level by level.
-        for level in (0..levels).rev() {
-            let mut next: Vec<Candidate> = Vec::with_capacity(cands.len());
-            let radius = if level == 0 { FINAL_RADIUS } else { REFINE_RADIUS };
-            for c in &cands {
-                let best = self.best_near(&region, level, 2 * c.x, 2 * c.y, radius);
-                if !next.iter().any(|n| n.x == best.x && n.y == best.y) {
-                    next.push(best);
-                }
-            }
-            cands = next;
+    ) -> Option<TipMatch> {
+        let (px, py, nx, ny) = pos;
+        let plan = &self.template.plan;
+        let region = frame.clipped(crate::Rect::new(px, py, nx + plan.tw - 1, ny + plan.th - 1));
+        let floor = min_score - self.margin;
+        let found = zncc::search(plan, &region, self.margin, floor, &mut self.scratch)?;
+        let best = found.best;
+        if best.score < min_score {
+            return None;
         }
-        // Climb to a local maximum at full resolution (a candidate may sit on a window edge).
-        let Some(mut best) = cands.into_iter().max_by(|a, b| a.score.total_cmp(&b.score)) else {
-            return Ok(None);
-        };
-        for _ in 0..16 {
-            let b = self.best_near(&region, 0, best.x, best.y, 1);
-            if b.score <= best.score {
-                break;
-            }
-            best = b;
-        }
-        if (best.score as f64) < min_score {
-            return Ok(None);
-        }
-        let (dx, dy) = self.subpixel(&region, best);
-        let top_left = ((pos.x + best.x) as f64 + dx, (pos.y + best.y) as f64 + dy);
+        let (dx, dy) = self.subpixel(&region, (nx, ny), best);
         let (lx, ly) = self.template.tip_offset;
-        Ok(Some(TipMatch {
+        let top_left = ((px + best.x) as f64 + dx, (py + best.y) as f64 + dy);
+        let rival = found.rival.map(|r| Rival {
+            tip: ((px + r.x + lx) as f64, (py + r.y + ly) as f64),
+            score: r.score,
+        });
+        Some(TipMatch {
             tip: (top_left.0 + lx as f64, top_left.1 + ly as f64),
             top_left,
-            score: best.score as f64,
-        }))
+            score: best.score,
+            rival,
+        })
     }
 
-    /// The deepest level where both the template and the grid of positions stay usable.
-    fn levels_for(&self, pos: Positions) -> usize {
-        let mut levels = 0;
-        while levels < self.template.max_level() {
-            let next = levels + 1;
-            if (pos.nx >> next) < 4 || (pos.ny >> next) < 4 {
-                break;
-            }
-            levels = next;
-        }
-        levels
-    }
-
-    fn build_pyramid(&mut self, region: &ImageView, levels: usize) {
-        self.pyramid.resize_with(levels, Default::default);
-        for l in 0..levels {
-            let (done, rest) = self.pyramid.split_at_mut(l);
-            let src = match done.last() {
-                Some((data, w, h)) => packed(data, *w, *h),
-                None => *region,
-            };
-            let (buf, w, h) = &mut rest[0];
-            let (nw, nh) = downsample_2x_into(&src, buf);
-            (*w, *h) = (nw, nh);
-        }
-    }
-
-    /// The region at `level` and the template at the same level.
-    fn level<'s>(&'s self, region: &ImageView<'s>, level: usize) -> (ImageView<'s>, &'s Level) {
-        let img = if level == 0 {
-            *region
-        } else {
-            let (data, w, h) = &self.pyramid[level - 1];
-            packed(data, *w, *h)
-        };
-        (img, &self.template.levels[level])
-    }
-
-    /// The best position within `radius` of `(cx, cy)` at `level`.
-    fn best_near(
-        &mut self,
-        region: &ImageView,
-        level: usize,
-        cx: usize,
-        cy: usize,
-        radius: usize,
-    ) -> Candidate {
-        let window = self.window(region, level, cx, cy, radius);
-        self.score_window(region, level, window);
-        let mut best = Candidate {
-            x: window.x,
-            y: window.y,
-            score: f32::NEG_INFINITY,
-        };
-        for (i, &s) in self.scores[..window.nx * window.ny].iter().enumerate() {
-            if s > best.score {
-                best = Candidate {
-                    x: window.x + i % window.nx,
-                    y: window.y + i / window.nx,
-                    score: s,
-                };
-            }
-        }
-        best
-    }
-
-    /// Positions within `radius` of `(cx, cy)` that keep the template inside `level`.
-    fn window(&self, region: &ImageView, level: usize, cx: usize, cy: usize, radius: usize) -> Positions {
-        let (img, tl) = self.level(region, level);
-        let (nx, ny) = (img.width() - tl.width + 1, img.height() - tl.height + 1);
-        let (cx, cy) = (cx.min(nx - 1), cy.min(ny - 1));
-        let (x0, y0) = (cx.saturating_sub(radius), cy.saturating_sub(radius));
-        let (x1, y1) = ((cx + radius).min(nx - 1), (cy + radius).min(ny - 1));
-        Positions {
-            x: x0,
-            y: y0,
-            nx: x1 - x0 + 1,
-            ny: y1 - y0 + 1,
-        }
-    }
-
-    fn score_window(&mut self, region: &ImageView, level: usize, window: Positions) {
-        let mut scores = std::mem::take(&mut self.scores);
-        scores.resize(window.nx * window.ny, 0.0);
-        let mut scratch = std::mem::take(&mut self.scratch);
-        {
-            let (img, tl) = self.level(region, level);
-            scores_into(
-                &img,
-                &tl.view(),
-                &tl.stats,
-                window,
-                Score::Zncc,
-                &mut scratch,
-                &mut scores,
-            );
-        }
-        self.scratch = scratch;
-        self.scores = scores;
-    }
-
-    /// The peak's subpixel offset from `best`, at full resolution.
+    /// The peak's subpixel offset from `best` (positions of the region, `n` per axis).
     ///
     /// The quadric `a + b u + c v + d u^2 + e u v + f v^2` through the 3x3 scores around the
     /// peak (finite differences), whose maximum follows a tilted ridge: a tapered pipette's
     /// score ridges along its axis, where separate x and y parabolas are biased by up to a
     /// pixel. At the border of the positions, or where the quadric has no maximum within a
     /// pixel, one parabola per axis through the neighbours that exist.
-    fn subpixel(&mut self, region: &ImageView, best: Candidate) -> (f64, f64) {
-        let w = self.window(region, 0, best.x, best.y, 1);
-        self.score_window(region, 0, w);
-        let at = |x: usize, y: usize| self.scores[(y - w.y) * w.nx + (x - w.x)] as f64;
-        let inside = best.x > w.x && best.y > w.y && best.x + 1 < w.x + w.nx && best.y + 1 < w.y + w.ny;
+    fn subpixel(&self, region: &ImageView, n: (usize, usize), best: zncc::Peak) -> (f64, f64) {
+        let plan = &self.template.plan;
+        let at = |x: usize, y: usize| zncc::exact_score(plan, region, x, y);
+        let s0 = best.score;
+        let inside = best.x > 0 && best.y > 0 && best.x + 1 < n.0 && best.y + 1 < n.1;
         if inside {
             let q = |du: i64, dv: i64| at((best.x as i64 + du) as usize, (best.y as i64 + dv) as usize);
-            let s0 = best.score as f64;
             let (b, c) = ((q(1, 0) - q(-1, 0)) / 2.0, (q(0, 1) - q(0, -1)) / 2.0);
             let (d, f) = (
                 (q(1, 0) - 2.0 * s0 + q(-1, 0)) / 2.0,
@@ -438,7 +296,6 @@ impl TipFinder {
                 }
             }
         }
-        let s0 = best.score as f64;
         let fit = |lo: Option<f64>, hi: Option<f64>| match (lo, hi) {
             (Some(a), Some(b)) => {
                 let curvature = a - 2.0 * s0 + b;
@@ -450,10 +307,10 @@ impl TipFinder {
             }
             _ => 0.0,
         };
-        let left = (best.x > w.x).then(|| at(best.x - 1, best.y));
-        let right = (best.x + 1 < w.x + w.nx).then(|| at(best.x + 1, best.y));
-        let up = (best.y > w.y).then(|| at(best.x, best.y - 1));
-        let down = (best.y + 1 < w.y + w.ny).then(|| at(best.x, best.y + 1));
+        let left = (best.x > 0).then(|| at(best.x - 1, best.y));
+        let right = (best.x + 1 < n.0).then(|| at(best.x + 1, best.y));
+        let up = (best.y > 0).then(|| at(best.x, best.y - 1));
+        let down = (best.y + 1 < n.1).then(|| at(best.x, best.y + 1));
         (fit(left, right), fit(up, down))
     }
 }
@@ -467,56 +324,10 @@ fn check_min_score(min_score: f64) -> Result<(), VisionError> {
     Ok(())
 }
 
-/// Up to `k` best local maxima of a score map, at least 2 positions apart, best first.
-fn local_maxima(map: &[f32], w: usize, h: usize, k: usize) -> Vec<Candidate> {
-    let at = |x: usize, y: usize| map[y * w + x];
-    let mut peaks = Vec::new();
-    for y in 0..h {
-        for x in 0..w {
-            let s = at(x, y);
-            let mut is_peak = true;
-            for ny in y.saturating_sub(1)..(y + 2).min(h) {
-                for nx in x.saturating_sub(1)..(x + 2).min(w) {
-                    if at(nx, ny) > s {
-                        is_peak = false;
-                    }
-                }
-            }
-            if is_peak {
-                peaks.push(Candidate { x, y, score: s });
-            }
-        }
-    }
-    peaks.sort_by(|a, b| b.score.total_cmp(&a.score).then((a.y, a.x).cmp(&(b.y, b.x))));
-    let mut chosen: Vec<Candidate> = Vec::with_capacity(k);
-    for p in peaks {
-        if chosen.len() == k {
-            break;
-        }
-        if chosen
-            .iter()
-            .all(|c| c.x.abs_diff(p.x) > 2 || c.y.abs_diff(p.y) > 2)
-        {
-            chosen.push(p);
-        }
-    }
-    chosen
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A seeded xorshift, for test pictures.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> f64 {
-            self.0 ^= self.0 << 13;
-            self.0 ^= self.0 >> 7;
-            self.0 ^= self.0 << 17;
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
+    use crate::testutil::Rng;
 
     /// A bright, slightly uneven, noisy field with a dark tapered pipette coming in from the
     /// right, its tip at `tip`; `gain` scales the whole picture (a change of illumination).
@@ -527,7 +338,7 @@ mod tests {
         for y in 0..h {
             for x in 0..w {
                 let (fx, fy) = (x as f64, y as f64);
-                let mut v = 170.0 + 30.0 * fx / w as f64 - 15.0 * fy / h as f64 + 4.0 * (rng.next() - 0.5);
+                let mut v = 170.0 + 30.0 * fx / w as f64 - 15.0 * fy / h as f64 + 4.0 * (rng.unit() - 0.5);
                 if let Some((tx, ty)) = tip {
                     let (dx, dy) = (fx - tx, fy - ty);
                     let along = dx * dir_x + dy * dir_y;
@@ -565,7 +376,6 @@ mod tests {
     #[test]
     fn finds_the_tip_within_a_pixel_anywhere() {
         let mut f = finder();
-        assert!(f.template().max_level() >= 1);
         for (i, tip) in [
             (60.3, 40.7),
             (200.5, 180.2),
@@ -661,6 +471,57 @@ mod tests {
         let empty = synth_frame(None, 30, synth::Illumination::default());
         let view = ImageView::packed(&empty, 640, 480).expect("fits");
         assert_eq!(f.find(&view, 0.5).expect("valid"), None);
+    }
+
+    /// `frame` with a second, identical pipette whose tip is at `other`.
+    fn two_tips(a: (f64, f64), b: (f64, f64), seed: u64) -> Vec<u8> {
+        let fa = frame(W, H, Some(a), seed, 1.0);
+        let fb = frame(W, H, Some(b), seed, 1.0);
+        fa.iter().zip(&fb).map(|(&p, &q)| p.min(q)).collect()
+    }
+
+    #[test]
+    fn two_equally_good_tips_are_ambiguous_and_one_is_not() {
+        let mut f = finder();
+        let (a, b) = ((80.0, 70.0), (230.0, 170.0));
+        let data = two_tips(a, b, 21);
+        let view = ImageView::packed(&data, W, H).expect("fits");
+        let m = f.find(&view, 0.5).expect("valid").expect("found");
+        assert!(m.is_ambiguous(), "{m:?}");
+        let rival = m.rival.expect("a rival");
+        let (found, other) = if dist(m.tip, a) < dist(m.tip, b) {
+            (a, b)
+        } else {
+            (b, a)
+        };
+        assert!(dist(m.tip, found) < 1.0, "{m:?}");
+        assert!(dist(rival.tip, other) < 1.5, "{rival:?}");
+        assert!((rival.score - m.score).abs() <= f.margin());
+        // With no margin only an exact tie is ambiguous.
+        f.set_margin(0.0).expect("valid");
+        let strict = f.find(&view, 0.5).expect("valid").expect("found");
+        assert!(strict.rival.is_none_or(|r| r.score == strict.score), "{strict:?}");
+        assert!(f.set_margin(-0.1).is_err() && f.set_margin(f64::NAN).is_err());
+        // One tip alone is not ambiguous, and the exact search scored a small part of the frame.
+        let mut f = finder();
+        let one = frame(W, H, Some(a), 22, 1.0);
+        let view = ImageView::packed(&one, W, H).expect("fits");
+        let m = f.find(&view, 0.5).expect("valid").expect("found");
+        assert!(!m.is_ambiguous(), "{m:?}");
+        let positions = (W - 47) * (H - 31);
+        assert!(
+            f.positions_scored() * 10 < positions,
+            "{} of {positions}",
+            f.positions_scored()
+        );
+        // Tracking near one of two tips: the other is outside the window, so no rival.
+        let data = two_tips(a, b, 23);
+        let view = ImageView::packed(&data, W, H).expect("fits");
+        let t = f
+            .track(&view, (a.0 + 3.0, a.1 - 2.0), 12, 0.5)
+            .expect("valid")
+            .expect("tracked");
+        assert!(dist(t.tip, a) < 1.0 && !t.is_ambiguous(), "{t:?}");
     }
 
     #[test]
