@@ -5,7 +5,7 @@ use crate::optics;
 use crate::raster::{self, Layer};
 use crate::scene::{Pipette, Scene};
 use crate::sensor;
-use crate::truth::{truth, Truth};
+use crate::truth::Truth;
 
 /// Why a frame could not be rendered.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -81,7 +81,7 @@ impl Microscope {
 
     /// The ground truth of the scene.
     pub fn truth(&self) -> Truth {
-        truth(&self.scene)
+        self.scene.truth()
     }
 
     /// Frame number `frame` with the focus drive at `z_um` (the sample is in focus at the

@@ -317,6 +317,11 @@ pub fn random_embryo(rng: &mut Stream, center: (f64, f64), um_per_px: f64) -> Em
 }
 
 impl Scene {
+    /// The ground truth: the tip's apex, the focus z, and each embryo's ellipses.
+    pub fn truth(&self) -> crate::Truth {
+        crate::truth::truth(self)
+    }
+
     /// An empty, evenly lit field of `width x height` at the default optics.
     pub fn empty(width: usize, height: usize, seed: u64) -> Self {
         Self {

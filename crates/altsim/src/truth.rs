@@ -26,8 +26,8 @@ pub struct Truth {
     pub embryos: Vec<EmbryoTruth>,
 }
 
-/// The truth of `scene`.
-pub fn truth(scene: &Scene) -> Truth {
+/// The truth of `scene` (see [`Scene::truth`]).
+pub(crate) fn truth(scene: &Scene) -> Truth {
     Truth {
         tip_px: scene.pipette.as_ref().map(|p| p.tip_px),
         focus_z_um: scene.focus_z_um,
@@ -49,11 +49,11 @@ fn embryo_truth(e: &Embryo) -> EmbryoTruth {
 }
 
 /// The ellipse of the same centroid and second moments as the region `inside` within the
-/// chorion's box, sampled every quarter pixel.
+/// chorion's box, sampled every half pixel.
 fn moments(e: &Embryo, inside: impl Fn((f64, f64)) -> bool) -> Option<Ellipse> {
     let r = 0.5 * e.chorion.axes.0;
     let (x0, y0) = (e.chorion.center.0 - r, e.chorion.center.1 - r);
-    let step = 0.25;
+    let step = 0.5;
     let n = (2.0 * r / step).ceil() as usize;
     let (mut m0, mut mx, mut my, mut mxx, mut mxy, mut myy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for j in 0..n {

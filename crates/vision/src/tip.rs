@@ -119,6 +119,9 @@ pub struct TipMatch {
     pub tip: (f64, f64),
     /// The template's top-left corner in frame pixels (subpixel).
     pub top_left: (f64, f64),
+    /// The integer position (template top-left) of the maximum, as OpenCV's `minMaxLoc`
+    /// reports it.
+    pub peak: (usize, usize),
     /// Zero-mean NCC at the peak, in `[-1, 1]` (see the module docs).
     pub score: f64,
     /// The best match at least a template away, when it scores within the finder's margin.
@@ -262,6 +265,7 @@ impl TipFinder {
         Some(TipMatch {
             tip: (top_left.0 + lx as f64, top_left.1 + ly as f64),
             top_left,
+            peak: (px + best.x, py + best.y),
             score: best.score,
             rival,
         })
