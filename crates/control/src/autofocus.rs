@@ -10,19 +10,49 @@
 //!    has been passed. When the best sample is the lowest one, the search
 //!    probes below the start (within the range) so the peak is bracketed.
 //! 2. **Fine**: steps of `fine_um` back down over the bracket around the best
-//!    coarse sample (the samples already taken are not repeated).
-//! 3. **Interpolation**: a Gaussian (a parabola on log scores above the
+//!    coarse sample (the samples already taken are not repeated), planned
+//!    within the frames left (a few kept back for step 3), nearest the coarse
+//!    peak first when they do not all fit.
+//! 3. **Refinement** of a peak narrower than the fine step (a high-NA or
+//!    finely textured sample: at NA 0.1 the blur radius is about 0.1 x dz, so
+//!    fine texture is gone 25 um from focus). When the best sample's
+//!    neighbours have lost more than half of its rise above the floor, the
+//!    peak lies nearer the best sample than either neighbour (it is
+//!    unimodal), so the search samples halfway towards the higher neighbour
+//!    (both sides when they are about equal; first the mirror of the nearer
+//!    neighbour when they are at unequal distances), and repeats, halving
+//!    the spacing, until the neighbours are resolved, the spacing reaches
+//!    `fine_um / 8`, or the budget is spent. The fine planes kept back for
+//!    this are imaged after all when the peak turns out to be wide.
+//! 4. **Interpolation**: a Gaussian (a parabola on log scores above the
 //!    curve's floor) fitted by weighted least squares to every sample in the
-//!    upper part of the peak. For a single peak this lands between samples;
-//!    for a phase object whose contrast has a local minimum exactly at focus
-//!    (two humps around it) the broad fit lands on the centre between the
-//!    humps instead of on one of them.
+//!    upper part of the peak, or, when fewer than three samples are there, to
+//!    the best sample and its two neighbours. For a single peak this lands
+//!    between samples; for a phase object whose contrast has a local minimum
+//!    exactly at focus (two humps around it) the broad fit lands on the
+//!    centre between the humps instead of on one of them.
 //!
 //! Every search ends within a frame budget with an [`AutofocusOutcome`]:
 //! focused at some z, or "no focus found" with the reason (flat curve, peak
-//! at the edge of the range, budget spent).
+//! at the edge of the range, budget spent). Every plan is bounded by the
+//! frames left before it is built, so no setting makes a plan longer than
+//! the budget.
 
 use crate::error::ControlError;
+use crate::optics::Optics;
+
+/// The finest fine step accepted, um: below this no focus drive moves, and
+/// plans would only repeat planes.
+pub const MIN_FINE_UM: f64 = 0.1;
+
+/// The largest frame budget accepted (a search of more frames than this is a mistake).
+pub const MAX_FRAME_BUDGET: usize = 1000;
+
+/// Frames the fine phase leaves for the refinement of a narrow peak, when it has them.
+pub const REFINE_FRAMES: usize = 4;
+
+/// One sample of the focus curve: (z um, score).
+type Sample = (f64, f64);
 
 /// Settings of one autofocus search; z in micrometres of the focus axis.
 #[derive(Debug, Clone, PartialEq)]
@@ -83,6 +113,14 @@ impl AutofocusConfig {
         if self.coarse_um <= 0.0 || self.fine_um <= 0.0 {
             return bad("coarse and fine steps must be positive");
         }
+        if self.fine_um < MIN_FINE_UM {
+            return Err(ControlError::InvalidConfig {
+                what: format!(
+                    "autofocus: the fine step {} um is below {MIN_FINE_UM} um",
+                    short(self.fine_um)
+                ),
+            });
+        }
         if self.fine_um > self.coarse_um {
             return bad("the fine step must not be larger than the coarse step");
         }
@@ -95,10 +133,54 @@ impl AutofocusConfig {
         if self.frame_budget < 3 {
             return bad("the frame budget must allow at least 3 frames");
         }
+        if self.frame_budget > MAX_FRAME_BUDGET {
+            return Err(ControlError::InvalidConfig {
+                what: format!(
+                    "autofocus: a frame budget of {} is more than {MAX_FRAME_BUDGET} frames",
+                    self.frame_budget
+                ),
+            });
+        }
         if !(0.0..1.0).contains(&self.min_rise) {
             return bad("min_rise must be in [0, 1)");
         }
         Ok(())
+    }
+
+    /// [`AutofocusConfig::validate`], and the fine step below the depth of field of
+    /// `optics` (paper Eq. 5): a larger step can skip the whole in-focus range.
+    ///
+    /// # Errors
+    /// [`ControlError::InvalidConfig`] naming the setting, its value and the limit.
+    pub fn validate_for(&self, optics: &Optics) -> Result<(), ControlError> {
+        self.validate()?;
+        optics.validate()?;
+        let dof = optics.depth_of_field_um();
+        if self.fine_um >= dof {
+            return Err(ControlError::InvalidConfig {
+                what: format!(
+                    "autofocus: the fine step {} um is not below the depth of field {} um \
+                     (NA {}, magnification {}, {} um light)",
+                    short(self.fine_um),
+                    short(dof),
+                    short(optics.na),
+                    short(optics.magnification),
+                    short(optics.wavelength_um)
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A number in a message: up to 4 significant decimals, huge or tiny ones in scientific form.
+fn short(v: f64) -> String {
+    if v != 0.0 && (v.abs() >= 1e6 || v.abs() < 1e-3) {
+        format!("{v:.3e}")
+    } else {
+        let s = format!("{v:.4}");
+        let s = s.trim_end_matches('0').trim_end_matches('.');
+        s.to_string()
     }
 }
 
@@ -182,6 +264,8 @@ pub enum Phase {
     Below,
     /// Fine steps over the bracketed peak.
     Fine,
+    /// Ever finer samples around a peak narrower than the fine step.
+    Refine,
     /// Finished: see [`AutofocusSearch::outcome`].
     Done,
 }
@@ -212,6 +296,9 @@ pub struct AutofocusSearch {
     pending: Option<f64>,
     /// Fine z values still to image, in order.
     fine_queue: Vec<f64>,
+    /// Fine planes left out of the plan to keep frames for refinement, nearest the coarse
+    /// peak first; imaged after all when the peak turns out not to need them.
+    fine_spare: Vec<f64>,
     outcome: Option<AutofocusOutcome>,
 }
 
@@ -229,6 +316,7 @@ impl AutofocusSearch {
             curve: Vec::new(),
             pending: Some(start),
             fine_queue: Vec::new(),
+            fine_spare: Vec::new(),
             outcome: None,
         })
     }
@@ -275,7 +363,7 @@ impl AutofocusSearch {
         match self.phase {
             Phase::Coarse => self.after_coarse(),
             Phase::Below => self.after_below(),
-            Phase::Fine => self.after_fine(),
+            Phase::Fine | Phase::Refine => self.next_fine(),
             Phase::Done => {}
         }
     }
@@ -404,7 +492,10 @@ impl AutofocusSearch {
             return self.no_focus(NoFocusReason::Flat);
         };
         let (c, f) = (self.cfg.coarse_um, self.cfg.fine_um);
-        let n = ((c / f).ceil() as i64 - 1).max(0);
+        let left = self.budget_left();
+        // The plan is bounded by the frames left before it is built: a tiny fine step
+        // must not make it long (or endless).
+        let n = ((c / f).ceil() - 1.0).clamp(0.0, left as f64) as i64;
         let taken = |z: f64| self.curve.iter().any(|&(t, _)| (t - z).abs() < 0.25 * f);
         let mut fine: Vec<f64> = (-n..=n)
             .filter(|&k| k != 0)
@@ -412,11 +503,11 @@ impl AutofocusSearch {
             .filter(|&z| z >= self.cfg.min_um - 1e-9 && z <= self.cfg.max_um + 1e-9)
             .filter(|&z| !taken(z))
             .collect();
-        // Over budget: keep the planes nearest the coarse peak.
-        let left = self.budget_left();
-        if fine.len() > left {
+        // Over budget: keep the planes nearest the coarse peak, and frames for refinement.
+        let room = left.saturating_sub(REFINE_FRAMES.min(left / 2)).max(left.min(2));
+        if fine.len() > room {
             fine.sort_by(|a, b| (a - zb).abs().total_cmp(&(b - zb).abs()).then(a.total_cmp(b)));
-            fine.truncate(left);
+            self.fine_spare = fine.split_off(room);
         }
         // Back down over the peak, from the top (one approach direction).
         fine.sort_by(|a, b| b.total_cmp(a));
@@ -426,16 +517,106 @@ impl AutofocusSearch {
         self.next_fine();
     }
 
-    fn after_fine(&mut self) {
-        self.next_fine();
-    }
-
     fn next_fine(&mut self) {
         if let Some(z) = self.fine_queue.pop() {
             self.pending = Some(z);
             return;
         }
-        self.conclude();
+        self.refine_or_conclude();
+    }
+
+    /// The nearest samples below and above `z`: (z, score) each.
+    fn neighbours(&self, z: f64) -> (Option<Sample>, Option<Sample>) {
+        let (mut lo, mut hi): (Option<Sample>, Option<Sample>) = (None, None);
+        for &(t, s) in &self.curve {
+            if t < z - 1e-9 && lo.is_none_or(|(l, _)| t > l) {
+                lo = Some((t, s));
+            }
+            if t > z + 1e-9 && hi.is_none_or(|(h, _)| t < h) {
+                hi = Some((t, s));
+            }
+        }
+        (lo, hi)
+    }
+
+    /// The lowest score within a coarse step of `z`: the floor under the peak itself (a
+    /// broad skirt of large structures lifts it above the floor of the whole curve).
+    fn local_floor(&self, z: f64) -> f64 {
+        self.curve
+            .iter()
+            .filter(|&&(t, _)| (t - z).abs() <= self.cfg.coarse_um + 1e-9)
+            .map(|&(_, s)| s)
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Samples halfway towards the best sample's neighbours while the peak is narrower
+    /// than their spacing (see the module docs), then concludes.
+    fn refine_or_conclude(&mut self) {
+        let left = self.budget_left();
+        let Some((_, zb, sb)) = self.best() else {
+            return self.no_focus(NoFocusReason::Flat);
+        };
+        if left == 0 || !self.prominent() {
+            return self.conclude();
+        }
+        let floor = self.local_floor(zb);
+        let rise = sb - floor;
+        let (lo, hi) = self.neighbours(zb);
+        // A side is resolved when its neighbour keeps half the best sample's rise, or there is
+        // no neighbour (the edge of the range).
+        let resolved = |n: Option<(f64, f64)>| n.is_none_or(|(_, s)| s - floor >= 0.5 * rise);
+        if rise <= 0.0 || (resolved(lo) && resolved(hi)) {
+            // A wide peak: the frames kept for refinement go to the rest of the fine plan,
+            // whose samples on both flanks steady the fit.
+            if self.fine_spare.is_empty() {
+                return self.conclude();
+            }
+            let take = left.min(self.fine_spare.len());
+            let mut more: Vec<f64> = self.fine_spare.drain(..take).collect();
+            self.fine_spare.clear();
+            more.sort_by(|a, b| a.total_cmp(b)); // popped from the end: highest first
+            self.phase = Phase::Fine;
+            self.fine_queue = more;
+            return self.next_fine();
+        }
+        // Neighbours at unequal distances cannot be compared: first sample the mirror of
+        // the nearer one, so that the best sample sits between two at the same distance.
+        if let (Some((zl, _)), Some((zh, _))) = (lo, hi) {
+            let (dl, dh) = (zb - zl, zh - zb);
+            let mirror = if dl < dh { zb + dl } else { zb - dh };
+            let inside = mirror >= self.cfg.min_um - 1e-9 && mirror <= self.cfg.max_um + 1e-9;
+            if (dl - dh).abs() > 0.05 * dl.min(dh) && inside {
+                self.phase = Phase::Refine;
+                self.fine_queue = vec![mirror];
+                return self.next_fine();
+            }
+        }
+        let min_step = self.cfg.fine_um / 8.0;
+        let half = |n: Option<(f64, f64)>| {
+            n.map(|(z, s)| (0.5 * (z + zb), s))
+                .filter(|&(m, _)| (m - zb).abs() >= min_step - 1e-9)
+        };
+        // The peak lies nearer the best sample than either neighbour, leaning towards the
+        // higher one: look there first; when the neighbours are about equal it may be on
+        // either side, so look at both.
+        let (a, b) = (half(lo), half(hi));
+        let mut next: Vec<f64> = match (a, b) {
+            (None, None) => return self.conclude(),
+            (Some((m, _)), None) | (None, Some((m, _))) => vec![m],
+            (Some((ma, sa)), Some((mb, sbh))) => {
+                let (first, second) = if sa >= sbh { (ma, mb) } else { (mb, ma) };
+                if (sa - sbh).abs() <= 0.1 * rise {
+                    vec![first, second]
+                } else {
+                    vec![first]
+                }
+            }
+        };
+        next.truncate(left);
+        self.phase = Phase::Refine;
+        next.reverse(); // popped from the end
+        self.fine_queue = next;
+        self.next_fine();
     }
 
     fn conclude(&mut self) {
@@ -446,7 +627,11 @@ impl AutofocusSearch {
         let Some((_, zb, sb)) = self.best() else {
             return self.no_focus(NoFocusReason::Flat);
         };
-        let (z_um, method) = match peak_fit(&self.curve, zb, self.cfg.coarse_um) {
+        let fit = peak_fit(&self.curve, zb, self.cfg.coarse_um).or_else(|| {
+            let (lo, hi) = self.neighbours(zb);
+            three_point_fit(lo?, (zb, sb), hi?, self.local_floor(zb))
+        });
+        let (z_um, method) = match fit {
             Some(z) => (z, FocusMethod::Interpolated),
             None => (zb, FocusMethod::BestSample),
         };
@@ -511,6 +696,25 @@ pub fn peak_fit(curve: &[(f64, f64)], zb: f64, half_window: f64) -> Option<f64> 
         return None;
     }
     Some(zb + vertex)
+}
+
+/// The vertex of the parabola through `ln(s - floor)` of three samples around the best one,
+/// or `None` when it is not a maximum between the outer two.
+pub fn three_point_fit(lo: (f64, f64), best: (f64, f64), hi: (f64, f64), floor: f64) -> Option<f64> {
+    let ln = |s: f64| (s - floor).max(f64::MIN_POSITIVE).ln();
+    let (x0, y0) = (lo.0, ln(lo.1));
+    let (x1, y1) = (best.0, ln(best.1));
+    let (x2, y2) = (hi.0, ln(hi.1));
+    // Divided differences: y = y1 + b (x - x1) + a (x - x1)(x - x0)... solved directly.
+    let d01 = (y1 - y0) / (x1 - x0);
+    let d12 = (y2 - y1) / (x2 - x1);
+    let a = (d12 - d01) / (x2 - x0);
+    if a.is_nan() || a >= 0.0 || !a.is_finite() {
+        return None;
+    }
+    // y = y0 + d01 (x - x0) + a (x - x0)(x - x1): derivative zero at
+    let vertex = 0.5 * (x0 + x1) - d01 / (2.0 * a);
+    (vertex.is_finite() && vertex > x0 && vertex < x2).then_some(vertex)
 }
 
 /// Solves a 3x3 linear system by Cramer's rule; `None` when singular.

@@ -281,3 +281,123 @@ fn peak_fit_is_exact_on_a_gaussian_and_refuses_a_valley() {
         .collect();
     assert_eq!(peak_fit(&valley, 2.0, 0.5), None);
 }
+
+/// A Brenner-like curve: a floor, a core peak of half-width `w` at `focus` and a broad skirt
+/// (large structures stay visible far from focus), with multiplicative noise up to `noise`.
+fn cored(focus: f64, w: f64, noise: f64, seed: u64) -> impl FnMut(f64) -> f64 {
+    let mut rng = Lcg(seed | 1);
+    let skirt = (4.0 * w).max(400.0);
+    move |z| {
+        let d = z - focus;
+        let clean = 2.0e6 + 3.0e7 / (1.0 + (d / w).powi(2)) + 0.75e7 / (1.0 + (d / skirt).powi(2));
+        clean * (1.0 + noise * rng.unit())
+    }
+}
+
+#[test]
+fn a_peak_narrower_than_the_fine_step_is_refined_not_missed() {
+    // Half-width 15 um against a 50 um fine step: the fine samples next to the best one have
+    // lost most of the peak, so the best plane alone was all the old fit had.
+    for focus in [412.0, 1234.5, 1777.0] {
+        let s = search(AutofocusConfig::new(0.0, 2600.0), cored(focus, 15.0, 0.01, 5));
+        let out = s.outcome().expect("done");
+        let z = out.z_um().unwrap_or_else(|| panic!("{focus}: {out:?}"));
+        assert!((z - focus).abs() <= 10.0, "focus {focus}: {z}, {:?}", s.curve());
+        assert!(s.frames() <= 20);
+        // Samples closer together than the fine step were taken near the peak.
+        let mut zs: Vec<f64> = s.curve().iter().map(|&(z, _)| z).collect();
+        zs.sort_by(f64::total_cmp);
+        assert!(zs.windows(2).any(|w| w[1] - w[0] < 50.0 - 1e-9), "{zs:?}");
+    }
+}
+
+#[test]
+fn tiny_fine_steps_and_huge_budgets_are_refused_and_plans_stay_bounded() {
+    let base = AutofocusConfig::new(0.0, 3000.0);
+    for fine in [1e-300, 1e-6, 0.09] {
+        let cfg = AutofocusConfig {
+            fine_um: fine,
+            ..base.clone()
+        };
+        let e = AutofocusSearch::new(cfg).expect_err("too fine");
+        assert!(e.to_string().contains("below 0.1 um"), "{e}");
+    }
+    let big = AutofocusConfig {
+        frame_budget: 1_000_000,
+        ..base.clone()
+    };
+    assert!(AutofocusSearch::new(big).is_err());
+    // The finest step accepted, with a coarse step a million times larger: the fine plan
+    // is cut to the frames left, and the search ends within its budget.
+    let cfg = AutofocusConfig {
+        fine_um: 0.1,
+        coarse_um: 100_000.0,
+        max_um: 300_000.0,
+        ..base
+    };
+    let s = search(cfg, lorentz(150_000.0, 40_000.0));
+    assert!(s.frames() <= 20, "{}", s.frames());
+}
+
+#[test]
+fn the_fine_step_must_be_below_the_depth_of_field() {
+    let optics = crate::optics::Optics::default(); // 63.2 um
+    let mut cfg = AutofocusConfig::new(0.0, 3000.0);
+    cfg.validate_for(&optics).expect("50 um is below 63.2 um");
+    cfg.fine_um = 70.0;
+    let e = cfg.validate_for(&optics).expect_err("70 um is not");
+    assert!(e.to_string().contains("depth of field 63.2143 um"), "{e}");
+    let wide = crate::optics::Optics { na: 0.3, ..optics };
+    cfg.fine_um = 20.0;
+    assert!(
+        cfg.validate_for(&wide).is_err(),
+        "NA 0.3: DoF {}",
+        wide.depth_of_field_um()
+    );
+}
+
+#[test]
+fn three_point_fit_finds_the_vertex_or_refuses() {
+    let g = |z: f64| 5.0 + 100.0 * (-((z - 2.0) / 10.0).powi(2)).exp();
+    let z = three_point_fit((-5.0, g(-5.0)), (0.0, g(0.0)), (5.0, g(5.0)), 5.0).expect("concave");
+    assert!((z - 2.0).abs() < 1e-9, "{z}");
+    assert_eq!(
+        three_point_fit((-1.0, 3.0), (0.0, 2.0), (1.0, 3.0), 0.0),
+        None,
+        "a valley"
+    );
+    assert_eq!(
+        three_point_fit((-1.0, 1.0), (0.0, 2.0), (1.0, 3.0), 0.0),
+        None,
+        "still rising"
+    );
+}
+
+mod property {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(400))]
+        /// Peaks from 0.3x to 5x the 50 um fine step, anywhere in 2.6 mm, from any start in the
+        /// lowest 0.3 mm, with up to 2 % noise: within 10 um and 20 frames.
+        #[test]
+        fn any_width_within_10_um_and_20_frames(
+            focus in 250.0f64..2350.0,
+            width_steps in 0.3f64..5.0,
+            noise in 0.0f64..0.02,
+            start in 0.0f64..300.0,
+            seed in any::<u64>(),
+        ) {
+            let mut cfg = AutofocusConfig::new(0.0, 2600.0);
+            cfg.start_um = start;
+            let s = search(cfg, cored(focus, width_steps * 50.0, noise, seed));
+            let out = s.outcome().expect("done");
+            let z = out.z_um();
+            prop_assert!(z.is_some(), "no focus: {:?} {:?}", out, s.curve());
+            let z = z.unwrap_or(f64::NAN);
+            prop_assert!((z - focus).abs() <= 10.0, "got {} for {}: {:?}", z, focus, s.curve());
+            prop_assert!(s.frames() <= 20);
+        }
+    }
+}

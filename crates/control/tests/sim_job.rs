@@ -137,7 +137,7 @@ fn a_bad_calibration_stops_safely() {
 fn an_mp285_timeout_mid_servo_withdraws_and_stops_safely() {
     let stall = mp285::sim::Fault {
         kind: mp285::sim::FaultKind::StallMove,
-        nth: 40,
+        nth: 38,
     };
     let opts = SimOptions {
         embryos: 2,
