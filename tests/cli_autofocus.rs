@@ -130,3 +130,100 @@ fn bad_input_is_one_clear_line_and_non_zero() {
     check(&["autofocus", "--stack", d, "--roi", "300,200,100,100"], "leaves");
     check(&["autofocus", "--stack", d, "--fine-um", "500"], "fine");
 }
+
+#[test]
+fn tiny_or_too_large_fine_steps_are_refused_at_once_with_the_limit() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    write_stack(dir.path(), 9, 500.0, 0.0, 1000.0, 100.0);
+    let d = dir.path().to_str().expect("utf8 path");
+    let refused = |extra: &[&str], words: &[&str]| {
+        let t0 = std::time::Instant::now();
+        let out = bin()
+            .args(["autofocus", "--stack", d])
+            .args(extra)
+            .output()
+            .expect("runs");
+        assert!(t0.elapsed().as_secs() < 10, "{extra:?} took {:?}", t0.elapsed());
+        assert!(!out.status.success(), "{extra:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.lines().count(), 1, "{err}");
+        for w in words {
+            assert!(err.contains(w), "{extra:?}: {err}");
+        }
+        assert!(
+            !err.contains("panicked") && !err.contains("invalid setting: invalid"),
+            "{err}"
+        );
+    };
+    // Used to spin forever (1e-300) or take gigabytes (1e-6) building the fine plan.
+    refused(&["--fine-um", "1e-300"], &["1.000e-300", "below 0.1 um"]);
+    refused(&["--fine-um", "1e-6"], &["below 0.1 um"]);
+    // Not below the depth of field: 63.2 um for the rig's optics, 7.6 um at NA 0.3.
+    refused(&["--fine-um", "63.5"], &["depth of field 63.2143 um"]);
+    refused(&["--fine-um", "20", "--na", "0.3"], &["depth of field", "NA 0.3"]);
+    refused(&["--budget", "100000"], &["1000"]);
+    // Within the limits it runs.
+    let out = bin()
+        .args([
+            "autofocus",
+            "--stack",
+            d,
+            "--fine-um",
+            "0.1",
+            "--coarse-um",
+            "200",
+        ])
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.code().is_some_and(|c| c <= 1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A z-stack of the independent altsim model (disc PSF, NA 0.1, 2 um/px: a narrow Brenner
+/// peak): planes every 100 um over the range and every 2.5 um within 50 um of focus.
+fn write_altsim_stack(dir: &Path, seed: u64, focus: f64, hi: f64) {
+    let (w, h) = (256, 192);
+    let mut scene = altsim::Scene::empty(w, h, seed);
+    let mut rng = altsim::rng::Stream::new(seed, 3);
+    // Part of an embryo: its granular yolk fills much of the frame.
+    let centre = (rng.range(80.0, 180.0), rng.range(60.0, 130.0));
+    scene.embryos.push(altsim::random_embryo(&mut rng, centre, 2.0));
+    scene.focus_z_um = focus;
+    scene.lighting.gradient_ratio = 2.0;
+    let mut scope = altsim::Microscope::new(scene);
+    let mut zs: Vec<f64> = (0..=(hi / 100.0) as usize).map(|k| k as f64 * 100.0).collect();
+    zs.extend((-20..=20).map(|k| focus + 2.5 * k as f64));
+    zs.sort_by(f64::total_cmp);
+    zs.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+    let mut csv = String::from("file,z_um\n");
+    let mut frame = vec![0u8; w * h];
+    for (k, &z) in zs.iter().enumerate() {
+        scope.render_at_z(z, k as u64, &mut frame).expect("sized");
+        let name = format!("plane{k:03}.png");
+        let view = vision::ImageView::packed(&frame, w, h).expect("frame fits");
+        rig::imagefile::save_gray_png(&dir.join(&name), &view).expect("write plane");
+        csv.push_str(&format!("{name},{z}\n"));
+    }
+    std::fs::write(dir.join("stack.csv"), csv).expect("write csv");
+}
+
+#[test]
+fn a_narrow_altsim_focus_peak_is_found_within_10_um_and_20_frames() {
+    for (seed, focus) in [(21u64, 873.7), (22, 1461.2)] {
+        let dir = tempfile::tempdir().expect("temp dir");
+        write_altsim_stack(dir.path(), seed, focus, 2000.0);
+        let (v, code) = run_json(dir.path(), &[]);
+        assert_eq!(code, 0, "{v}");
+        let z = v["z_um"].as_f64().unwrap_or_else(|| panic!("no z: {v}"));
+        let frames = v["frames"].as_u64().expect("frames");
+        eprintln!("altsim seed {seed}: focus {focus}, found {z:.2} in {frames} frames");
+        assert!(
+            (z - focus).abs() <= 10.0,
+            "seed {seed}: focus {focus}, got {z}: {v}"
+        );
+        assert!(frames <= 20, "{frames} frames");
+    }
+}

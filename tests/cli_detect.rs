@@ -336,3 +336,48 @@ fn threshold_bad_input_is_one_line_naming_the_file() {
     assert!(!out.status.success());
     assert!(se.contains("nope.png"), "{se}");
 }
+
+#[test]
+fn threshold_json_times_the_kernel_and_refuses_lossy_outputs() {
+    let dir = tmp();
+    let src = data().join("three.png");
+    let (out, so, se) = run(bin()
+        .args([
+            "threshold",
+            "--block",
+            "47",
+            "--param1",
+            "5",
+            "--json",
+            "--repeat",
+            "7",
+        ])
+        .arg(&src));
+    assert!(out.status.success(), "{se}");
+    let v: Value = serde_json::from_str(so.trim()).expect("one JSON object");
+    assert_eq!(v["file"], src.display().to_string());
+    assert_eq!((v["block"].as_u64(), v["param1"].as_f64()), (Some(47), Some(5.0)));
+    assert!(v["elapsed_us"].as_f64().is_some_and(|t| t > 0.0), "{v}");
+    // A lossy or unnamed output format is refused before anything is written.
+    for name in ["mask.jpg", "mask.JPEG", "mask"] {
+        let target = dir.path().join(name);
+        let (out, _, se) = run(bin()
+            .args(["threshold", "--block", "7", "--param1", "5", "-o"])
+            .arg(&target)
+            .arg(&src));
+        assert!(!out.status.success(), "{name}");
+        assert_eq!(se.lines().count(), 1, "{se}");
+        assert!(se.contains(name) && se.contains("PNG"), "{se}");
+        assert!(!target.exists(), "{name} written");
+    }
+    // Upper-case PNG is fine; neither -o nor --json is a usage error.
+    let (out, _, se) = run(bin()
+        .args(["threshold", "--block", "7", "--param1", "5", "-o"])
+        .arg(dir.path().join("MASK.PNG"))
+        .arg(&src));
+    assert!(out.status.success(), "{se}");
+    let (out, _, se) = run(bin()
+        .args(["threshold", "--block", "7", "--param1", "5"])
+        .arg(&src));
+    assert!(!out.status.success() && se.contains("-o"), "{se}");
+}

@@ -270,3 +270,148 @@ fn tip_reports_bad_input_clearly() {
         .status
         .success());
 }
+
+#[test]
+fn tip_says_ambiguous_rather_than_pick_one_of_two_tips() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let templ = write_template(dir.path());
+    // Two identical pipettes: the darker of two renderings, pixel by pixel.
+    let a = pipette_frame(Some((200.0, 150.0)), 31);
+    let b = pipette_frame(Some((420.0, 360.0)), 31);
+    let both: Vec<u8> = a.iter().zip(&b).map(|(&p, &q)| p.min(q)).collect();
+    let two = dir.path().join("two.png");
+    save(&two, &both, 640, 480);
+    let one = dir.path().join("one.png");
+    save(&one, &a, 640, 480);
+    let t = templ.display().to_string();
+    let out = run(&[
+        "tip",
+        &two.display().to_string(),
+        &one.display().to_string(),
+        "--template",
+        &t,
+        "--tip-offset",
+        "16,20",
+        "--json",
+        "--repeat",
+        "3",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines = stdout_lines(&out);
+    assert_eq!(lines[0]["ambiguous"], true, "{}", lines[0]);
+    assert!(lines[0]["tip"].is_null(), "no tip picked: {}", lines[0]);
+    let rival = lines[0]["rival"]["tip"].as_array().expect("the other candidate");
+    let r = (rival[0].as_f64().unwrap_or(0.0), rival[1].as_f64().unwrap_or(0.0));
+    let near = |p: (f64, f64), q: (f64, f64)| (p.0 - q.0).hypot(p.1 - q.1) < 2.0;
+    assert!(near(r, (200.0, 150.0)) || near(r, (420.0, 360.0)), "{r:?}");
+    assert!(lines[0]["peak"].as_array().is_some_and(|p| p.len() == 2));
+    assert_eq!(lines[1]["ambiguous"], false, "{}", lines[1]);
+    assert!(
+        lines[1]["rival"].is_null() && lines[1]["tip"].is_array(),
+        "{}",
+        lines[1]
+    );
+    // The text form says so too.
+    let out = run(&[
+        "tip",
+        &two.display().to_string(),
+        "--template",
+        &t,
+        "--tip-offset",
+        "16,20",
+    ]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("ambiguous"));
+    assert!(!run(&[
+        "tip",
+        &t,
+        "--template",
+        &t,
+        "--tip-offset",
+        "1,1",
+        "--repeat",
+        "0"
+    ])
+    .status
+    .success());
+}
+
+#[test]
+fn focus_all_metrics_repeat_and_the_figure_4_chart_from_a_stack() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    // A stack: the same texture blurred more and more, planes at z = -20, -10, 0, 10, 20.
+    let (w, h) = (48, 32);
+    let base = texture(w, h, 11);
+    let mut csv = String::from("file,z_um\n");
+    for (k, z) in [-20i32, -10, 0, 10, 20].iter().enumerate() {
+        let passes = z.unsigned_abs() / 10;
+        let mut img = base.clone();
+        for _ in 0..passes {
+            img = (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    let at = |xx: usize, yy: usize| img[yy.min(h - 1) * w + xx.min(w - 1)] as u32;
+                    ((at(x, y) + at(x + 1, y) + at(x, y + 1) + at(x + 1, y + 1) + 2) / 4) as u8
+                })
+                .collect();
+        }
+        let name = format!("p{k}.png");
+        save(&dir.path().join(&name), &img, w, h);
+        csv.push_str(&format!("{name},{z}\n"));
+    }
+    std::fs::write(dir.path().join("stack.csv"), csv).expect("csv");
+    let svg = dir.path().join("fig4.svg");
+    let out = run(&[
+        "focus",
+        "--stack",
+        &dir.path().display().to_string(),
+        "--metric",
+        "all",
+        "--json",
+        "--repeat",
+        "5",
+        "--svg",
+        &svg.display().to_string(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines = stdout_lines(&out);
+    assert_eq!(lines.len(), 5);
+    let zs: Vec<f64> = lines.iter().map(|l| l["z_um"].as_f64().expect("z")).collect();
+    assert_eq!(zs, vec![-20.0, -10.0, 0.0, 10.0, 20.0]);
+    for metric in ["brenner", "tenengrad", "normvar"] {
+        let scores: Vec<f64> = lines
+            .iter()
+            .map(|l| l["scores"][metric]["score"].as_f64().expect("score"))
+            .collect();
+        assert!(
+            scores[2] > scores[1] && scores[2] > scores[3],
+            "{metric}: {scores:?}"
+        );
+        assert!(lines
+            .iter()
+            .all(|l| l["scores"][metric]["elapsed_us"].as_f64().is_some()));
+    }
+    // Brenner stays exact.
+    assert_eq!(
+        lines[2]["scores"]["brenner"]["score"].as_u64(),
+        Some(naive_brenner(&base, w, (0, 0, w, h)))
+    );
+    let chart = std::fs::read_to_string(&svg).expect("chart written");
+    assert_eq!(chart.matches("<polyline").count(), 3);
+    assert!(chart.contains(">tenengrad</text>") && chart.contains("z (um)"));
+    // A single metric on files keeps its fields; images and --stack together are refused.
+    let p0 = dir.path().join("p0.png").display().to_string();
+    let out = run(&["focus", &p0, "--json", "--repeat", "3"]);
+    let l = &stdout_lines(&out)[0];
+    assert_eq!(l["metric"], "brenner");
+    assert!(
+        l["elapsed_us"].as_f64().is_some() && l.get("z_um").is_none(),
+        "{l}"
+    );
+    assert!(
+        !run(&["focus", &p0, "--stack", &dir.path().display().to_string()])
+            .status
+            .success()
+    );
+    assert!(!run(&["focus"]).status.success());
+    assert!(!run(&["focus", &p0, "--repeat", "0"]).status.success());
+}

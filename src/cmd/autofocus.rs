@@ -5,12 +5,18 @@
 //! Prints `{"z_um": best, "frames": n, "curve": [[z, score], ...]}` with
 //! `--json` (`z_um` is null and `reason` says why when no focus is found;
 //! the exit status is then 1).
+//!
+//! The fine step must be at least 0.1 um and below the depth of field of
+//! the optics (paper Eq. 5; the rig's 4x NA 0.1 objective by default, or
+//! `--na`, `--magnification`, `--wavelength-um`), and the budget at most
+//! 1000 frames: settings outside are refused before any plane is read.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
 use control::autofocus::{AutofocusConfig, AutofocusOutcome, FocusMethod};
+use control::optics::Optics;
 use control::{run_autofocus, NullSink};
 use rig::Frame;
 use rig::SimClock;
@@ -37,9 +43,18 @@ pub struct Args {
     /// Score only this region of each plane: X,Y,W,H in pixels.
     #[arg(long, value_parser = parse_roi)]
     pub roi: Option<Rect>,
-    /// Most frames the search may take.
+    /// Most frames the search may take (3 to 1000).
     #[arg(long, default_value_t = 20)]
     pub budget: usize,
+    /// Numerical aperture of the objective, for the depth of field (Eq. 5).
+    #[arg(long, default_value_t = Optics::default().na)]
+    pub na: f64,
+    /// Total magnification M of Eq. 5 (objective x adapter x eyepiece).
+    #[arg(long, default_value_t = Optics::default().magnification)]
+    pub magnification: f64,
+    /// Wavelength of the illumination, um.
+    #[arg(long, default_value_t = Optics::default().wavelength_um)]
+    pub wavelength_um: f64,
 }
 
 /// Parses `X,Y,W,H` into a rectangle with a non-zero size.
@@ -64,6 +79,18 @@ fn parse_roi(s: &str) -> Result<Rect, String> {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let optics = Optics {
+        na: args.na,
+        magnification: args.magnification,
+        wavelength_um: args.wavelength_um,
+        ..Optics::default()
+    };
+    // Checked before the stack is read, with what the planes cannot change: steps, budget, optics.
+    let mut check = AutofocusConfig::new(0.0, 1.0);
+    check.coarse_um = args.coarse_um;
+    check.fine_um = args.fine_um;
+    check.frame_budget = args.budget;
+    check.validate_for(&optics).map_err(|e| anyhow::anyhow!("{e}"))?;
     let stack = rig::zstack::open(&args.stack).context("cannot open the z-stack")?;
     let (lo, hi) = stack.z_range();
     let (w, h) = stack.size();
@@ -84,7 +111,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     cfg.fine_um = args.fine_um;
     cfg.start_um = args.start_um.unwrap_or(lo);
     cfg.frame_budget = args.budget;
-    cfg.validate().context("bad autofocus settings")?;
+    cfg.validate_for(&optics).map_err(|e| anyhow::anyhow!("{e}"))?;
     let (mut camera, mut focus) = stack.split();
     let clock = SimClock::new();
     let mut frame = Frame::new();

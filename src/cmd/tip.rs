@@ -1,9 +1,13 @@
 //! `microinject tip`: the pipette tip in image files by template matching.
 //!
-//! The template is matched coarse-to-fine over the whole frame
-//! ([`vision::TipFinder::find`]); the tip is the match plus the tip's offset
-//! inside the template. `score` is the zero-mean NCC at the peak (see
-//! `vision::tip`); below `--min-score` the tip is reported as `null`.
+//! The tip is the global maximum of the zero-mean NCC over the whole frame
+//! ([`vision::TipFinder::find`], OpenCV's `TM_CCOEFF_NORMED` argmax) plus
+//! the tip's offset inside the template. `score` is the NCC at the peak
+//! (see `vision::tip`); below `--min-score` the tip is reported as `null`.
+//! When another place at least a template away scores within the finder's
+//! margin of the best, the tip is `null` too, `"ambiguous"` is true and
+//! `"rival"` says where the other candidate is: two places look like the
+//! tip, and picking one would be a guess.
 //! A file that cannot be searched is reported on stderr with its reason, the
 //! others are still searched, and the exit status is then non-zero.
 
@@ -29,9 +33,13 @@ pub struct Args {
     /// Where the tip is inside the template: column L, row H (pixels).
     #[arg(long, value_name = "L,H", value_parser = parse_offset)]
     pub tip_offset: (usize, usize),
-    /// One JSON object per image: {"file", "tip", "score", "elapsed_ms"}.
+    /// One JSON object per image: {"file", "tip", "score", "elapsed_ms", "ambiguous", "rival",
+    /// "peak"}.
     #[arg(long)]
     pub json: bool,
+    /// Search each image N times; elapsed_ms is the median (the search alone, no decoding).
+    #[arg(long, default_value_t = 1, value_parser = super::focus::timing::parse_repeat)]
+    pub repeat: usize,
     /// Lowest zero-mean NCC score (-1..1) accepted as the tip (a template cut from the same
     /// optics scores 0.9 or more on a clear tip; a different or reversed needle about 0.7).
     #[arg(long, default_value_t = 0.8, allow_negative_numbers = true)]
@@ -65,15 +73,23 @@ pub(crate) fn with_file(path: &Path, error: &anyhow::Error) -> String {
     }
 }
 
-/// The best match in one file, and how long the search took.
-fn search_file(finder: &mut TipFinder, path: &Path) -> anyhow::Result<(Option<TipMatch>, f64, rig::Frame)> {
+/// The best match in one file, and how long the search took (median of `repeat`).
+fn search_file(
+    finder: &mut TipFinder,
+    path: &Path,
+    repeat: usize,
+) -> anyhow::Result<(Option<TipMatch>, f64, rig::Frame)> {
     let frame = rig::imagefile::load_gray(path)?;
     let view = frame.view()?;
-    let t0 = Instant::now();
-    // Searched without a threshold so that the best score is reported even when it is too low.
-    let best = finder.find(&view, f64::NEG_INFINITY)?;
-    let elapsed_ms = t0.elapsed().as_secs_f64() * 1e3;
-    Ok((best, elapsed_ms, frame))
+    let mut times = Vec::with_capacity(repeat);
+    let mut best = None;
+    for _ in 0..repeat {
+        let t0 = Instant::now();
+        // Searched without a threshold so that the best score is reported even when it is too low.
+        best = finder.find(&view, f64::NEG_INFINITY)?;
+        times.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok((best, super::focus::timing::median(&mut times), frame))
 }
 
 fn annotate(
@@ -121,8 +137,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut out = stdout.lock();
     let mut failed = 0usize;
     for path in &args.images {
-        let result = search_file(&mut finder, path).and_then(|(best, elapsed_ms, frame)| {
-            let found = best.filter(|m| m.score >= args.min_score);
+        let result = search_file(&mut finder, path, args.repeat).and_then(|(best, elapsed_ms, frame)| {
+            let found = best.filter(|m| m.score >= args.min_score && !m.is_ambiguous());
             if let Some(dir) = &args.annotate {
                 annotate(dir, path, &frame, found.as_ref(), &finder)?;
             }
@@ -132,6 +148,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             Ok((best, found, elapsed_ms)) => {
                 let file = path.display().to_string();
                 let score = best.map_or(0.0, |m| m.score);
+                let rival = best.and_then(|m| m.rival);
                 if args.json {
                     let tip = found.map(|m| [round3(m.tip.0), round3(m.tip.1)]);
                     let line = serde_json::json!({
@@ -139,16 +156,27 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                         "tip": tip,
                         "score": (score * 1e6).round() / 1e6,
                         "elapsed_ms": round3(elapsed_ms),
+                        "ambiguous": rival.is_some(),
+                        "rival": rival.map(|r| serde_json::json!({
+                            "tip": [round3(r.tip.0), round3(r.tip.1)],
+                            "score": (r.score * 1e6).round() / 1e6,
+                        })),
+                        "peak": best.map(|m| [m.peak.0, m.peak.1]),
                     });
                     writeln!(out, "{line}")?;
                 } else {
-                    match found {
-                        Some(m) => writeln!(
+                    match (found, best, rival) {
+                        (Some(m), _, _) => writeln!(
                             out,
                             "{file}\ttip {:.2} {:.2}\tscore {score:.4}\t{elapsed_ms:.2} ms",
                             m.tip.0, m.tip.1
                         )?,
-                        None => writeln!(out, "{file}\tno tip\tscore {score:.4}\t{elapsed_ms:.2} ms")?,
+                        (None, Some(m), Some(r)) => writeln!(
+                            out,
+                            "{file}\tambiguous: {:.1} {:.1} (score {score:.4}) or {:.1} {:.1} (score {:.4})\t{elapsed_ms:.2} ms",
+                            m.tip.0, m.tip.1, r.tip.0, r.tip.1, r.score
+                        )?,
+                        _ => writeln!(out, "{file}\tno tip\tscore {score:.4}\t{elapsed_ms:.2} ms")?,
                     }
                 }
             }

@@ -33,6 +33,9 @@ impl FocusMetric {
     /// Every metric, in the order of the paper.
     pub const ALL: [FocusMetric; 4] = [Self::Brenner, Self::Tenengrad, Self::NormVar, Self::Laplacian];
 
+    /// The three metrics the paper compares (its Figure 4 and Table 2).
+    pub const PAPER: [FocusMetric; 3] = [Self::Brenner, Self::Tenengrad, Self::NormVar];
+
     /// The metric's name on the command line: `brenner`, `tenengrad`, `normvar` or `laplacian`.
     pub fn name(&self) -> &'static str {
         match self {
