@@ -17,6 +17,16 @@ import os
 import subprocess
 
 
+def detect_json(binary, img, um_per_px, extra=()):
+    """`binary detect IMG --json` as a dict, or None (the failure printed)."""
+    out = subprocess.run([binary, "detect", img, "--json", "--um-per-px", um_per_px, *extra],
+                         capture_output=True, text=True)
+    if out.returncode != 0:
+        print(img, "failed:", out.stderr.strip())
+        return None
+    return json.loads(out.stdout.strip().splitlines()[0])
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("binary")
@@ -31,12 +41,9 @@ def main():
             continue
         boxes = json.load(open(truth_path)).get("detection_list", [])
         truth = [((b["tlx"] + b["brx"]) / 2, (b["tly"] + b["bry"]) / 2, max(b["brx"] - b["tlx"], b["bry"] - b["tly"])) for b in boxes]
-        out = subprocess.run([args.binary, "detect", img, "--json", "--um-per-px", args.um_per_px],
-                             capture_output=True, text=True)
-        if out.returncode != 0:
-            print(img, "failed:", out.stderr.strip())
+        rec = detect_json(args.binary, img, args.um_per_px)
+        if rec is None:
             continue
-        rec = json.loads(out.stdout.strip().splitlines()[0])
         used = set()
         found = fp = 0
         errs = []

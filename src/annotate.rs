@@ -10,8 +10,10 @@ pub type Rgb = [u8; 3];
 pub const GREEN: Rgb = [0, 220, 0];
 /// Red, for centres and the template rectangle.
 pub const RED: Rgb = [230, 0, 0];
-/// Yellow, for targets.
+/// Yellow, for targets and the yolk.
 pub const YELLOW: Rgb = [255, 220, 0];
+/// Cyan, for the cell cap.
+pub const CYAN: Rgb = [0, 200, 230];
 
 /// A packed RGB picture to draw on.
 #[derive(Debug, Clone)]

@@ -381,3 +381,41 @@ fn threshold_json_times_the_kernel_and_refuses_lossy_outputs() {
         .arg(&src));
     assert!(!out.status.success() && se.contains("-o"), "{se}");
 }
+
+#[test]
+fn detect_reports_the_yolk_and_the_cell_of_each_live_embryo() {
+    for (name, scene) in scenes().into_iter().filter(|(n, _)| *n != "none") {
+        let file = data().join(format!("{name}.png"));
+        let (out, so, se) = run(bin().args(["detect", "--json", "--um-per-px", "4"]).arg(&file));
+        assert!(out.status.success(), "{se}");
+        let v: Value = serde_json::from_str(so.trim()).expect("one JSON object");
+        let found = v["embryos"].as_array().expect("list");
+        for spec in &scene.embryos {
+            let e = found
+                .iter()
+                .find(|e| {
+                    let (x, y) = xy(&e["center"]);
+                    (x - spec.center_px.0).hypot(y - spec.center_px.1) < 5.0
+                })
+                .unwrap_or_else(|| panic!("{name}: no embryo at {:?}", spec.center_px));
+            assert!(e.get("cell").is_some(), "{e}");
+            if spec.dead {
+                assert!(e["yolk"].is_null() && e["cell"].is_null(), "{name}: dead {e}");
+                continue;
+            }
+            let (yx, yy) = xy(&e["yolk"]["center"]);
+            let t = spec.yolk_center_px();
+            assert!(
+                (yx - t.0).hypot(yy - t.1) < 3.0,
+                "{name}: yolk at ({yx}, {yy}), truth {t:?}"
+            );
+            let (a, b) = xy(&e["yolk"]["axes"]);
+            let d = spec.yolk_diameter_px;
+            assert!(
+                (a - d).abs() < 0.05 * d && (b - d).abs() < 0.05 * d,
+                "{name}: axes {a} {b} vs {d}"
+            );
+            assert!(e["cell"]["center"].is_array(), "{name}: the cap shows: {e}");
+        }
+    }
+}

@@ -1,6 +1,6 @@
 //! `microinject detect`: embryos in image files, as a table or JSON lines,
 //! optionally with the paper's annotated picture (green membrane ellipse,
-//! red centre) for each file.
+//! red centre; yellow yolk, cyan cell cap) for each file.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -8,9 +8,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
-use vision::{DetectConfig, Detector, Embryo, ImageView};
+use vision::{DetectConfig, Detector, Ellipse, Embryo, ImageView};
 
-use crate::annotate::{Canvas, GREEN, RED};
+use crate::annotate::{Canvas, CYAN, GREEN, RED, YELLOW};
 
 /// Arguments of `microinject detect`.
 #[derive(Debug, clap::Args)]
@@ -115,6 +115,21 @@ fn num(v: f64) -> String {
     serde_json::to_string(&((v * 1000.0).round() / 1000.0)).unwrap_or_else(|_| "null".into())
 }
 
+/// `{"center": [x, y], "axes": [a, b], "angle_deg": t}` of an inner region, or `null`.
+fn region(e: Option<Ellipse>) -> String {
+    match e {
+        Some(e) => format!(
+            "{{\"center\": [{}, {}], \"axes\": [{}, {}], \"angle_deg\": {}}}",
+            num(e.center.0),
+            num(e.center.1),
+            num(e.axes.0),
+            num(e.axes.1),
+            num(e.angle_deg)
+        ),
+        None => "null".into(),
+    }
+}
+
 /// The line `{"file": ..., "width": W, "height": H, "embryos": [...], "elapsed_ms": t}`.
 fn json_line(path: &Path, view: &ImageView, embryos: &[Embryo], elapsed_ms: f64) -> String {
     let file = serde_json::to_string(&path.display().to_string()).unwrap_or_else(|_| "\"?\"".into());
@@ -122,7 +137,7 @@ fn json_line(path: &Path, view: &ImageView, embryos: &[Embryo], elapsed_ms: f64)
         .iter()
         .map(|e| {
             format!(
-                "{{\"center\": [{}, {}], \"axes\": [{}, {}], \"angle_deg\": {}, \"block\": {}, \"param1\": {}, \"confidence\": {}, \"dead\": {}}}",
+                "{{\"center\": [{}, {}], \"axes\": [{}, {}], \"angle_deg\": {}, \"block\": {}, \"param1\": {}, \"confidence\": {}, \"dead\": {}, \"yolk\": {}, \"cell\": {}}}",
                 num(e.center.0),
                 num(e.center.1),
                 num(e.axes.0),
@@ -131,7 +146,9 @@ fn json_line(path: &Path, view: &ImageView, embryos: &[Embryo], elapsed_ms: f64)
                 e.block,
                 num(e.param1),
                 num(e.confidence),
-                e.dead
+                e.dead,
+                region(e.yolk),
+                region(e.cell)
             )
         })
         .collect();
@@ -191,6 +208,20 @@ fn annotate(dir: &Path, path: &Path, view: &ImageView, embryos: &[Embryo]) -> an
             GREEN,
         );
         canvas.dot(e.center.0, e.center.1, 2.0 * thick, RED);
+        for (inner, colour) in [(e.yolk, YELLOW), (e.cell, CYAN)] {
+            if let Some(r) = inner {
+                canvas.ellipse(
+                    r.center.0,
+                    r.center.1,
+                    r.axes.0,
+                    r.axes.1,
+                    r.angle_deg,
+                    thick,
+                    colour,
+                );
+                canvas.dot(r.center.0, r.center.1, 1.5 * thick, colour);
+            }
+        }
     }
     let stem = path
         .file_stem()

@@ -86,6 +86,8 @@ mod tests {
             param1: 5.0,
             confidence: 0.9,
             dead: false,
+            yolk: None,
+            cell: None,
         }
     }
 

@@ -15,6 +15,7 @@
 //! found along its normals, scored, and tested for opacity (dead embryos).
 
 mod arcs;
+mod inner;
 mod refine;
 
 use crate::contour::{Contour, ContourTracer};
@@ -104,6 +105,11 @@ pub struct Embryo {
     pub confidence: f64,
     /// True when the interior is dark and uniform (an opaque, dead embryo).
     pub dead: bool,
+    /// The yolk's outline (the paper's injection site), when found; `None` in a dead embryo.
+    pub yolk: Option<Ellipse>,
+    /// The cell cap (blastodisc) at the animal pole, as the ellipse of its area's centroid and
+    /// second moments, when found.
+    pub cell: Option<Ellipse>,
 }
 
 impl Embryo {
@@ -150,6 +156,7 @@ pub struct Detector {
     groups: Vec<(Ellipse, Vec<usize>)>,
     candidates: Vec<Candidate>,
     pts: Vec<(f64, f64)>,
+    inner: inner::InnerScratch,
 }
 
 impl Detector {
@@ -164,6 +171,17 @@ impl Detector {
     /// [`VisionError::InvalidParameter`] when the config is invalid
     /// (see [`DetectConfig::validate`]) or the frame is too large for 32-bit sums.
     pub fn detect(&mut self, view: &ImageView, cfg: &DetectConfig) -> Result<Vec<Embryo>, VisionError> {
+        let mut found = self.outlines(view, cfg)?;
+        for e in found.iter_mut().filter(|e| !e.dead) {
+            let inside = inner::find_inner(view, &e.ellipse(), cfg, &mut self.inner);
+            e.yolk = inside.yolk;
+            e.cell = inside.cell;
+        }
+        Ok(found)
+    }
+
+    /// The membrane ellipses, without looking inside them.
+    fn outlines(&mut self, view: &ImageView, cfg: &DetectConfig) -> Result<Vec<Embryo>, VisionError> {
         cfg.validate()?;
         let d_min = cfg.diameter_um.0 / cfg.um_per_px;
         let d_max = cfg.diameter_um.1 / cfg.um_per_px;
@@ -316,6 +334,8 @@ impl Detector {
                 param1: c.param1,
                 confidence,
                 dead,
+                yolk: None,
+                cell: None,
             });
         }
         // Refinement can move two candidates onto one embryo: keep the more confident.
