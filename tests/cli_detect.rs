@@ -419,3 +419,39 @@ fn detect_reports_the_yolk_and_the_cell_of_each_live_embryo() {
         }
     }
 }
+
+#[test]
+fn detect_method_paper_reports_the_first_pair_in_range_and_its_iterations() {
+    let file = data().join("dead.png");
+    let (out, so, se) = run(bin()
+        .args(["detect", "--json", "--um-per-px", "4", "--method", "paper"])
+        .arg(&file));
+    assert!(out.status.success(), "{se}");
+    let v: Value = serde_json::from_str(so.trim()).expect("one JSON object");
+    assert_eq!(v["method"], "paper");
+    let n = v["iterations"].as_u64().expect("iterations");
+    let found = v["embryos"].as_array().expect("list");
+    assert!(!found.is_empty() && n >= 1, "{v}");
+    // One pair for every embryo: where the loop stopped.
+    let pair = (found[0]["block"].clone(), found[0]["param1"].clone());
+    assert!(
+        found
+            .iter()
+            .all(|e| (e["block"].clone(), e["param1"].clone()) == pair),
+        "{v}"
+    );
+    assert!(found.iter().all(|e| e["reproduces"].is_boolean()));
+    assert_matches(found, &truth("dead.png"));
+    // The fast default stays the default, without the loop's fields.
+    let (_, so, _) = run(bin().args(["detect", "--json", "--um-per-px", "4"]).arg(&file));
+    let v: Value = serde_json::from_str(so.trim()).expect("one JSON object");
+    assert!(v.get("method").is_none() && v.get("iterations").is_none(), "{v}");
+    assert!(
+        v["embryos"]
+            .as_array()
+            .is_some_and(|l| l.iter().all(|e| e["reproduces"] == true)),
+        "{v}"
+    );
+    let (out, _, se) = run(bin().args(["detect", "--method", "slow"]).arg(&file));
+    assert!(!out.status.success() && se.contains("fast or paper"), "{se}");
+}

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
-use vision::{DetectConfig, Detector, Ellipse, Embryo, ImageView};
+use vision::{DetectConfig, DetectMethod, Detector, Ellipse, Embryo, ImageView, PaperRun};
 
 use crate::annotate::{Canvas, CYAN, GREEN, RED, YELLOW};
 
@@ -30,6 +30,14 @@ pub struct Args {
     /// Write DIR/<stem>.png with the detections drawn on each image.
     #[arg(long, value_name = "DIR")]
     pub annotate: Option<PathBuf>,
+    /// fast (the default: downscaled loop, touching embryos apart) or paper (the paper's
+    /// Figure 8 at full resolution: the first pair, block upward, with a fit in range).
+    #[arg(long, default_value = "fast", value_parser = parse_method)]
+    pub method: DetectMethod,
+}
+
+fn parse_method(s: &str) -> Result<DetectMethod, String> {
+    DetectMethod::parse(s).ok_or_else(|| format!("unknown method '{s}' (fast or paper)"))
 }
 
 /// Parses `MIN,MAX` into two numbers with `0 < MIN <= MAX`.
@@ -53,6 +61,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let cfg = DetectConfig {
         um_per_px: args.um_per_px,
         diameter_um,
+        method: args.method,
         ..DetectConfig::default()
     };
     cfg.validate().context("detect: bad options")?;
@@ -103,10 +112,11 @@ fn detect_one(
     if let Some(dir) = &args.annotate {
         annotate(dir, path, &view, &embryos)?;
     }
+    let run = detector.last_paper_run();
     Ok(if args.json {
-        json_line(path, &view, &embryos, elapsed_ms)
+        json_line(path, &view, &embryos, elapsed_ms, run)
     } else {
-        table(path, &view, &embryos, elapsed_ms)
+        table(path, &view, &embryos, elapsed_ms, run)
     })
 }
 
@@ -130,14 +140,21 @@ fn region(e: Option<Ellipse>) -> String {
     }
 }
 
-/// The line `{"file": ..., "width": W, "height": H, "embryos": [...], "elapsed_ms": t}`.
-fn json_line(path: &Path, view: &ImageView, embryos: &[Embryo], elapsed_ms: f64) -> String {
+/// The line `{"file": ..., "width": W, "height": H, "embryos": [...], "elapsed_ms": t}`, with
+/// `"method": "paper", "iterations": n` after a run of the paper's loop.
+fn json_line(
+    path: &Path,
+    view: &ImageView,
+    embryos: &[Embryo],
+    elapsed_ms: f64,
+    run: Option<PaperRun>,
+) -> String {
     let file = serde_json::to_string(&path.display().to_string()).unwrap_or_else(|_| "\"?\"".into());
     let items: Vec<String> = embryos
         .iter()
         .map(|e| {
             format!(
-                "{{\"center\": [{}, {}], \"axes\": [{}, {}], \"angle_deg\": {}, \"block\": {}, \"param1\": {}, \"confidence\": {}, \"dead\": {}, \"yolk\": {}, \"cell\": {}}}",
+                "{{\"center\": [{}, {}], \"axes\": [{}, {}], \"angle_deg\": {}, \"block\": {}, \"param1\": {}, \"confidence\": {}, \"dead\": {}, \"reproduces\": {}, \"yolk\": {}, \"cell\": {}}}",
                 num(e.center.0),
                 num(e.center.1),
                 num(e.axes.0),
@@ -147,13 +164,17 @@ fn json_line(path: &Path, view: &ImageView, embryos: &[Embryo], elapsed_ms: f64)
                 num(e.param1),
                 num(e.confidence),
                 e.dead,
+                e.reproduces,
                 region(e.yolk),
                 region(e.cell)
             )
         })
         .collect();
+    let paper = run.map_or(String::new(), |r| {
+        format!(", \"method\": \"paper\", \"iterations\": {}", r.iterations)
+    });
     format!(
-        "{{\"file\": {file}, \"width\": {}, \"height\": {}, \"embryos\": [{}], \"elapsed_ms\": {}}}\n",
+        "{{\"file\": {file}, \"width\": {}, \"height\": {}, \"embryos\": [{}], \"elapsed_ms\": {}{paper}}}\n",
         view.width(),
         view.height(),
         items.join(", "),
@@ -162,9 +183,18 @@ fn json_line(path: &Path, view: &ImageView, embryos: &[Embryo], elapsed_ms: f64)
 }
 
 /// A readable table, one row per embryo.
-fn table(path: &Path, view: &ImageView, embryos: &[Embryo], elapsed_ms: f64) -> String {
+fn table(
+    path: &Path,
+    view: &ImageView,
+    embryos: &[Embryo],
+    elapsed_ms: f64,
+    run: Option<PaperRun>,
+) -> String {
+    let paper = run.map_or(String::new(), |r| {
+        format!(" (paper's loop: {} pairs tried)", r.iterations)
+    });
     let mut s = format!(
-        "{} ({}x{}): {} embryo{} in {:.1} ms\n",
+        "{} ({}x{}): {} embryo{} in {:.1} ms{paper}\n",
         path.display(),
         view.width(),
         view.height(),

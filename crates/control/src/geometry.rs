@@ -88,6 +88,7 @@ mod tests {
             dead: false,
             yolk: None,
             cell: None,
+            reproduces: true,
         }
     }
 

@@ -16,14 +16,51 @@
 
 mod arcs;
 mod inner;
+mod pairs;
+mod paper;
 mod refine;
+
+pub use pairs::{band_px, fit_pair, reproduces_pair, PairScratch, MIN_COVER, MIN_OBJECT};
+pub use paper::PaperRun;
 
 use crate::contour::{Contour, ContourTracer};
 use crate::ellipse::Ellipse;
-use crate::threshold::{check_block, BoxSums};
+use crate::threshold::{check_block, BoxSums, Thresholder};
 use crate::{ImageView, VisionError};
 
 use arcs::{group_arcs, split_into_arcs, Arc, Scale};
+
+/// Which loop finds the embryos.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DetectMethod {
+    /// Thresholds of a downscaled frame, borders cut into arcs (touching embryos come
+    /// apart), every (block, param1) tried, refitted at full resolution; each embryo's pair
+    /// is then checked at full resolution ([`reproduces_pair`]).
+    #[default]
+    Fast,
+    /// The paper's Figure 8 at full resolution: the first (block, param1), block upward,
+    /// whose thresholded borders fit an ellipse with its major axis in range.
+    Paper,
+}
+
+impl DetectMethod {
+    /// The method called `s` (`fast` or `paper`, any case), or `None`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "fast" => Some(Self::Fast),
+            "paper" => Some(Self::Paper),
+            _ => None,
+        }
+    }
+
+    /// The method's name on the command line.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Fast => "fast",
+            Self::Paper => "paper",
+        }
+    }
+}
 
 /// Settings of the detector: optics, expected size and the threshold loop.
 #[derive(Debug, Clone, PartialEq)]
@@ -40,6 +77,8 @@ pub struct DetectConfig {
     pub min_support: f64,
     /// Mean inside / mean outside below which an embryo with a smooth interior is opaque (dead).
     pub dead_darkness: f64,
+    /// Which loop to run.
+    pub method: DetectMethod,
 }
 
 impl Default for DetectConfig {
@@ -51,6 +90,7 @@ impl Default for DetectConfig {
             param1s: vec![5.0, 2.0, 9.0],
             min_support: 0.6,
             dead_darkness: 0.55,
+            method: DetectMethod::Fast,
         }
     }
 }
@@ -97,9 +137,10 @@ pub struct Embryo {
     pub axes: (f64, f64),
     /// Angle of the major axis from +x towards +y, degrees in `[0, 180)`.
     pub angle_deg: f64,
-    /// The block size (frame pixels, from the config) whose threshold found it.
+    /// The block size (frame pixels, from the config) whose threshold gives this ellipse at
+    /// full resolution (see [`Embryo::reproduces`]).
     pub block: usize,
-    /// The `param1` whose threshold found it.
+    /// The `param1` paired with `block`.
     pub param1: f64,
     /// 0..1: perimeter support, membrane inliers, fit residual and roundness combined.
     pub confidence: f64,
@@ -110,6 +151,10 @@ pub struct Embryo {
     /// The cell cap (blastodisc) at the animal pole, as the ellipse of its area's centroid and
     /// second moments, when found.
     pub cell: Option<Ellipse>,
+    /// True when OpenCV's `adaptiveThreshold` at (`block`, `param1`) gives this ellipse back by
+    /// the rule of [`reproduces_pair`]; false when no configured pair does (the pair is then
+    /// the one the fast loop found it with).
+    pub reproduces: bool,
 }
 
 impl Embryo {
@@ -157,6 +202,9 @@ pub struct Detector {
     candidates: Vec<Candidate>,
     pts: Vec<(f64, f64)>,
     inner: inner::InnerScratch,
+    thresholder: Thresholder,
+    pairs: PairScratch,
+    last_paper: Option<PaperRun>,
 }
 
 impl Detector {
@@ -171,13 +219,61 @@ impl Detector {
     /// [`VisionError::InvalidParameter`] when the config is invalid
     /// (see [`DetectConfig::validate`]) or the frame is too large for 32-bit sums.
     pub fn detect(&mut self, view: &ImageView, cfg: &DetectConfig) -> Result<Vec<Embryo>, VisionError> {
-        let mut found = self.outlines(view, cfg)?;
+        let mut found = match cfg.method {
+            DetectMethod::Fast => {
+                let mut found = self.outlines(view, cfg)?;
+                for e in &mut found {
+                    self.choose_pair(view, cfg, e)?;
+                }
+                self.last_paper = None;
+                found
+            }
+            DetectMethod::Paper => {
+                let (mut found, run) = self.paper(view, cfg)?;
+                for e in &mut found {
+                    e.reproduces = reproduces_pair(view, &e.ellipse(), e.block, e.param1, &mut self.pairs)?;
+                }
+                self.last_paper = Some(run);
+                found
+            }
+        };
         for e in found.iter_mut().filter(|e| !e.dead) {
             let inside = inner::find_inner(view, &e.ellipse(), cfg, &mut self.inner);
             e.yolk = inside.yolk;
             e.cell = inside.cell;
         }
         Ok(found)
+    }
+
+    /// How the paper's loop ended in the last [`Detector::detect`] with [`DetectMethod::Paper`].
+    pub fn last_paper_run(&self) -> Option<PaperRun> {
+        self.last_paper
+    }
+
+    /// Sets the embryo's pair to one that reproduces its ellipse at full resolution: the pair
+    /// that found it if it does, else the first in the loop's order that does.
+    fn choose_pair(
+        &mut self,
+        view: &ImageView,
+        cfg: &DetectConfig,
+        e: &mut Embryo,
+    ) -> Result<(), VisionError> {
+        let ellipse = e.ellipse();
+        if reproduces_pair(view, &ellipse, e.block, e.param1, &mut self.pairs)? {
+            e.reproduces = true;
+            return Ok(());
+        }
+        for &block in &cfg.blocks {
+            for &param1 in &cfg.param1s {
+                if (block, param1) != (e.block, e.param1)
+                    && reproduces_pair(view, &ellipse, block, param1, &mut self.pairs)?
+                {
+                    (e.block, e.param1, e.reproduces) = (block, param1, true);
+                    return Ok(());
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The membrane ellipses, without looking inside them.
@@ -336,6 +432,7 @@ impl Detector {
                 dead,
                 yolk: None,
                 cell: None,
+                reproduces: false,
             });
         }
         // Refinement can move two candidates onto one embryo: keep the more confident.

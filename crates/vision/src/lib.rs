@@ -33,7 +33,9 @@ mod view;
 mod zncc;
 
 pub use contour::{trace_outer_contours, Contour, ContourTracer};
-pub use detect::{detect_embryos, DetectConfig, Detector, Embryo};
+pub use detect::{
+    detect_embryos, reproduces_pair, DetectConfig, DetectMethod, Detector, Embryo, PairScratch, PaperRun,
+};
 pub use ellipse::{fit_ellipse, Ellipse, PreparedEllipse};
 pub use error::VisionError;
 pub use focus::{brenner, focus_score, laplacian_variance, normalized_variance, tenengrad, FocusMetric};
