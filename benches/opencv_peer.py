@@ -1,14 +1,19 @@
 #!/usr/bin/env python3
-"""Times OpenCV on the frames the Rust benches used, and prints the ratio table.
+"""Times the microinject binary and OpenCV on the same pixels, in the same run.
 
-Run `cargo bench --bench vision` first: it renders the frames and writes them
-to <target>/bench-frames/ (frame.png, template.png, settings.txt), where
-<target> is $CARGO_TARGET_DIR or ./target. This script times OpenCV on one
-thread over the same pixels, reads criterion's medians from
-<target>/criterion/ or <target>/<triple>/criterion/, and prints Rust time,
-OpenCV time, their ratio and the target for each row.
+Run `cargo bench --bench vision` first: it renders the frames and writes them to
+<target>/bench-frames/ (frame.png and template.png from synth, alt_frame.png and
+alt_template.png from the independent altsim model, settings.txt). Then:
 
-    python3 benches/opencv_peer.py [--target DIR] [--repeat N]
+    cargo build --release
+    python3 benches/opencv_peer.py [--binary PATH] [--target DIR] [--rounds 7] [--repeat 50]
+
+For every kernel the script alternates, `--rounds` times: the binary timing itself on the
+decoded frame (`focus/threshold/tip ... --json --repeat N`, the median of N runs, decoding
+excluded) and OpenCV on one thread (the median of N calls). On a shared machine the load
+changes from second to second, so it reports the best round of each and their ratio, and
+the median of the per-round ratios. It also checks that the binary and OpenCV agree (Brenner's
+integer, the tip's argmax) and prints criterion's medians for the benches without a peer.
 
 Needs numpy and opencv-python-headless.
 """
@@ -17,14 +22,12 @@ import glob
 import json
 import os
 import statistics
+import subprocess
 import sys
 import time
 
 import cv2
 import numpy as np
-
-# Shortest contour handed to fitEllipseDirect in the detection loop, in points.
-MIN_CONTOUR = 50
 
 
 def target_dir(arg):
@@ -35,120 +38,113 @@ def target_dir(arg):
     return os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "target")
 
 
-def timed(fn, repeat):
-    """Median seconds of `repeat` calls after two warm-ups."""
-    fn()
+def cv_median_us(fn, repeat):
     fn()
     runs = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         fn()
-        runs.append(time.perf_counter() - t0)
+        runs.append((time.perf_counter() - t0) * 1e6)
     return statistics.median(runs)
 
 
+def rust_us(binary, argv, key="elapsed_us"):
+    out = subprocess.run([binary, *argv], capture_output=True, text=True)
+    if out.returncode != 0:
+        sys.exit(f"{' '.join(argv)}: {out.stderr.strip()}")
+    rec = json.loads(out.stdout.strip().splitlines()[0])
+    v = rec[key] if key in rec else rec["elapsed_ms"] * 1e3
+    return v, rec
+
+
 def criterion_median(target, group, name):
-    """Criterion's median estimate in seconds, or None when the bench has not run."""
-    pattern_sets = [
-        os.path.join(target, "criterion", group, name, "new", "estimates.json"),
-        os.path.join(target, "*", "criterion", group, name, "new", "estimates.json"),
-    ]
-    for pattern in pattern_sets:
+    for pattern in [os.path.join(target, "criterion", group, name, "new", "estimates.json"),
+                    os.path.join(target, "*", "criterion", group, name, "new", "estimates.json")]:
         for path in sorted(glob.glob(pattern)):
             with open(path) as fh:
                 return json.load(fh)["median"]["point_estimate"] * 1e-9
     return None
 
 
-def read_settings(path):
-    out = {}
-    with open(path) as fh:
-        for line in fh:
-            key, *vals = line.split()
-            out[key] = vals
-    return out
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--binary", help="default: <target>/x86_64-unknown-linux-gnu/release/microinject")
     ap.add_argument("--target", help="cargo target directory (default: $CARGO_TARGET_DIR or ./target)")
-    ap.add_argument("--repeat", type=int, default=30, help="timed calls per measurement")
+    ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--repeat", type=int, default=50)
     args = ap.parse_args()
     cv2.setNumThreads(1)
     target = target_dir(args.target)
+    binary = args.binary or os.path.join(target, "x86_64-unknown-linux-gnu", "release", "microinject")
     frames = os.path.join(target, "bench-frames")
-    img = cv2.imread(os.path.join(frames, "frame.png"), cv2.IMREAD_GRAYSCALE)
-    templ = cv2.imread(os.path.join(frames, "template.png"), cv2.IMREAD_GRAYSCALE)
-    if img is None or templ is None:
+    paths = {k: os.path.join(frames, k + ".png") for k in ("frame", "template", "alt_frame", "alt_template")}
+    imgs = {k: cv2.imread(p, cv2.IMREAD_GRAYSCALE) for k, p in paths.items()}
+    if any(v is None for v in imgs.values()):
         sys.exit(f"no frames in {frames}: run `cargo bench --bench vision` first")
-    s = read_settings(os.path.join(frames, "settings.txt"))
-    blocks = [int(b) for b in s["blocks"]]
-    param1s = [float(p) for p in s["param1s"]]
-    off = [int(v) for v in s["tip_offset"]]
-    radius = int(s["track_radius"][0])
-    f64 = img.astype(np.float64)
-
-    def detect_loop():
-        fits = 0
-        for b in blocks:
-            for p in param1s:
-                binary = cv2.adaptiveThreshold(img, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, b, p)
-                contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
-                for c in contours:
-                    # Contours too short to be an embryo outline (>= 1500 px at 2 um/px) are
-                    # noise specks; fitting all of them would time the specks, not the loop.
-                    if len(c) >= MIN_CONTOUR:
-                        cv2.fitEllipseDirect(c)
-                        fits += 1
-        return fits
-
-    # The tracked window: positions within `radius` of the tip found by a full search.
-    full = cv2.matchTemplate(img, templ, cv2.TM_CCOEFF_NORMED)
-    _, _, _, (bx, by) = cv2.minMaxLoc(full)
-    th, tw = templ.shape
-    x0, y0 = max(bx - radius, 0), max(by - radius, 0)
-    window = img[y0:min(by + radius, img.shape[0] - th) + th, x0:min(bx + radius, img.shape[1] - tw) + tw]
-
+    settings = {}
+    with open(os.path.join(frames, "settings.txt")) as fh:
+        for line in fh:
+            key, *vals = line.split()
+            settings[key] = vals
+    img, templ, alt, alt_templ = imgs["frame"], imgs["template"], imgs["alt_frame"], imgs["alt_template"]
+    off = ",".join(settings["tip_offset"])
+    alt_off = ",".join(settings["alt_tip_offset"])
+    n = str(args.repeat)
+    ccoeff = lambda i, t: cv2.minMaxLoc(cv2.matchTemplate(i, t, cv2.TM_CCOEFF_NORMED))
     rows = [
-        ("focus", "brenner", lambda: cv2.norm(img[:, 2:], img[:, :-2], cv2.NORM_L2SQR), 1.0,
-         "cv2.norm(img[:, 2:], img[:, :-2], NORM_L2SQR)"),
-        ("focus", "tenengrad", lambda: float(np.sum(cv2.Sobel(img, cv2.CV_32F, 1, 0) ** 2 + cv2.Sobel(img, cv2.CV_32F, 0, 1) ** 2)),
-         None, "Sobel x, y (CV_32F) + sum of squares"),
-        ("focus", "normvar", lambda: cv2.meanStdDev(img), None, "cv2.meanStdDev"),
-        ("focus", "laplacian", lambda: cv2.meanStdDev(cv2.Laplacian(img, cv2.CV_32F, ksize=1)), None,
-         "Laplacian (CV_32F) + meanStdDev"),
+        ("Brenner", ["focus", paths["frame"], "--metric", "brenner", "--json", "--repeat", n],
+         lambda: cv2.norm(img[:, 2:], img[:, :-2], cv2.NORM_L2SQR), "cv2.norm(img[:, 2:], img[:, :-2], NORM_L2SQR)"),
+        ("normalised variance", ["focus", paths["frame"], "--metric", "normvar", "--json", "--repeat", n],
+         lambda: cv2.meanStdDev(img), "cv2.meanStdDev"),
     ]
     for b in (7, 47, 99):
-        rows.append(("threshold", f"b{b}",
+        rows.append((f"threshold b={b}", ["threshold", paths["frame"], "--block", str(b), "--param1", "5", "--json", "--repeat", n],
                      lambda b=b: cv2.adaptiveThreshold(img, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, b, 5),
-                     None, f"adaptiveThreshold MEAN_C block {b}"))
+                     f"cv2.adaptiveThreshold MEAN_C b={b}"))
+    tip_repeat = str(max(3, args.repeat // 5))
     rows += [
-        ("detect", "default", detect_loop, 0.1,
-         f"adaptiveThreshold + findContours + fitEllipseDirect (contours >= {MIN_CONTOUR} points), "
-         f"{len(blocks)} blocks x {len(param1s)} param1"),
-        ("ncc", "find_full_frame", lambda: cv2.minMaxLoc(cv2.matchTemplate(img, templ, cv2.TM_CCORR_NORMED)), 1.0,
-         "matchTemplate TM_CCORR_NORMED + minMaxLoc"),
-        ("ncc", "track", lambda: cv2.minMaxLoc(cv2.matchTemplate(window, templ, cv2.TM_CCOEFF_NORMED)), None,
-         f"matchTemplate TM_CCOEFF_NORMED on the +/-{radius} px window"),
+        ("tip, full frame (synth)", ["tip", paths["frame"], "--template", paths["template"], "--tip-offset", off,
+                                     "--json", "--repeat", tip_repeat], lambda: ccoeff(img, templ),
+         "matchTemplate TM_CCOEFF_NORMED + minMaxLoc"),
+        ("tip, full frame (altsim)", ["tip", paths["alt_frame"], "--template", paths["alt_template"], "--tip-offset",
+                                      alt_off, "--json", "--repeat", tip_repeat], lambda: ccoeff(alt, alt_templ),
+         "matchTemplate TM_CCOEFF_NORMED + minMaxLoc"),
     ]
-
-    print(f"frame {img.shape[1]}x{img.shape[0]}, template {tw}x{th}, OpenCV {cv2.__version__}, 1 thread")
-    print(f"OpenCV Brenner value: {int(cv2.norm(img[:, 2:], img[:, :-2], cv2.NORM_L2SQR))}; "
-          f"TM_CCOEFF_NORMED peak at top-left ({bx}, {by}) -> tip ({bx + off[0]}, {by + off[1]})")
-    print(f"{'bench':<26}{'rust':>12}{'opencv':>12}{'ratio':>9}{'target':>9}  opencv call")
-    for group, name, fn, want, what in rows:
-        rust = criterion_median(target, group, name)
-        peer = timed(fn, args.repeat if group != "detect" else max(3, args.repeat // 10))
-        ratio = f"{rust / peer:.3f}" if rust else "-"
-        want_s = f"<={want:g}x" if want else ""
-        rust_s = f"{rust * 1e3:.3f} ms" if rust else "not run"
-        print(f"{group + '/' + name:<26}{rust_s:>12}{peer * 1e3:>9.3f} ms{ratio:>9}{want_s:>9}  {what}")
-    track = criterion_median(target, "ncc", "track")
-    if track:
-        print(f"tracked tip: {track * 1e3:.3f} ms (target <= 1 ms)")
-    thr = [criterion_median(target, "threshold", f"b{b}") for b in (7, 47, 99)]
-    if all(thr):
-        print(f"threshold b7/b47/b99: {' / '.join(f'{t * 1e3:.3f}' for t in thr)} ms (target: flat in b, <= 1.5 ms)")
+    print(f"frame {img.shape[1]}x{img.shape[0]}, template {templ.shape[1]}x{templ.shape[0]}, OpenCV {cv2.__version__}, "
+          f"1 thread, {args.rounds} rounds of {args.repeat}")
+    print(f"{'kernel':<26}{'rust best':>12}{'opencv best':>13}{'ratio':>8}{'median ratio':>14}  opencv call")
+    for name, argv, fn, what in rows:
+        reps = int(argv[-1])
+        rust, peer, ratios, rec = [], [], [], None
+        for _ in range(args.rounds):
+            r, rec = rust_us(binary, argv)
+            p = cv_median_us(fn, reps)
+            rust.append(r)
+            peer.append(p)
+            ratios.append(r / p)
+        print(f"{name:<26}{min(rust):>9.1f} us{min(peer):>10.1f} us{min(rust) / min(peer):>8.3f}"
+              f"{statistics.median(ratios):>14.3f}  {what}")
+        if name == "Brenner":
+            want = int(round(cv2.norm(img[:, 2:], img[:, :-2], cv2.NORM_L2SQR)))
+            if rec["score"] != want:
+                print(f"  MISMATCH: Brenner {rec['score']} vs OpenCV {want}")
+        if name.startswith("tip"):
+            i, t = (img, templ) if "synth" in name else (alt, alt_templ)
+            _, best, _, loc = ccoeff(i, t)
+            peak = rec.get("peak")
+            agree = peak is not None and abs(peak[0] - loc[0]) <= 1 and abs(peak[1] - loc[1]) <= 1
+            print(f"  argmax {peak} vs OpenCV {list(loc)} ({'agree' if agree else 'DISAGREE'}), "
+                  f"score {rec['score']} vs {best:.6f}")
+    for group, name, label in [("table2_23_frames", "brenner", "Table 2: Brenner, 23 frames"),
+                               ("table2_23_frames", "tenengrad", "Table 2: Tenengrad, 23 frames"),
+                               ("table2_23_frames", "normvar", "Table 2: normalised variance, 23 frames"),
+                               ("detect", "default", "detect, fast default"),
+                               ("detect", "paper", "detect, the paper's loop"),
+                               ("ncc", "track", "tip, tracked +/-24 px"),
+                               ("ncc", "find_full_frame", "tip, full frame (criterion, synth)"),
+                               ("ncc", "find_full_frame_altsim", "tip, full frame (criterion, altsim)")]:
+        t = criterion_median(target, group, name)
+        print(f"{label:<44}{t * 1e3:>10.3f} ms (criterion median)" if t else f"{label:<44}   not run")
 
 
 if __name__ == "__main__":

@@ -5,6 +5,16 @@
 //! takes an [`ImageView`], a strided borrow of a camera frame; a region of
 //! interest is a sub-view made with [`ImageView::sub`], without a copy.
 //!
+//! - [`focus`]: Brenner, Tenengrad, normalised variance, variance of the
+//!   Laplacian, exact integer sums (AVX-512 kernels where the CPU has them).
+//! - [`threshold`]: OpenCV's `adaptiveThreshold` MEAN_C, bit for bit, at a
+//!   cost independent of the block size.
+//! - [`detect`]: every whole embryo (chorion ellipse), its yolk and its cell
+//!   cap; the paper's own loop too ([`DetectMethod::Paper`]); each reported
+//!   (block, param1) checked to give its ellipse back ([`reproduces_pair`]).
+//! - [`tip`]: the pipette tip as the exact global maximum of the zero-mean
+//!   NCC, found by bound-based pruning, with ambiguity reported.
+//!
 //! ```
 //! use vision::ImageView;
 //! let pixels = vec![0u8; 64 * 48];

@@ -309,6 +309,8 @@ mod x86 {
         finish(out, r, level.slack);
     }
 
+    /// The coarse bound of a whole row: block by block over the row's tiles, so that each
+    /// block's map row and coefficients are looked up once per row, not once per tile.
     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl")]
     pub(super) fn bound_row(
         level: &Level,
@@ -318,12 +320,37 @@ mod x86 {
         r: &[f32],
         out: &mut [f32],
     ) {
-        let mut lanes = [0.0f32; LANES];
-        for (t, chunk) in out.chunks_exact_mut(LANES).enumerate() {
-            let x0 = t * LANES;
-            bound_tile(level, maps, offs, x0, y, &r[x0..x0 + LANES], &mut lanes);
-            chunk.copy_from_slice(&lanes);
+        let n = out.len();
+        let fits = level.blocks.iter().zip(offs).all(|(k, &off)| {
+            let m = &maps[k.size];
+            let base = y * m.stride + off;
+            m.float && base + n <= m.bf.len() && base + n <= m.df.len()
+        });
+        if !fits || !n.is_multiple_of(LANES) || r.len() < n || offs.len() < level.blocks.len() {
+            // Cannot happen for a row of the positions with the coarse (f32) maps.
+            return bound_row_portable(level, maps, offs, y, r, out);
         }
+        out.fill(0.0);
+        let acc = out.as_mut_ptr();
+        for (k, &off) in level.blocks.iter().zip(offs) {
+            let m = &maps[k.size];
+            let base = y * m.stride + off;
+            // SAFETY: `base + n` lies inside both maps (checked above for every block) and `out`
+            // holds `n` floats, a whole number of 16-lane vectors.
+            unsafe {
+                let (b, d) = (m.bf.as_ptr().add(base), m.df.as_ptr().add(base));
+                let (tau, c) = (_mm512_set1_ps(k.tau), _mm512_set1_ps(k.c));
+                let mut x = 0;
+                while x < n {
+                    let a = _mm512_loadu_ps(acc.add(x));
+                    let a = _mm512_fmadd_ps(tau, _mm512_loadu_ps(b.add(x)), a);
+                    let a = _mm512_fmadd_ps(c, _mm512_loadu_ps(d.add(x)), a);
+                    _mm512_storeu_ps(acc.add(x), a);
+                    x += LANES;
+                }
+            }
+        }
+        finish(out, r, level.slack);
     }
 
     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl")]

@@ -49,7 +49,14 @@ pub(crate) struct BlockMap {
     pub bf: Vec<f32>,
     /// Block spreads, `f32`.
     pub df: Vec<f32>,
+    /// Block size this map was laid out for.
+    size: (usize, usize),
+    /// Which bands of [`BAND`] map rows are filled (the fine levels fill bands on demand).
+    bands: Vec<bool>,
 }
+
+/// Map rows filled at a time when a fine level's map is filled on demand.
+pub(crate) const BAND: usize = 32;
 
 /// Reusable column sums and row prefixes for box sums.
 #[derive(Debug, Clone, Default)]
@@ -78,29 +85,68 @@ impl Windows {
 }
 
 impl BlockMap {
-    /// Fills the maps of `(bw, bh)` blocks over `region`, as `f32` when `float`.
-    pub fn fill(&mut self, region: &ImageView, bw: usize, bh: usize, float: bool, bx: &mut BoxScratch) {
+    /// Lays out the maps of `(bw, bh)` blocks over `region` (as `f32` when `float`), none of
+    /// their rows filled yet.
+    pub fn prepare(&mut self, region: &ImageView, bw: usize, bh: usize, float: bool) {
+        let (mw, mh) = (region.width() + 1 - bw, region.height() + 1 - bh);
+        self.stride = mw + LANES;
         self.float = float;
-        #[cfg(target_arch = "x86_64")]
-        if super::avx512() {
-            // SAFETY: the CPU has the features `x86::fill_blocks` is compiled for.
-            return unsafe { x86::fill_blocks(self, region, bw, bh, bx) };
+        self.size = (bw, bh);
+        if float {
+            fit(&mut self.bf, self.stride * mh);
+            fit(&mut self.df, self.stride * mh);
+        } else {
+            fit(&mut self.b, self.stride * mh);
+            fit(&mut self.d, self.stride * mh);
         }
-        fill_blocks(self, region, bw, bh, bx, false)
+        self.bands.clear();
+        self.bands.resize(mh.div_ceil(BAND), false);
+    }
+
+    /// Fills the map rows `rows` (clipped to the map), the bands not yet filled.
+    pub fn fill_rows(&mut self, region: &ImageView, rows: std::ops::Range<usize>, bx: &mut BoxScratch) {
+        let mh = region.height() + 1 - self.size.1;
+        let (first, last) = (rows.start / BAND, rows.end.min(mh).div_ceil(BAND));
+        let mut band = first;
+        while band < last.min(self.bands.len()) {
+            if self.bands[band] {
+                band += 1;
+                continue;
+            }
+            // Consecutive unfilled bands in one pass: the column sums slide on.
+            let start = band;
+            while band < last.min(self.bands.len()) && !self.bands[band] {
+                self.bands[band] = true;
+                band += 1;
+            }
+            let span = start * BAND..(band * BAND).min(mh);
+            #[cfg(target_arch = "x86_64")]
+            if super::avx512() {
+                // SAFETY: the CPU has the features `x86::fill_blocks` is compiled for.
+                unsafe { x86::fill_blocks(self, region, span, bx) };
+                continue;
+            }
+            fill_blocks(self, region, span, bx, false);
+        }
     }
 }
 
-/// Fills every block map of `level` (one per block size), as `f32` when `float`.
+/// Lays out every block map of `level` (one per block size, `f32` when `float`); with `all`,
+/// fills them too.
 pub(crate) fn fill_level(
     maps: &mut Vec<BlockMap>,
     level: &Level,
     region: &ImageView,
     float: bool,
+    all: bool,
     bx: &mut BoxScratch,
 ) {
     maps.resize_with(level.sizes.len(), BlockMap::default);
     for (m, &(bw, bh)) in maps.iter_mut().zip(&level.sizes) {
-        m.fill(region, bw, bh, float, bx);
+        m.prepare(region, bw, bh, float);
+        if all {
+            m.fill_rows(region, 0..usize::MAX, bx);
+        }
     }
 }
 
@@ -108,6 +154,12 @@ impl BoxScratch {
     /// Column sums (and sums of squares, 64-bit when `wide`) of rows `0..bh`.
     #[inline(always)]
     fn start(&mut self, region: &ImageView, bh: usize, wide: bool) {
+        self.start_at(region, 0, bh, wide)
+    }
+
+    /// Column sums (and sums of squares, 64-bit when `wide`) of rows `y0..y0 + bh`.
+    #[inline(always)]
+    fn start_at(&mut self, region: &ImageView, y0: usize, bh: usize, wide: bool) {
         let w = region.width();
         for v in [&mut self.col, &mut self.colq] {
             v.clear();
@@ -117,7 +169,7 @@ impl BoxScratch {
             self.colq64.clear();
             self.colq64.resize(w, 0);
         }
-        for y in 0..bh {
+        for y in y0..y0 + bh {
             let row = &region.row(y)[..w];
             if wide {
                 let (c, q) = (&mut self.col[..w], &mut self.colq64[..w]);
@@ -229,30 +281,23 @@ fn fill_windows(win: &mut Windows, plan: &Plan, region: &ImageView, bx: &mut Box
     }
 }
 
+/// Fills map rows `rows` of `map` (laid out by [`BlockMap::prepare`]).
 #[inline(always)]
 fn fill_blocks(
     map: &mut BlockMap,
     region: &ImageView,
-    bw: usize,
-    bh: usize,
+    rows: std::ops::Range<usize>,
     bx: &mut BoxScratch,
     simd: bool,
 ) {
-    let (mw, mh) = (region.width() + 1 - bw, region.height() + 1 - bh);
-    let stride = mw + LANES;
-    map.stride = stride;
-    if map.float {
-        fit(&mut map.bf, stride * mh);
-        fit(&mut map.df, stride * mh);
-    } else {
-        fit(&mut map.b, stride * mh);
-        fit(&mut map.d, stride * mh);
-    }
+    let (bw, bh) = map.size;
+    let mw = region.width() + 1 - bw;
+    let stride = map.stride;
     let nk = (bw * bh) as u32;
     debug_assert!(bw * bh <= MAX_BLOCK_AREA);
-    bx.start(region, bh, false);
-    for oy in 0..mh {
-        if oy > 0 {
+    bx.start_at(region, rows.start, bh, false);
+    for oy in rows.clone() {
+        if oy > rows.start {
             bx.down(region, oy, bh, false);
         }
         bx.prefixes(false, simd);
@@ -303,10 +348,9 @@ mod x86 {
     pub(super) fn fill_blocks(
         map: &mut BlockMap,
         region: &ImageView,
-        bw: usize,
-        bh: usize,
+        rows: std::ops::Range<usize>,
         bx: &mut BoxScratch,
     ) {
-        super::fill_blocks(map, region, bw, bh, bx, true)
+        super::fill_blocks(map, region, rows, bx, true)
     }
 }

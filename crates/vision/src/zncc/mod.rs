@@ -238,6 +238,12 @@ impl Visit<'_, '_> {
                 return;
             }
             fill_level(plan, region, s, level);
+            if level > 0 {
+                // The map rows this tile's blocks read: its row and the template's height below.
+                for m in &mut s.maps[level] {
+                    m.fill_rows(region, y..y + plan.th, &mut s.boxes);
+                }
+            }
             let r = &s.win.r[at..at + LANES];
             kernels::bound_tile(
                 &plan.levels[level],
@@ -296,12 +302,15 @@ fn score_at(plan: &Plan, region: &ImageView, s: &mut Scratch, x: usize, y: usize
 
 fn fill_level(plan: &Plan, region: &ImageView, s: &mut Scratch, level: usize) {
     if !s.filled[level] {
-        // The coarse level is read at every position: its maps in f32 (see `maps::BlockMap`).
+        // The coarse level is read at every position: its maps in f32 (see `maps::BlockMap`),
+        // filled at once; the finer ones are filled band by band where tiles need them.
+        let coarse = level == 0;
         maps::fill_level(
             &mut s.maps[level],
             &plan.levels[level],
             region,
-            level == 0,
+            coarse,
+            coarse,
             &mut s.boxes,
         );
         kernels::block_offsets(&plan.levels[level], &s.maps[level], &mut s.offsets[level]);
