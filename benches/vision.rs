@@ -81,9 +81,17 @@ fn focus_series() -> Vec<Vec<u8>> {
         .collect()
 }
 
+/// An altsim frame with its pipette's tip over a yolk, and a template from another rendering.
+struct AltTip {
+    frame: Vec<u8>,
+    templ: Vec<u8>,
+    offset: (usize, usize),
+    tip: (f64, f64),
+}
+
 /// An altsim frame (another optics, pipette and light) with its tip over a yolk, and a
-/// template cut from another rendering of the same pipette: (frame, template, offset, tip).
-fn altsim_tip() -> (Vec<u8>, Vec<u8>, (usize, usize), (f64, f64)) {
+/// template cut from another rendering of the same pipette.
+fn altsim_tip() -> AltTip {
     let mut scene = altsim::Scene::random(
         21,
         &altsim::SceneOptions {
@@ -109,7 +117,12 @@ fn altsim_tip() -> (Vec<u8>, Vec<u8>, (usize, usize), (f64, f64)) {
         templ.extend_from_slice(&templ_frame[y * 400 + 150 - l..y * 400 + 150 - l + tw]);
     }
     scene.pipette = Some(pipette);
-    (altsim::Microscope::new(scene).render(5.0, 2), templ, (l, h), tip)
+    AltTip {
+        frame: altsim::Microscope::new(scene).render(5.0, 2),
+        templ,
+        offset: (l, h),
+        tip,
+    }
 }
 
 fn frames_dir() -> PathBuf {
@@ -123,7 +136,7 @@ fn write_frames(
     templ: &[u8],
     offset: (usize, usize),
     tip: (f64, f64),
-    alt: &(Vec<u8>, Vec<u8>, (usize, usize), (f64, f64)),
+    alt: &AltTip,
     cfg: &DetectConfig,
 ) {
     let dir = frames_dir();
@@ -142,8 +155,8 @@ fn write_frames(
     };
     save("frame.png", frame, W, H);
     save("template.png", templ, TEMPLATE.2, TEMPLATE.3);
-    save("alt_frame.png", &alt.0, W, H);
-    save("alt_template.png", &alt.1, TEMPLATE.2, TEMPLATE.3);
+    save("alt_frame.png", &alt.frame, W, H);
+    save("alt_template.png", &alt.templ, TEMPLATE.2, TEMPLATE.3);
     let blocks: Vec<String> = cfg.blocks.iter().map(|b| b.to_string()).collect();
     let param1s: Vec<String> = cfg.param1s.iter().map(|p| p.to_string()).collect();
     let info = format!(
@@ -152,10 +165,10 @@ fn write_frames(
         offset.1,
         tip.0,
         tip.1,
-        alt.2 .0,
-        alt.2 .1,
-        alt.3 .0,
-        alt.3 .1,
+        alt.offset.0,
+        alt.offset.1,
+        alt.tip.0,
+        alt.tip.1,
         blocks.join(" "),
         param1s.join(" ")
     );
@@ -249,14 +262,14 @@ fn benches(c: &mut Criterion) {
                 .expect("valid")
         })
     });
-    let alt_view = ImageView::packed(&alt.0, W, H).expect("frame fits");
-    let alt_templ = ImageView::packed(&alt.1, TEMPLATE.2, TEMPLATE.3).expect("template fits");
-    let mut alt_finder = TipFinder::new(TipTemplate::new(&alt_templ, alt.2).expect("valid template"));
+    let alt_view = ImageView::packed(&alt.frame, W, H).expect("frame fits");
+    let alt_templ = ImageView::packed(&alt.templ, TEMPLATE.2, TEMPLATE.3).expect("template fits");
+    let mut alt_finder = TipFinder::new(TipTemplate::new(&alt_templ, alt.offset).expect("valid template"));
     if let Ok(Some(m)) = alt_finder.find(&alt_view, f64::NEG_INFINITY) {
         eprintln!(
             "altsim tip at {:?} (apex at {:?}), score {:.4}, {} positions scored",
             m.tip,
-            alt.3,
+            alt.tip,
             m.score,
             alt_finder.positions_scored()
         );
