@@ -336,3 +336,122 @@ fn threshold_bad_input_is_one_line_naming_the_file() {
     assert!(!out.status.success());
     assert!(se.contains("nope.png"), "{se}");
 }
+
+#[test]
+fn threshold_json_times_the_kernel_and_refuses_lossy_outputs() {
+    let dir = tmp();
+    let src = data().join("three.png");
+    let (out, so, se) = run(bin()
+        .args([
+            "threshold",
+            "--block",
+            "47",
+            "--param1",
+            "5",
+            "--json",
+            "--repeat",
+            "7",
+        ])
+        .arg(&src));
+    assert!(out.status.success(), "{se}");
+    let v: Value = serde_json::from_str(so.trim()).expect("one JSON object");
+    assert_eq!(v["file"], src.display().to_string());
+    assert_eq!((v["block"].as_u64(), v["param1"].as_f64()), (Some(47), Some(5.0)));
+    assert!(v["elapsed_us"].as_f64().is_some_and(|t| t > 0.0), "{v}");
+    // A lossy or unnamed output format is refused before anything is written.
+    for name in ["mask.jpg", "mask.JPEG", "mask"] {
+        let target = dir.path().join(name);
+        let (out, _, se) = run(bin()
+            .args(["threshold", "--block", "7", "--param1", "5", "-o"])
+            .arg(&target)
+            .arg(&src));
+        assert!(!out.status.success(), "{name}");
+        assert_eq!(se.lines().count(), 1, "{se}");
+        assert!(se.contains(name) && se.contains("PNG"), "{se}");
+        assert!(!target.exists(), "{name} written");
+    }
+    // Upper-case PNG is fine; neither -o nor --json is a usage error.
+    let (out, _, se) = run(bin()
+        .args(["threshold", "--block", "7", "--param1", "5", "-o"])
+        .arg(dir.path().join("MASK.PNG"))
+        .arg(&src));
+    assert!(out.status.success(), "{se}");
+    let (out, _, se) = run(bin()
+        .args(["threshold", "--block", "7", "--param1", "5"])
+        .arg(&src));
+    assert!(!out.status.success() && se.contains("-o"), "{se}");
+}
+
+#[test]
+fn detect_reports_the_yolk_and_the_cell_of_each_live_embryo() {
+    for (name, scene) in scenes().into_iter().filter(|(n, _)| *n != "none") {
+        let file = data().join(format!("{name}.png"));
+        let (out, so, se) = run(bin().args(["detect", "--json", "--um-per-px", "4"]).arg(&file));
+        assert!(out.status.success(), "{se}");
+        let v: Value = serde_json::from_str(so.trim()).expect("one JSON object");
+        let found = v["embryos"].as_array().expect("list");
+        for spec in &scene.embryos {
+            let e = found
+                .iter()
+                .find(|e| {
+                    let (x, y) = xy(&e["center"]);
+                    (x - spec.center_px.0).hypot(y - spec.center_px.1) < 5.0
+                })
+                .unwrap_or_else(|| panic!("{name}: no embryo at {:?}", spec.center_px));
+            assert!(e.get("cell").is_some(), "{e}");
+            if spec.dead {
+                assert!(e["yolk"].is_null() && e["cell"].is_null(), "{name}: dead {e}");
+                continue;
+            }
+            let (yx, yy) = xy(&e["yolk"]["center"]);
+            let t = spec.yolk_center_px();
+            assert!(
+                (yx - t.0).hypot(yy - t.1) < 3.0,
+                "{name}: yolk at ({yx}, {yy}), truth {t:?}"
+            );
+            let (a, b) = xy(&e["yolk"]["axes"]);
+            let d = spec.yolk_diameter_px;
+            assert!(
+                (a - d).abs() < 0.05 * d && (b - d).abs() < 0.05 * d,
+                "{name}: axes {a} {b} vs {d}"
+            );
+            assert!(e["cell"]["center"].is_array(), "{name}: the cap shows: {e}");
+        }
+    }
+}
+
+#[test]
+fn detect_method_paper_reports_the_first_pair_in_range_and_its_iterations() {
+    let file = data().join("dead.png");
+    let (out, so, se) = run(bin()
+        .args(["detect", "--json", "--um-per-px", "4", "--method", "paper"])
+        .arg(&file));
+    assert!(out.status.success(), "{se}");
+    let v: Value = serde_json::from_str(so.trim()).expect("one JSON object");
+    assert_eq!(v["method"], "paper");
+    let n = v["iterations"].as_u64().expect("iterations");
+    let found = v["embryos"].as_array().expect("list");
+    assert!(!found.is_empty() && n >= 1, "{v}");
+    // One pair for every embryo: where the loop stopped.
+    let pair = (found[0]["block"].clone(), found[0]["param1"].clone());
+    assert!(
+        found
+            .iter()
+            .all(|e| (e["block"].clone(), e["param1"].clone()) == pair),
+        "{v}"
+    );
+    assert!(found.iter().all(|e| e["reproduces"].is_boolean()));
+    assert_matches(found, &truth("dead.png"));
+    // The fast default stays the default, without the loop's fields.
+    let (_, so, _) = run(bin().args(["detect", "--json", "--um-per-px", "4"]).arg(&file));
+    let v: Value = serde_json::from_str(so.trim()).expect("one JSON object");
+    assert!(v.get("method").is_none() && v.get("iterations").is_none(), "{v}");
+    assert!(
+        v["embryos"]
+            .as_array()
+            .is_some_and(|l| l.iter().all(|e| e["reproduces"] == true)),
+        "{v}"
+    );
+    let (out, _, se) = run(bin().args(["detect", "--method", "slow"]).arg(&file));
+    assert!(!out.status.success() && se.contains("fast or paper"), "{se}");
+}

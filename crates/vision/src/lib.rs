@@ -5,6 +5,16 @@
 //! takes an [`ImageView`], a strided borrow of a camera frame; a region of
 //! interest is a sub-view made with [`ImageView::sub`], without a copy.
 //!
+//! - [`focus`]: Brenner, Tenengrad, normalised variance, variance of the
+//!   Laplacian, exact integer sums (AVX-512 kernels where the CPU has them).
+//! - [`threshold`]: OpenCV's `adaptiveThreshold` MEAN_C, bit for bit, at a
+//!   cost independent of the block size.
+//! - [`detect`]: every whole embryo (chorion ellipse), its yolk and its cell
+//!   cap; the paper's own loop too ([`DetectMethod::Paper`]); each reported
+//!   (block, param1) checked to give its ellipse back ([`reproduces_pair`]).
+//! - [`tip`]: the pipette tip as the exact global maximum of the zero-mean
+//!   NCC, found by bound-based pruning, with ambiguity reported.
+//!
 //! ```
 //! use vision::ImageView;
 //! let pixels = vec![0u8; 64 * 48];
@@ -19,18 +29,27 @@ pub mod detect;
 pub mod ellipse;
 mod error;
 pub mod focus;
+#[cfg(target_arch = "x86_64")]
+mod focus_avx512;
 pub mod ncc;
 pub mod pyramid;
+#[cfg(test)]
+mod testutil;
 pub mod threshold;
+#[cfg(target_arch = "x86_64")]
+mod threshold_avx512;
 pub mod tip;
 mod view;
+mod zncc;
 
 pub use contour::{trace_outer_contours, Contour, ContourTracer};
-pub use detect::{detect_embryos, DetectConfig, Detector, Embryo};
+pub use detect::{
+    detect_embryos, reproduces_pair, DetectConfig, DetectMethod, Detector, Embryo, PairScratch, PaperRun,
+};
 pub use ellipse::{fit_ellipse, Ellipse, PreparedEllipse};
 pub use error::VisionError;
 pub use focus::{brenner, focus_score, laplacian_variance, normalized_variance, tenengrad, FocusMetric};
 pub use ncc::{match_map_size, match_template, match_template_into, match_template_zncc_into};
 pub use threshold::{adaptive_threshold, adaptive_threshold_into, BoxSums, Thresholder};
-pub use tip::{TipFinder, TipMatch, TipTemplate};
+pub use tip::{Rival, TipFinder, TipMatch, TipTemplate};
 pub use view::{ImageView, Rect};

@@ -385,6 +385,9 @@ mod tests {
             param1: 5.0,
             confidence: 0.9,
             dead: false,
+            yolk: None,
+            cell: None,
+            reproduces: true,
         };
         sink.event(
             40_000_001,
