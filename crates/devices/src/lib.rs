@@ -10,12 +10,15 @@
 //!   driver as the manipulator and as a focus drive;
 //! - [`injector_serial`]: a pulse on a serial control line, or a `P <ms>` command box;
 //! - [`stage::FixedStage`]: the one field of a rig without a motorised stage;
-//! - [`imagefile`]: decoding and writing the image files the cameras and commands read.
+//! - [`imagefile`]: decoding and writing the image files the cameras and commands read,
+//!   within one set of size limits;
+//! - [`bounded`]: reading a file whole with a size cap, so no path can flood memory.
 //!
 //! Each backend takes the job's clock when it is made and reads time only
 //! through it, so every frame and wire record of a run is on one time base.
 #![warn(missing_docs)]
 
+pub mod bounded;
 pub mod focus_mp285;
 pub mod imagefile;
 pub mod injector_serial;

@@ -199,20 +199,17 @@ pub fn yuyv_luma_into(
     Ok(())
 }
 
-/// Decodes one MJPEG frame to grey; returns its (width, height).
+/// Decodes one MJPEG frame to grey within the image limits; returns its (width, height).
 ///
 /// # Errors
-/// [`V4l2Error::Frame`] when the bytes are not a JPEG.
+/// [`V4l2Error::Frame`] when the bytes are not a whole JPEG within [`crate::imagefile::limits`].
 pub fn mjpeg_luma_into(device: &str, src: &[u8], dst: &mut Vec<u8>) -> Result<(usize, usize), V4l2Error> {
-    let img =
-        image::load_from_memory_with_format(src, image::ImageFormat::Jpeg).map_err(|e| V4l2Error::Frame {
+    crate::imagefile::decode_gray_into(src, Some(image::ImageFormat::Jpeg), dst).map_err(|e| {
+        V4l2Error::Frame {
             device: device.to_string(),
             reason: format!("MJPEG frame does not decode: {e}"),
-        })?;
-    let gray = img.into_luma8();
-    let size = (gray.width() as usize, gray.height() as usize);
-    *dst = gray.into_raw();
-    Ok(size)
+        }
+    })
 }
 
 /// What to ask of the camera.
