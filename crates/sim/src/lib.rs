@@ -32,7 +32,7 @@ pub use options::{SimFaults, SimOptions};
 pub use synth::Region;
 pub use template::{tip_template, TIP_OFFSET, TIP_TEMPLATE_SIZE};
 pub use world::{
-    Field, Injection, Mapping, TipSource, TrueEmbryo, Truth, FOCUS_RANGE_UM, HEIGHT, MAX_EMBRYOS,
+    Field, Injection, Mapping, TipSource, TrueEmbryo, Truth, FOCUS_RANGE_UM, HEIGHT, MAX_EMBRYOS, NA,
     STAGE_RANGE_UM, UM_PER_PX, WIDTH,
 };
 
