@@ -4,6 +4,7 @@
 
 use std::path::Path;
 
+use numfmt::Num;
 use serde::Deserialize;
 use toml::value::{Datetime, Offset};
 
@@ -14,7 +15,9 @@ use super::{ConfigError, RigConfig};
 #[serde(deny_unknown_fields)]
 pub(super) struct CalibrationTable {
     written_at: Datetime,
+    #[serde(deserialize_with = "super::exact::matrix2")]
     a: [[f64; 2]; 2],
+    #[serde(deserialize_with = "super::exact::array")]
     t: [f64; 2],
     rms_px: f64,
     max_px: f64,
@@ -90,12 +93,18 @@ impl CalibrationTable {
         if det.abs() < 1e-9 {
             return Err(fail(
                 "a",
-                format!("{:?} is singular: no pixel maps back to a position", self.a),
+                format!(
+                    "[[{}, {}], [{}, {}]] is singular: no pixel maps back to a position",
+                    Num(self.a[0][0]),
+                    Num(self.a[0][1]),
+                    Num(self.a[1][0]),
+                    Num(self.a[1][1])
+                ),
             ));
         }
         for (key, v) in [("rms_px", self.rms_px), ("max_px", self.max_px)] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(fail(key, format!("{v} must be a number >= 0")));
+                return Err(fail(key, format!("{} must be a number >= 0", Num(v))));
             }
         }
         if self.samples < 3 {
@@ -177,10 +186,7 @@ pub fn format_utc(unix_s: i64) -> String {
 /// [`ConfigError::Read`], [`ConfigError::Write`], or the validation error of
 /// the new file (the old one is then left as it was).
 pub fn write_calibration(path: &Path, rec: &CalibrationRecord) -> Result<(), ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let text = super::read_text(path)?;
     let write_err = |reason: String| ConfigError::Write {
         path: path.to_path_buf(),
         reason,

@@ -7,10 +7,24 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use super::calibration::CalibrationTable;
+use super::exact;
 use super::tip::TipTable;
 use super::{
     Autofocus, ConfigError, Injection, Optics, RigConfig, Servo, MP285_MAX_SPEED_UM_S, MP285_TRAVEL_UM,
 };
+use devices::imagefile::MAX_SIDE_PX;
+use devices::MAX_FPS;
+use numfmt::Num;
+
+// TODO(core): control::autofocus's own limits once they land on main.
+/// Finest autofocus step taken, um.
+const MIN_FINE_UM: f64 = 0.1;
+/// Most frames one autofocus search may take.
+const MAX_FRAME_BUDGET: usize = 1000;
+/// Most servo corrections per target taken.
+const MAX_SERVO_ITERATIONS: usize = 100;
+/// Longest pulse or reply wait a rig file may set, ms (a minute).
+const MAX_WAIT_MS: f64 = 60_000.0;
 
 /// Which camera backend.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
@@ -107,12 +121,16 @@ pub struct ManipulatorSection {
     /// Baud rate.
     pub baud: u32,
     /// +1 or -1 per axis (x, y, z): program coordinates are controller coordinates times this.
+    #[serde(deserialize_with = "exact::array")]
     pub axis_sign: [i8; 3],
     /// Allowed travel of x, (min, max) um, controller coordinates.
+    #[serde(deserialize_with = "exact::array")]
     pub envelope_x_um: [f64; 2],
     /// Allowed travel of y.
+    #[serde(deserialize_with = "exact::array")]
     pub envelope_y_um: [f64; 2],
     /// Allowed travel of z.
+    #[serde(deserialize_with = "exact::array")]
     pub envelope_z_um: [f64; 2],
     /// Speed of travel moves, um/s.
     pub speed_um_s: f64,
@@ -171,6 +189,7 @@ pub struct FocusSection {
     /// +1 or -1: focus z is the controller axis times this.
     pub sign: i8,
     /// The focus range the autofocus may use, (low, high) um.
+    #[serde(deserialize_with = "exact::pair")]
     pub range_um: (f64, f64),
     /// Speed, um/s.
     pub speed_um_s: f64,
@@ -267,6 +286,7 @@ impl Default for InjectorSection {
 struct OpticsTable {
     um_per_px: f64,
     depth_of_field_um: f64,
+    #[serde(deserialize_with = "exact::pair")]
     embryo_diameter_um: (f64, f64),
 }
 
@@ -368,7 +388,25 @@ impl Check<'_> {
         if v.is_finite() && v > 0.0 {
             Ok(())
         } else {
-            self.fail(key, format!("{v} must be a positive number"))
+            self.fail(key, format!("{} must be a positive number", Num(v)))
+        }
+    }
+
+    /// A number above 0 and at most `max` (in `unit`).
+    fn up_to(&self, key: &str, v: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
+        self.positive(key, v)?;
+        if v > max {
+            return self.fail(key, format!("{} must be at most {} {unit}", Num(v), Num(max)));
+        }
+        Ok(())
+    }
+
+    /// A count in `lo..=hi`.
+    fn count(&self, key: &str, n: usize, lo: usize, hi: usize) -> Result<(), ConfigError> {
+        if (lo..=hi).contains(&n) {
+            Ok(())
+        } else {
+            self.fail(key, format!("{n} must be between {lo} and {hi}"))
         }
     }
 
@@ -376,7 +414,10 @@ impl Check<'_> {
         if lo.is_finite() && hi.is_finite() && lo < hi {
             Ok(())
         } else {
-            self.fail(key, format!("[{lo}, {hi}] must be [low, high] with low < high"))
+            self.fail(
+                key,
+                format!("[{}, {}] must be [low, high] with low < high", Num(lo), Num(hi)),
+            )
         }
     }
 
@@ -406,7 +447,11 @@ impl Check<'_> {
         if lo < -MP285_TRAVEL_UM || hi > MP285_TRAVEL_UM {
             return self.fail(
                 key,
-                format!("[{lo}, {hi}] goes beyond the MP-285's travel of +-{MP285_TRAVEL_UM} um"),
+                format!(
+                    "[{}, {}] goes beyond the MP-285's travel of +-{MP285_TRAVEL_UM} um",
+                    Num(lo),
+                    Num(hi)
+                ),
             );
         }
         Ok(())
@@ -423,67 +468,11 @@ impl RigFile {
         self.check_manipulator(&c)?;
         self.check_focus(&c)?;
         self.check_injector(&c)?;
-        let o = &self.optics;
-        c.positive("optics.um_per_px", o.um_per_px)?;
-        c.positive("optics.depth_of_field_um", o.depth_of_field_um)?;
-        let (dlo, dhi) = o.embryo_diameter_um;
-        if !(dlo.is_finite() && dhi.is_finite() && dlo > 0.0 && dlo <= dhi) {
-            return c.fail(
-                "optics.embryo_diameter_um",
-                format!("[{dlo}, {dhi}] must be [min, max] with 0 < min <= max"),
-            );
-        }
-        let a = &self.autofocus;
-        c.positive("autofocus.coarse_um", a.coarse_um)?;
-        c.positive("autofocus.fine_um", a.fine_um)?;
-        if a.fine_um > a.coarse_um {
-            return c.fail(
-                "autofocus.fine_um",
-                format!(
-                    "{} must not exceed autofocus.coarse_um = {}",
-                    a.fine_um, a.coarse_um
-                ),
-            );
-        }
-        if a.fine_um >= o.depth_of_field_um {
-            return c.fail(
-                "autofocus.fine_um",
-                format!(
-                    "{} must stay below the depth of field (optics.depth_of_field_um = {}) or the fine pass can step over the focus",
-                    a.fine_um, o.depth_of_field_um
-                ),
-            );
-        }
-        if a.frame_budget < 3 {
-            return c.fail(
-                "autofocus.frame_budget",
-                format!("{} must be at least 3", a.frame_budget),
-            );
-        }
-        let s = &self.servo;
-        c.positive("servo.tolerance_px", s.tolerance_px)?;
-        c.positive("servo.calibration_max_rms_px", s.calibration_max_rms_px)?;
-        if s.max_iterations == 0 {
-            return c.fail("servo.max_iterations", "0 must be at least 1");
-        }
-        let i = &self.injection;
-        c.positive("injection.depth_um", i.depth_um)?;
-        c.positive("injection.duration_ms", i.duration_ms)?;
-        if !(i.pressure_kpa.is_finite() && (0.0..=1_000.0).contains(&i.pressure_kpa)) {
-            return c.fail(
-                "injection.pressure_kpa",
-                format!("{} must be between 0 and 1000 kPa", i.pressure_kpa),
-            );
-        }
-        if i.duration_ms > self.injector.max_pulse_ms {
-            return c.fail(
-                "injection.duration_ms",
-                format!(
-                    "{} is longer than injector.max_pulse_ms = {}",
-                    i.duration_ms, self.injector.max_pulse_ms
-                ),
-            );
-        }
+        self.check_optics(&c)?;
+        self.check_autofocus(&c)?;
+        self.check_servo(&c)?;
+        self.check_injection(&c)?;
+        let (o, a, s, i) = (&self.optics, &self.autofocus, &self.servo, &self.injection);
         let calibration = match self.calibration {
             Some(t) => Some(t.validate(c.path)?),
             None => None,
@@ -523,16 +512,118 @@ impl RigFile {
         })
     }
 
+    fn check_optics(&self, c: &Check<'_>) -> Result<(), ConfigError> {
+        let o = &self.optics;
+        c.positive("optics.um_per_px", o.um_per_px)?;
+        c.positive("optics.depth_of_field_um", o.depth_of_field_um)?;
+        let (dlo, dhi) = o.embryo_diameter_um;
+        if !(dlo.is_finite() && dhi.is_finite() && dlo > 0.0 && dlo <= dhi) {
+            return c.fail(
+                "optics.embryo_diameter_um",
+                format!(
+                    "[{}, {}] must be [min, max] with 0 < min <= max",
+                    Num(dlo),
+                    Num(dhi)
+                ),
+            );
+        }
+        Ok(())
+    }
+
+    fn check_autofocus(&self, c: &Check<'_>) -> Result<(), ConfigError> {
+        let (a, o) = (&self.autofocus, &self.optics);
+        let (lo, hi) = self.focus.range_um;
+        c.up_to(
+            "autofocus.coarse_um",
+            a.coarse_um,
+            hi - lo,
+            "um (the width of focus.range_um)",
+        )?;
+        c.positive("autofocus.fine_um", a.fine_um)?;
+        if a.fine_um < MIN_FINE_UM {
+            return c.fail(
+                "autofocus.fine_um",
+                format!(
+                    "{} is below {MIN_FINE_UM} um: finer than any focus drive steps, and a plan that never ends",
+                    Num(a.fine_um)
+                ),
+            );
+        }
+        if a.fine_um > a.coarse_um {
+            return c.fail(
+                "autofocus.fine_um",
+                format!(
+                    "{} must not exceed autofocus.coarse_um = {}",
+                    Num(a.fine_um),
+                    Num(a.coarse_um)
+                ),
+            );
+        }
+        if a.fine_um >= o.depth_of_field_um {
+            return c.fail(
+                "autofocus.fine_um",
+                format!(
+                    "{} must stay below the depth of field (optics.depth_of_field_um = {}) or the fine pass can step over the focus",
+                    Num(a.fine_um),
+                    Num(o.depth_of_field_um)
+                ),
+            );
+        }
+        c.count("autofocus.frame_budget", a.frame_budget, 3, MAX_FRAME_BUDGET)
+    }
+
+    fn check_servo(&self, c: &Check<'_>) -> Result<(), ConfigError> {
+        let s = &self.servo;
+        c.positive("servo.tolerance_px", s.tolerance_px)?;
+        c.positive("servo.calibration_max_rms_px", s.calibration_max_rms_px)?;
+        c.count("servo.max_iterations", s.max_iterations, 1, MAX_SERVO_ITERATIONS)
+    }
+
+    fn check_injection(&self, c: &Check<'_>) -> Result<(), ConfigError> {
+        let i = &self.injection;
+        let deepest = self.optics.embryo_diameter_um.1;
+        c.up_to(
+            "injection.depth_um",
+            i.depth_um,
+            deepest,
+            "um (optics.embryo_diameter_um's max)",
+        )?;
+        c.positive("injection.duration_ms", i.duration_ms)?;
+        if !(i.pressure_kpa.is_finite() && (0.0..=1_000.0).contains(&i.pressure_kpa)) {
+            return c.fail(
+                "injection.pressure_kpa",
+                format!("{} must be between 0 and 1000 kPa", Num(i.pressure_kpa)),
+            );
+        }
+        if i.duration_ms > self.injector.max_pulse_ms {
+            return c.fail(
+                "injection.duration_ms",
+                format!(
+                    "{} is longer than injector.max_pulse_ms = {}",
+                    Num(i.duration_ms),
+                    Num(self.injector.max_pulse_ms)
+                ),
+            );
+        }
+        Ok(())
+    }
+
     fn check_camera(&self, c: &Check<'_>) -> Result<(), ConfigError> {
         let cam = &self.camera;
-        if !(1..=16_384).contains(&cam.width) || !(1..=16_384).contains(&cam.height) {
+        let side = MAX_SIDE_PX as usize;
+        if !(1..=side).contains(&cam.width) || !(1..=side).contains(&cam.height) {
             return c.fail(
                 "camera.width",
                 format!(
-                    "{}x{} px: width and height must be 1..=16384",
+                    "{}x{} px: width and height must be 1..={side} (the largest image decoded)",
                     cam.width, cam.height
                 ),
             );
+        }
+        // A sequence takes 0 for one file per grab; every other rate is (0, MAX_FPS].
+        let still = cam.kind == CameraKind::Sequence && cam.fps == 0.0;
+        if !still {
+            c.up_to("camera.fps", cam.fps, MAX_FPS, "frames per second")?;
         }
         let needs_path = matches!(
             cam.kind,
@@ -547,23 +638,11 @@ impl RigFile {
         if !needs_path && cam.path.is_some() {
             return c.fail("camera.path", "only for kind = sequence, zstack or mcap");
         }
-        match cam.kind {
-            CameraKind::V4l2 => {
-                if cam.device.as_deref().is_none_or(|d| d.trim().is_empty()) {
-                    return c.fail(
-                        "camera.device",
-                        "missing: needed for kind = \"v4l2\" (e.g. \"/dev/video0\")",
-                    );
-                }
-                c.positive("camera.fps", cam.fps)?;
-            }
-            CameraKind::Sequence if !(cam.fps.is_finite() && cam.fps >= 0.0) => {
-                return c.fail(
-                    "camera.fps",
-                    format!("{} must be 0 (one file per grab) or positive", cam.fps),
-                );
-            }
-            _ => {}
+        if cam.kind == CameraKind::V4l2 && cam.device.as_deref().is_none_or(|d| d.trim().is_empty()) {
+            return c.fail(
+                "camera.device",
+                "missing: needed for kind = \"v4l2\" (e.g. \"/dev/video0\")",
+            );
         }
         if cam.kind != CameraKind::V4l2 && cam.device.is_some() {
             return c.fail("camera.device", "only for kind = \"v4l2\"");
@@ -600,7 +679,10 @@ impl RigFile {
             if v > MP285_MAX_SPEED_UM_S {
                 return c.fail(
                     &key,
-                    format!("{v} is faster than the MP-285's {MP285_MAX_SPEED_UM_S} um/s"),
+                    format!(
+                        "{} is faster than the MP-285's {MP285_MAX_SPEED_UM_S} um/s",
+                        Num(v)
+                    ),
                 );
             }
         }
@@ -610,7 +692,7 @@ impl RigFile {
     fn check_focus(&self, c: &Check<'_>) -> Result<(), ConfigError> {
         let f = &self.focus;
         c.range("focus.range_um", f.range_um)?;
-        c.positive("focus.speed_um_s", f.speed_um_s)?;
+        c.up_to("focus.speed_um_s", f.speed_um_s, MP285_MAX_SPEED_UM_S, "um/s")?;
         c.baud("focus", f.baud)?;
         if f.sign.abs() != 1 {
             return c.fail("focus.sign", format!("{} must be 1 or -1", f.sign));
@@ -658,7 +740,7 @@ impl RigFile {
 
     fn check_injector(&self, c: &Check<'_>) -> Result<(), ConfigError> {
         let i = &self.injector;
-        c.positive("injector.max_pulse_ms", i.max_pulse_ms)?;
+        c.up_to("injector.max_pulse_ms", i.max_pulse_ms, MAX_WAIT_MS, "ms")?;
         c.baud("injector", i.baud)?;
         match i.kind {
             InjectorKind::Sim => {
@@ -677,7 +759,7 @@ impl RigFile {
             }
             InjectorKind::Command => {
                 c.port("injector", "command", &i.port)?;
-                c.positive("injector.reply_timeout_ms", i.reply_timeout_ms)?;
+                c.up_to("injector.reply_timeout_ms", i.reply_timeout_ms, MAX_WAIT_MS, "ms")?;
                 if i.ok_reply.trim().is_empty() {
                     return c.fail("injector.ok_reply", "must not be empty");
                 }

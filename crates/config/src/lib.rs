@@ -23,6 +23,7 @@
 #![warn(missing_docs)]
 
 mod calibration;
+mod exact;
 mod file;
 pub mod open;
 pub mod real;
@@ -41,6 +42,24 @@ pub use tip::TipConfig;
 pub const MP285_TRAVEL_UM: f64 = 12_500.0;
 /// Fastest coarse MP-285 speed in um/s.
 pub const MP285_MAX_SPEED_UM_S: f64 = 6_550.0;
+
+/// Largest rig file read, bytes (a hand-written file is a few KiB).
+pub const MAX_FILE_BYTES: u64 = 1 << 20;
+
+/// Reads a rig file as text, at most [`MAX_FILE_BYTES`] of it.
+fn read_text(path: &Path) -> Result<String, ConfigError> {
+    let read = |source| ConfigError::Read {
+        path: path.to_path_buf(),
+        source,
+    };
+    let bytes = devices::bounded::read_file(path, MAX_FILE_BYTES).map_err(read)?;
+    String::from_utf8(bytes).map_err(|e| {
+        read(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            e.utf8_error(),
+        ))
+    })
+}
 
 /// Why a configuration file was refused.
 #[derive(Debug, thiserror::Error)]
@@ -174,10 +193,7 @@ impl RigConfig {
     /// [`ConfigError::Read`], [`ConfigError::Parse`] (syntax, unknown keys,
     /// wrong types) or [`ConfigError::Invalid`], each naming the key.
     pub fn load(path: &Path) -> Result<RigConfig, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = read_text(path)?;
         Self::from_toml(&text, path)
     }
 
@@ -242,3 +258,5 @@ impl RigConfig {
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_limits;

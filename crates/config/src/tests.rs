@@ -138,12 +138,12 @@ fn impossible_values_are_refused_with_the_reason() {
         (
             "[autofocus]\nframe_budget = 2\n",
             "autofocus.frame_budget",
-            "at least 3",
+            "between 3 and 1000",
         ),
         (
             "[servo]\nmax_iterations = 0\n",
             "servo.max_iterations",
-            "at least 1",
+            "between 1 and 100",
         ),
         (
             "[injection]\nduration_ms = 5000.0\n",
@@ -155,7 +155,7 @@ fn impossible_values_are_refused_with_the_reason() {
             "injection.pressure_kpa",
             "between",
         ),
-        ("[camera]\nwidth = 0\n", "camera.width", "1..=16384"),
+        ("[camera]\nwidth = 0\n", "camera.width", "1..=8192"),
         (
             "[camera]\nkind = \"v4l2\"\ndevice = \"/dev/video0\"\nfps = 0.0\n",
             "camera.fps",

@@ -14,6 +14,7 @@ use super::ConfigError;
 #[serde(deny_unknown_fields)]
 pub(super) struct TipTable {
     template: PathBuf,
+    #[serde(deserialize_with = "super::exact::array")]
     offset: [usize; 2],
     min_score: Option<f64>,
 }
@@ -54,8 +55,8 @@ impl TipTable {
             Some(dir) if from_file && self.template.is_relative() => dir.join(&self.template),
             _ => self.template.clone(),
         };
-        let image = devices::imagefile::load_gray(&resolved)
-            .map_err(|e| fail("template", format!("{}: {e}", resolved.display())))?;
+        // The image error names the file already.
+        let image = devices::imagefile::load_gray(&resolved).map_err(|e| fail("template", e.to_string()))?;
         let tip = TipConfig {
             template_path: self.template,
             image,
@@ -72,7 +73,10 @@ impl TipTable {
         }
         if let Some(s) = tip.min_score {
             if !(s.is_finite() && (0.0..=1.0).contains(&s)) {
-                return Err(fail("min_score", format!("{s} must be between 0 and 1")));
+                return Err(fail(
+                    "min_score",
+                    format!("{} must be between 0 and 1", numfmt::Num(s)),
+                ));
             }
         }
         Ok(tip)

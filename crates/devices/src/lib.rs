@@ -28,3 +28,6 @@ pub mod sequence;
 pub mod stage;
 pub mod v4l2;
 pub mod zstack;
+
+/// Fastest frame rate a camera may be asked for, frames per second.
+pub const MAX_FPS: f64 = 1000.0;

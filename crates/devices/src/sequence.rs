@@ -37,8 +37,12 @@ pub enum SequenceError {
         /// The directory or pattern given.
         input: String,
     },
-    /// The frame rate is negative or not a number.
-    #[error("image sequence {input}: frame rate {fps} must be zero (as fast as asked) or positive")]
+    /// The frame rate is negative, not a number, or above [`crate::MAX_FPS`].
+    #[error(
+        "image sequence {input}: frame rate {} must be 0 (one file per grab) or above 0 and at most {}",
+        numfmt::Num(*fps),
+        crate::MAX_FPS
+    )]
     BadRate {
         /// The directory or pattern given.
         input: String,
@@ -104,7 +108,7 @@ impl<C: Clock> SequenceCamera<C> {
     /// [`SequenceError::List`], or the first file's [`SequenceError::Image`].
     pub fn open(source: &Path, fps: f64, looped: bool, clock: C) -> Result<Self, SequenceError> {
         let shown = source.display().to_string();
-        if !(fps.is_finite() && fps >= 0.0) {
+        if !(fps.is_finite() && (0.0..=crate::MAX_FPS).contains(&fps)) {
             return Err(SequenceError::BadRate { input: shown, fps });
         }
         let files = list_frames(source)?;
@@ -397,6 +401,11 @@ mod tests {
         assert!(matches!(none, SequenceError::Empty { .. }), "{none}");
         let rate = SequenceCamera::open(&dir, -1.0, false, clock.clone()).expect_err("rate");
         assert!(rate.to_string().contains("-1"), "{rate}");
+        for fps in [1e308, 1000.5, f64::NAN] {
+            let err = SequenceCamera::open(&dir, fps, false, clock.clone()).expect_err("rate");
+            assert!(err.to_string().contains("at most 1000"), "{err}");
+            assert!(err.to_string().len() < 120, "{err}");
+        }
         let missing =
             SequenceCamera::open(&dir.join("nope"), 1.0, false, clock.clone()).expect_err("missing");
         assert!(missing.to_string().contains("nope"), "{missing}");

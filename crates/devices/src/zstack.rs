@@ -29,6 +29,9 @@ use rig::{Camera, ErrorKind, FocusDrive, Frame};
 /// stack of large frames cannot fill the memory.
 pub const CACHE_BYTES: usize = 256 << 20;
 
+/// Largest `stack.csv` read, bytes (tens of thousands of planes).
+pub const CSV_MAX_BYTES: u64 = 4 << 20;
+
 /// Why a z-stack could not be read.
 #[derive(Debug, Error)]
 pub enum ZStackError {
@@ -111,9 +114,16 @@ pub struct ZStack {
 /// [`ZStackError`] naming the file (and line) that is missing or malformed.
 pub fn open(dir: &Path) -> Result<ZStack, ZStackError> {
     let csv = dir.join("stack.csv");
-    let text = std::fs::read_to_string(&csv).map_err(|source| ZStackError::Io {
+    let io = |source| ZStackError::Io {
         path: csv.clone(),
         source,
+    };
+    let bytes = crate::bounded::read_file(&csv, CSV_MAX_BYTES).map_err(io)?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        io(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            e.utf8_error(),
+        ))
     })?;
     let planes = parse_csv(&text, dir, &csv)?;
     let first = load_gray(&planes[0].path)?;
@@ -127,7 +137,8 @@ pub fn open(dir: &Path) -> Result<ZStack, ZStackError> {
 /// Parses the text of a `stack.csv`; planes come back sorted by z.
 ///
 /// # Errors
-/// [`ZStackError::Csv`] with the line, or [`ZStackError::Empty`].
+/// [`ZStackError::Csv`] with the line (two planes at one z name both lines),
+/// or [`ZStackError::Empty`].
 pub fn parse_csv(text: &str, dir: &Path, csv: &Path) -> Result<Vec<Plane>, ZStackError> {
     let bad = |line: usize, reason: String| ZStackError::Csv {
         path: csv.to_path_buf(),
@@ -164,18 +175,34 @@ pub fn parse_csv(text: &str, dir: &Path, csv: &Path) -> Result<Vec<Plane>, ZStac
         if !z_um.is_finite() {
             return Err(bad(n, format!("z_um '{}' is not finite", z.trim())));
         }
-        planes.push(Plane {
+        let plane = Plane {
             path: dir.join(file),
             z_um,
-        });
+        };
+        planes.push((n, plane));
     }
     if planes.is_empty() {
         return Err(ZStackError::Empty {
             path: csv.to_path_buf(),
         });
     }
-    planes.sort_by(|a, b| a.z_um.total_cmp(&b.z_um));
-    Ok(planes)
+    // -0 and 0 are one position, so compare as numbers, not bit patterns.
+    planes.sort_by(|a, b| a.1.z_um.total_cmp(&b.1.z_um).then(a.0.cmp(&b.0)));
+    if let Some(w) = planes.windows(2).find(|w| w[0].1.z_um == w[1].1.z_um) {
+        let (first, second) = if w[0].0 < w[1].0 {
+            (w[0].0, w[1].0)
+        } else {
+            (w[1].0, w[0].0)
+        };
+        return Err(bad(
+            second,
+            format!(
+                "z_um {} is also on line {first}: each plane needs its own z",
+                numfmt::Num(w[1].1.z_um)
+            ),
+        ));
+    }
+    Ok(planes.into_iter().map(|(_, p)| p).collect())
 }
 
 impl ZStack {
@@ -403,6 +430,13 @@ mod tests {
         ));
         assert!(parse_csv("file,z_um\n,3\n", dir, csv).is_err());
         assert!(parse_csv("file,z_um\nx.png,inf\n", dir, csv).is_err());
+        let err = parse_csv("file,z_um\na.png,10\nb.png,20\nc.png,10.0\n", dir, csv).expect_err("twice");
+        assert_eq!(
+            err.to_string(),
+            "/d/stack.csv:4: z_um 10 is also on line 2: each plane needs its own z"
+        );
+        let err = parse_csv("file,z_um\na.png,0\nb.png,-0\n", dir, csv).expect_err("signed zero");
+        assert!(err.to_string().contains("also on line 2"), "{err}");
     }
 
     #[test]
