@@ -24,6 +24,18 @@ fn text(o: &Output) -> (String, String) {
     )
 }
 
+/// Replays `log` and checks that the job ran again identically.
+fn assert_replay_matches(log: &Path) {
+    let r = Command::new(env!("CARGO_BIN_EXE_microinject"))
+        .arg("replay")
+        .arg(log)
+        .output()
+        .expect("replay runs");
+    let (rout, rerr) = text(&r);
+    assert!(r.status.success(), "{rout}\n{rerr}");
+    assert!(rout.contains("replay matches"), "{rout}");
+}
+
 /// Writes `tip.png` (a dark wedge on a light field, 16 x 12 px) into `dir`
 /// and returns the `[tip]` table naming it, the tip at (8, 6).
 fn tip_table(dir: &Path) -> String {
@@ -68,14 +80,7 @@ fn a_simulated_rig_file_runs_injects_and_gets_its_calibration_written_back() {
 
     // The log is whole and records the file's settings: replay runs the
     // same job again with them and finds every command the same.
-    let r = Command::new(env!("CARGO_BIN_EXE_microinject"))
-        .arg("replay")
-        .arg(&log)
-        .output()
-        .expect("replay runs");
-    let (rout, rerr) = text(&r);
-    assert!(r.status.success(), "{rout}\n{rerr}");
-    assert!(rout.contains("replay matches"), "{rout}");
+    assert_replay_matches(&log);
 
     let written = std::fs::read_to_string(&cfg).expect("read back");
     assert!(
@@ -94,6 +99,70 @@ fn a_simulated_rig_file_runs_injects_and_gets_its_calibration_written_back() {
 }
 
 /// Runs a bad file with --log and checks the refusal: exit 2, one line naming `want`, no log.
+/// The manipulator z of every logged position of the run in `log`.
+fn logged_z(log: &Path) -> Vec<f64> {
+    let reader = record::LogReader::open(log).expect("reads");
+    let mut zs = Vec::new();
+    for m in reader.messages() {
+        if let record::Message::Json(j) = m.expect("message") {
+            if j.topic == record::topics::MANIPULATOR_POSITION {
+                let p: record::json::Position = j.parse().expect("a position").expect("parses");
+                zs.push(p.z_um);
+            }
+        }
+    }
+    zs
+}
+
+#[test]
+fn a_simulated_run_keeps_the_rig_files_envelope_as_a_real_one_does() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let args = |log: &Path| {
+        [
+            "--seed",
+            "1",
+            "--embryos",
+            "1",
+            "--log",
+            log.to_str().expect("utf-8"),
+        ]
+        .map(String::from)
+    };
+    // The file's default envelope: the pipette moves far in z.
+    let wide = dir.path().join("wide.toml");
+    std::fs::write(&wide, "[servo]\ntolerance_px = 3.0\n").expect("write");
+    let wide_log = dir.path().join("wide.mcap");
+    let a = args(&wide_log);
+    run_config(&wide, &a.iter().map(String::as_str).collect::<Vec<_>>());
+    let zs = logged_z(&wide_log);
+    assert!(
+        zs.iter().any(|z| *z > 1.0 && *z != zs[0]),
+        "the wide run never left z {}: {zs:?}",
+        zs[0]
+    );
+
+    // z narrowed to [0, 1] um: no move beyond it is made.
+    let narrow = dir.path().join("narrow.toml");
+    std::fs::write(&narrow, "[manipulator]\nenvelope_z_um = [0.0, 1.0]\n").expect("write");
+    let log = dir.path().join("narrow.mcap");
+    let a = args(&log);
+    let o = run_config(&narrow, &a.iter().map(String::as_str).collect::<Vec<_>>());
+    let (stdout, stderr) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{stdout}\n{stderr}");
+    assert!(stderr.contains("safe stop"), "{stderr}");
+    // The start may lie outside [0, 1]; every other position lies inside.
+    let zs = logged_z(&log);
+    let start = zs.first().copied().unwrap_or(0.0);
+    for z in &zs {
+        assert!(
+            *z == start || (0.0..=1.0).contains(z),
+            "z {z} um (start {start}) in {zs:?}"
+        );
+    }
+    // The envelope is logged: replay runs the same refusals again.
+    assert_replay_matches(&log);
+}
+
 fn refused(body: &str, want: &[&str]) -> String {
     let dir = tempfile::tempdir().expect("temp dir");
     let cfg = dir.path().join("rig.toml");

@@ -190,6 +190,7 @@ fn rerun(
     let run = SimRun {
         seed: dish.seed,
         embryos: usize::try_from(dish.embryos).context("the logged dish size")?,
+        envelope_um: dish.envelope_um.map(|e| e.map(|[lo, hi]| (lo, hi))),
     };
     let template = sim::tip_template()?;
     let now = header::template_info(&template, "sim".into());

@@ -20,7 +20,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use control::calibrate::Calibration;
-use control::{Job, JobConfig, JobReport, Rig, Sink};
+use control::{Job, JobConfig, JobReport, Rig, Sink, MAX_EMBRYOS};
 use rig::SystemClock;
 use sim::{SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
 use vision::TipFinder;
@@ -51,16 +51,16 @@ pub struct Args {
     pub config: Option<PathBuf>,
 }
 
-/// The largest simulated dish accepted.
-const MAX_EMBRYOS: usize = 200;
-
 /// What a simulated run is made from; logged first so `replay` can run it again.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimRun {
     /// Dish seed.
     pub seed: u64,
     /// Embryos in the dish.
     pub embryos: usize,
+    /// The manipulator envelope of a rig file, controller coordinates
+    /// (None: the driver's default), kept as a real rig keeps it.
+    pub envelope_um: Option<[(f64, f64); 3]>,
 }
 
 /// The simulated dish of `run`.
@@ -68,9 +68,11 @@ pub struct SimRun {
 /// # Errors
 /// When the simulated rig cannot be built.
 pub fn sim_rig(run: SimRun) -> anyhow::Result<SimRig> {
+    let defaults = SimOptions::default();
     let opts = SimOptions {
         embryos: run.embryos,
-        ..SimOptions::default()
+        envelope_um: run.envelope_um.unwrap_or(defaults.envelope_um),
+        ..defaults
     };
     SimRig::new(run.seed, &opts).map_err(|e| anyhow::anyhow!("the simulated rig: {e}"))
 }
@@ -156,7 +158,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.sim && rig_cfg.as_ref().is_some_and(|c| !c.is_simulated()) {
         anyhow::bail!("--sim with --config naming real devices: drop one of them");
     }
-    if args.embryos == 0 || args.embryos > MAX_EMBRYOS {
+    if !(1..=MAX_EMBRYOS).contains(&args.embryos) {
         anyhow::bail!("--embryos {}: must be between 1 and {MAX_EMBRYOS}", args.embryos);
     }
     if let Some(out) = &args.out {
@@ -174,6 +176,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let run = SimRun {
         seed: args.seed,
         embryos: args.embryos,
+        envelope_um: rig_cfg.as_ref().map(|c| c.manipulator.envelope_um()),
     };
     let outcome = match &rig_cfg {
         Some(c) if !c.is_simulated() => real::run_real(c, &mut sink),

@@ -88,6 +88,7 @@ impl SimBackend {
         let run = SimRun {
             seed,
             embryos: embryos.max(1),
+            envelope_um: None,
         };
         log.start(&header::sim_config(
             header::COMMAND_SERVE,

@@ -41,11 +41,38 @@ impl Sink for Count {
     }
 }
 
+/// `FIRST_SEED COUNT [EMBRYOS]`, each a whole number; EMBRYOS 1..=MAX_EMBRYOS.
+fn parse_args(args: &[String]) -> Result<(u64, u64, usize), String> {
+    if args.len() > 3 {
+        return Err(format!(
+            "{} arguments: expected FIRST_SEED COUNT [EMBRYOS]",
+            args.len()
+        ));
+    }
+    let num = |i: usize, name: &str, default: u64| -> Result<u64, String> {
+        args.get(i).map_or(Ok(default), |a| {
+            a.parse()
+                .map_err(|_| format!("{name} '{a}' is not a whole number >= 0"))
+        })
+    };
+    let first = num(0, "FIRST_SEED", 0)?;
+    let count = num(1, "COUNT", 20)?;
+    let embryos = num(2, "EMBRYOS", 4)?;
+    if !(1..=control::MAX_EMBRYOS as u64).contains(&embryos) {
+        return Err(format!(
+            "EMBRYOS {embryos}: must be between 1 and {}",
+            control::MAX_EMBRYOS
+        ));
+    }
+    if first.checked_add(count).is_none() {
+        return Err(format!("FIRST_SEED {first} + COUNT {count} overflows"));
+    }
+    Ok((first, count, embryos as usize))
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<u64> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();
-    let first = args.first().copied().unwrap_or(0);
-    let count = args.get(1).copied().unwrap_or(20);
-    let embryos = args.get(2).copied().unwrap_or(4) as usize;
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (first, count, embryos) = parse_args(&args).map_err(|e| format!("sweep: {e}"))?;
     let (mut targets, mut yolk, mut fired, mut skipped_dead, mut failed) =
         (0usize, 0usize, 0usize, 0usize, 0usize);
     let mut sim_s = 0.0;
@@ -141,4 +168,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("autofocus: {af_n} runs, frames mean {:.1} max {af_frames_max}, |error| vs true focal plane mean {:.1} um max {af_err_max:.1} um",
         af_frames_sum as f64 / af_n.max(1) as f64, af_err_sum / af_n.max(1) as f64);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_args;
+
+    fn args(a: &[&str]) -> Vec<String> {
+        a.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn arguments_are_whole_numbers_and_the_dish_holds_1_to_200() {
+        assert_eq!(parse_args(&args(&[])), Ok((0, 20, 4)));
+        assert_eq!(parse_args(&args(&["5", "2", "200"])), Ok((5, 2, 200)));
+        for (bad, want) in [
+            (&["0", "1", "0"][..], "EMBRYOS 0: must be between 1 and 200"),
+            (
+                &["0", "1", "100000000"][..],
+                "EMBRYOS 100000000: must be between 1 and 200",
+            ),
+            (&["0", "ten"][..], "COUNT 'ten' is not a whole number"),
+            (&["-1"][..], "FIRST_SEED '-1' is not a whole number"),
+            (&["1", "2", "3", "4"][..], "4 arguments"),
+            (&["18446744073709551615", "2"][..], "overflows"),
+        ] {
+            let err = parse_args(&args(bad)).expect_err("refused");
+            assert!(err.contains(want), "{bad:?}: {err}");
+        }
+    }
 }

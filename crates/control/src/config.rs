@@ -6,6 +6,16 @@ use vision::DetectConfig;
 
 use crate::error::ControlError;
 
+/// Most embryos one job takes (`run`, the console, a rig file's job).
+pub const MAX_EMBRYOS: usize = 200;
+// TODO(core): control::autofocus::{MIN_FINE_UM, MAX_FRAME_BUDGET} once they land on main.
+/// Finest focus step taken, um.
+const MIN_FINE_UM: f64 = 0.1;
+/// Most frames one focus search may take.
+const MAX_FRAME_BUDGET: usize = 1000;
+/// Most servo corrections per target.
+const MAX_SERVO_ITERATIONS: usize = 100;
+
 /// Settings of a whole job.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct JobConfig {
@@ -152,14 +162,26 @@ impl JobConfig {
                 Num(hi)
             ));
         }
+        for (name, v) in [("fine_um", self.fine_um), ("tip_fine_um", self.tip_fine_um)] {
+            if v < MIN_FINE_UM {
+                return bad(format!(
+                    "{name} must be at least {MIN_FINE_UM} um, got {}",
+                    Num(v)
+                ));
+            }
+        }
         if self.fine_um > self.coarse_um || self.tip_fine_um > self.tip_coarse_um {
             return bad("the fine focus steps must not exceed the coarse ones".into());
         }
-        if self.focus_frame_budget < 3 {
-            return bad("focus_frame_budget must be at least 3".into());
-        }
-        if self.servo_max_iter == 0 {
-            return bad("servo_max_iter must be at least 1".into());
+        let counts = [
+            ("focus_frame_budget", self.focus_frame_budget, 3, MAX_FRAME_BUDGET),
+            ("servo_max_iter", self.servo_max_iter, 1, MAX_SERVO_ITERATIONS),
+            ("max_embryos", self.max_embryos.unwrap_or(1), 1, MAX_EMBRYOS),
+        ];
+        for (name, n, lo, hi) in counts {
+            if !(lo..=hi).contains(&n) {
+                return bad(format!("{name} must be between {lo} and {hi}, got {n}"));
+            }
         }
         if !(0.0..=1.0).contains(&self.tip_min_score) {
             return bad(format!(
@@ -242,6 +264,65 @@ mod tests {
             let err = cfg.validate().expect_err("invalid");
             assert!(err.to_string().contains(word), "{err} lacks {word}");
         }
+    }
+
+    #[test]
+    fn steps_and_counts_outside_their_range_are_refused() {
+        let cases: Vec<(JobConfig, &str)> = vec![
+            (
+                JobConfig {
+                    fine_um: 1e-300,
+                    ..JobConfig::default()
+                },
+                "fine_um must be at least 0.1 um, got 1e-300",
+            ),
+            (
+                JobConfig {
+                    tip_fine_um: 0.01,
+                    ..JobConfig::default()
+                },
+                "tip_fine_um must be at least 0.1 um, got 0.01",
+            ),
+            (
+                JobConfig {
+                    focus_frame_budget: 1_000_000,
+                    ..JobConfig::default()
+                },
+                "focus_frame_budget must be between 3 and 1000, got 1000000",
+            ),
+            (
+                JobConfig {
+                    servo_max_iter: 100_000,
+                    ..JobConfig::default()
+                },
+                "servo_max_iter must be between 1 and 100",
+            ),
+            (
+                JobConfig {
+                    max_embryos: Some(0),
+                    ..JobConfig::default()
+                },
+                "max_embryos must be between 1 and 200, got 0",
+            ),
+            (
+                JobConfig {
+                    max_embryos: Some(100_000_000),
+                    ..JobConfig::default()
+                },
+                "max_embryos must be between 1 and 200, got 100000000",
+            ),
+        ];
+        for (cfg, want) in cases {
+            let err = cfg.validate().expect_err("invalid").to_string();
+            assert!(err.contains(want), "{err} lacks {want}");
+        }
+        let edge = JobConfig {
+            fine_um: 0.1,
+            tip_fine_um: 0.1,
+            max_embryos: Some(MAX_EMBRYOS),
+            ..JobConfig::default()
+        };
+        edge.validate().expect("the limits themselves are taken");
     }
 
     #[test]

@@ -243,12 +243,16 @@ impl JsonMessage for Detections {
 }
 
 /// The simulated dish a run was made on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SimDish {
     /// The dish's seed.
     pub seed: u64,
     /// Embryos in the dish.
     pub embryos: u64,
+    /// The manipulator envelope a rig file set, (min, max) um per axis in
+    /// controller coordinates (absent: the driver's default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub envelope_um: Option<[[f64; 2]; 3]>,
 }
 
 /// The pipette-tip template a run matched.
@@ -300,7 +304,7 @@ pub struct RunConfig {
 impl JsonMessage for RunConfig {
     const SCHEMA_NAME: &'static str = "microinject.RunConfig";
     const TOPIC: &'static str = topics::RUN_CONFIG;
-    const JSON_SCHEMA: &'static str = r#"{"title":"microinject.RunConfig","type":"object","properties":{"version":{"type":"string"},"command":{"type":"string"},"rig":{"type":"string","enum":["sim","real"]},"sim":{"type":["object","null"],"properties":{"seed":{"type":"integer"},"embryos":{"type":"integer"}},"required":["seed","embryos"]},"config_file":{"type":["string","null"]},"epoch_ns":{"type":"integer"},"optics":{"type":"object"},"job":{"type":"object"},"tip_template":{"type":"object","properties":{"sha256":{"type":"string"},"width":{"type":"integer"},"height":{"type":"integer"},"offset_px":{"type":"array","items":{"type":"integer"},"minItems":2,"maxItems":2},"source":{"type":"string"}},"required":["sha256","width","height","offset_px","source"]}},"required":["version","command","rig","sim","config_file","epoch_ns","optics","job","tip_template"]}"#;
+    const JSON_SCHEMA: &'static str = r#"{"title":"microinject.RunConfig","type":"object","properties":{"version":{"type":"string"},"command":{"type":"string"},"rig":{"type":"string","enum":["sim","real"]},"sim":{"type":["object","null"],"properties":{"seed":{"type":"integer"},"embryos":{"type":"integer"},"envelope_um":{"type":"array","items":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2},"minItems":3,"maxItems":3}},"required":["seed","embryos"]},"config_file":{"type":["string","null"]},"epoch_ns":{"type":"integer"},"optics":{"type":"object"},"job":{"type":"object"},"tip_template":{"type":"object","properties":{"sha256":{"type":"string"},"width":{"type":"integer"},"height":{"type":"integer"},"offset_px":{"type":"array","items":{"type":"integer"},"minItems":2,"maxItems":2},"source":{"type":"string"}},"required":["sha256","width","height","offset_px","source"]}},"required":["version","command","rig","sim","config_file","epoch_ns","optics","job","tip_template"]}"#;
 }
 
 #[cfg(test)]
@@ -388,7 +392,11 @@ mod tests {
             version: "0".into(),
             command: "run".into(),
             rig: "sim".into(),
-            sim: Some(SimDish { seed: 1, embryos: 2 }),
+            sim: Some(SimDish {
+                seed: 1,
+                embryos: 2,
+                envelope_um: None,
+            }),
             config_file: None,
             epoch_ns: 0,
             optics: serde_json::json!({}),

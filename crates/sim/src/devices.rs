@@ -4,6 +4,7 @@
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use clock::{Clock, SimClock};
+use numfmt::Num;
 
 use crate::world::{World, FOCUS_RANGE_UM, HEIGHT, STAGE_RANGE_UM, WIDTH};
 use rig::{Camera, ErrorKind, FocusDrive, Frame, Injector, Stage, WireRecord};
@@ -27,7 +28,7 @@ pub const MAX_PRESSURE_KPA: f64 = 700.0;
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     /// A target outside the device's travel.
-    #[error("{device}: {what} {value} is outside the allowed {min}..{max}")]
+    #[error("{device}: {what} {} is outside the allowed {}..{}", Num(*value), Num(*min), Num(*max))]
     OutOfRange {
         /// Which device.
         device: &'static str,
@@ -41,7 +42,7 @@ pub enum SimError {
         max: f64,
     },
     /// A value that is not a number.
-    #[error("{device}: {what} must be a finite number, got {value}")]
+    #[error("{device}: {what} must be a finite number, got {}", Num(*value))]
     NotFinite {
         /// Which device.
         device: &'static str,

@@ -80,7 +80,11 @@ impl SimRig {
         let div = f64::from(cfg.status.step_div.max(1));
         let start_steps = start_um.map(|v| (v * div).round() as i32); // ok: |v| <= 1500 um
         let cfg = mp285::sim::SimConfig { start_steps, ..cfg };
-        let (manipulator, handle) = mp285::sim::in_memory(clock.clone(), cfg)?;
+        let driver_cfg = mp285::Config {
+            envelope_um: opts.envelope_um,
+            ..mp285::Config::default()
+        };
+        let (manipulator, handle) = mp285::sim::in_memory_with(clock.clone(), cfg, driver_cfg)?;
         for f in &opts.faults.mp285 {
             handle.inject(*f);
         }
@@ -140,5 +144,7 @@ impl SimRig {
     }
 }
 
+#[cfg(test)]
+mod envelope_tests;
 #[cfg(test)]
 mod tests;

@@ -23,6 +23,10 @@ pub struct SimOptions {
     pub shadows: usize,
     /// Sensor noise sigma in grey levels.
     pub noise_sigma: f64,
+    /// The manipulator's travel envelope, (min, max) um per axis in the
+    /// controller's coordinates, checked by the MP-285 driver before any
+    /// move is sent, as on a real rig (a rig file's `envelope_*_um`).
+    pub envelope_um: [(f64, f64); 3],
     /// Faults to inject.
     pub faults: SimFaults,
 }
@@ -40,6 +44,7 @@ impl Default for SimOptions {
             glass_edge: 0.2,
             shadows: 6,
             noise_sigma: 2.0,
+            envelope_um: mp285::Config::default().envelope_um,
             faults: SimFaults::default(),
         }
     }

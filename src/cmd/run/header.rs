@@ -91,6 +91,7 @@ pub fn sim_config(
         sim: Some(SimDish {
             seed: run.seed,
             embryos: run.embryos as u64,
+            envelope_um: run.envelope_um.map(|e| e.map(|(lo, hi)| [lo, hi])),
         }),
         config_file: config_file.map(|p| p.display().to_string()),
         epoch_ns: SIM_EPOCH_NS,

@@ -328,7 +328,11 @@ mod tests {
         let px: Vec<u8> = (0..72 * 40).map(|i| (i % 72 * 3) as u8).collect();
         let view = vision::ImageView::packed(&px, 72, 40).expect("view");
         let t = vision::TipTemplate::new(&view, (24, 20)).expect("template");
-        let run = super::super::SimRun { seed: 1, embryos: 1 };
+        let run = super::super::SimRun {
+            seed: 1,
+            embryos: 1,
+            envelope_um: None,
+        };
         super::super::header::sim_config("run", run, &control::JobConfig::default(), &t, None)
             .expect("config")
     }
