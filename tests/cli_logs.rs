@@ -6,9 +6,13 @@
 //! the MCAP replay camera stream an hour-long log in bounded memory; a
 //! record that claims a 4 GiB string is refused under a memory cap.
 
+mod capped;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
+
+use capped::capped;
 
 fn bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_microinject"))
@@ -23,54 +27,6 @@ fn text(o: &Output) -> (String, String) {
         String::from_utf8_lossy(&o.stdout).into_owned(),
         String::from_utf8_lossy(&o.stderr).into_owned(),
     )
-}
-
-/// Runs `args` of the binary with its address space capped at `cap_mb`
-/// (RLIMIT_AS, set by Python in the child), and returns the output and the
-/// child's peak resident memory in MiB (getrusage).
-fn capped(args: &[&str], cap_mb: u64) -> (Output, f64) {
-    let script = r#"
-import json, resource, subprocess, sys
-cap = int(sys.argv[1]) << 20
-def limit():
-    resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
-p = subprocess.run(sys.argv[2:], preexec_fn=limit, capture_output=True)
-sys.stderr.buffer.write(p.stderr)
-sys.stdout.buffer.write(p.stdout)
-print(json.dumps({"code": p.returncode, "maxrss_kb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss}), file=sys.stderr)
-"#;
-    let o = Command::new("python3")
-        .arg("-c")
-        .arg(script)
-        .arg(cap_mb.to_string())
-        .arg(bin())
-        .args(args)
-        .output()
-        .expect("python3 runs");
-    let (stdout, stderr) = text(&o);
-    let (stderr, last) = stderr
-        .trim_end()
-        .rsplit_once('\n')
-        .unwrap_or(("", stderr.trim_end()));
-    let v: serde_json::Value = serde_json::from_str(last).unwrap_or_else(|e| panic!("{e}: {stderr}"));
-    let code = v["code"].as_i64().expect("code");
-    let rss = v["maxrss_kb"].as_f64().expect("rss") / 1024.0;
-    let stderr = format!("{stderr}\n");
-    let out = Output {
-        status: exit_status(code),
-        stdout: stdout.into_bytes(),
-        stderr: stderr.into_bytes(),
-    };
-    (out, rss)
-}
-
-fn exit_status(code: i64) -> std::process::ExitStatus {
-    use std::os::unix::process::ExitStatusExt;
-    if code < 0 {
-        std::process::ExitStatus::from_raw(-code as i32)
-    } else {
-        std::process::ExitStatus::from_raw((code as i32) << 8)
-    }
 }
 
 fn python(args: &[&std::ffi::OsStr]) -> Output {
