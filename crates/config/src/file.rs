@@ -817,7 +817,7 @@ pub(super) fn parse_error(path: &Path, text: &str, e: &toml::de::Error) -> Confi
     };
     // A missing field is reported on its table's header; anything else on or below it.
     let table = header(this_line).or_else(|| before.lines().rev().map(str::trim).find_map(header));
-    let message = e.message().replace('\n', " ").trim().to_string();
+    let message = shorten_numbers(e.message().replace('\n', " ").trim());
     // The field a message is about: serde quotes it in backticks.
     let field = message
         .split('`')
@@ -851,6 +851,21 @@ pub(super) fn parse_error(path: &Path, text: &str, e: &toml::de::Error) -> Confi
         key,
         message,
     }
+}
+
+/// serde quotes a value of the wrong type in full (`1E80` as eighty digits):
+/// each quoted number is written back as [`Num`] prints it.
+fn shorten_numbers(message: &str) -> String {
+    message
+        .split('`')
+        .enumerate()
+        .map(|(i, part)| match part.parse::<f64>() {
+            // Odd parts are the quoted ones.
+            Ok(v) if i % 2 == 1 => Num(v).to_string(),
+            _ => part.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("`")
 }
 
 /// `str::floor_char_boundary` is not stable on our toolchain floor.

@@ -157,6 +157,16 @@ fn numbers_come_back_in_a_few_characters() {
 }
 
 #[test]
+fn a_value_of_the_wrong_type_is_quoted_short() {
+    let err = refusal("[camera]\nwidth = 1E80\n");
+    assert!(
+        err.contains("camera.width: invalid type: floating point `1e80`"),
+        "{err}"
+    );
+    assert!(err.len() < 120, "{err}");
+}
+
+#[test]
 fn a_rig_file_is_read_with_a_cap() {
     let dir = tempfile::tempdir().expect("temp dir");
     let big = dir.path().join("rig.toml");

@@ -248,17 +248,18 @@ fn decode_within_limits(bytes: &[u8], format: ImageFormat) -> Result<DynamicImag
     DynamicImage::from_decoder(decoder).map_err(from_image)
 }
 
-/// One of the decoder's errors as a [`DecodeError`].
+/// One of the decoder's errors as a [`DecodeError`], its text on one line.
 fn from_image(e: ImageError) -> DecodeError {
+    let one_line = |s: String| s.split_whitespace().collect::<Vec<_>>().join(" ");
     match e {
         ImageError::Limits(l) => match l.kind() {
             image::error::LimitErrorKind::InsufficientMemory => DecodeError::TooMuchMemory,
-            _ => DecodeError::Corrupt(l.to_string()),
+            _ => DecodeError::Corrupt(one_line(l.to_string())),
         },
         ImageError::IoError(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
             DecodeError::Truncated("the data ends early")
         }
-        other => DecodeError::Corrupt(other.to_string()),
+        other => DecodeError::Corrupt(one_line(other.to_string())),
     }
 }
 

@@ -8,47 +8,14 @@
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use record::{recover, LogReader};
 
 /// The system allocator, remembering the largest single request.
-struct Watch;
-
-static LARGEST: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: every call is passed on unchanged to the system allocator; only
-// the requested sizes are looked at.
-unsafe impl GlobalAlloc for Watch {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        LARGEST.fetch_max(l.size(), Ordering::Relaxed);
-        // SAFETY: the caller's contract is System's.
-        unsafe { System.alloc(l) }
-    }
-
-    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        LARGEST.fetch_max(l.size(), Ordering::Relaxed);
-        // SAFETY: as above.
-        unsafe { System.alloc_zeroed(l) }
-    }
-
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: as above.
-        unsafe { System.dealloc(p, l) }
-    }
-
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, new: usize) -> *mut u8 {
-        LARGEST.fetch_max(new, Ordering::Relaxed);
-        // SAFETY: as above.
-        unsafe { System.realloc(p, l, new) }
-    }
-}
-
 #[global_allocator]
-static ALLOCATOR: Watch = Watch;
+static ALLOCATOR: fuzzkit::Watch = fuzzkit::Watch;
 
 /// xorshift64*: a seeded, dependency-free source of mutations.
 struct Rng(u64);
@@ -100,7 +67,7 @@ fn mutate(rng: &mut Rng, b: &mut Vec<u8>) {
 
 /// Reads `bytes` every way there is; the largest allocation it made.
 fn exercise(bytes: &[u8], scratch: &Path, with_recover: bool) -> usize {
-    LARGEST.store(0, Ordering::Relaxed);
+    fuzzkit::Watch::reset();
     if let Ok(log) = LogReader::from_bytes("fuzz.mcap", bytes.to_vec()) {
         for m in log.messages() {
             if m.is_err() {
@@ -125,7 +92,7 @@ fn exercise(bytes: &[u8], scratch: &Path, with_recover: bool) -> usize {
             }
         }
     }
-    LARGEST.load(Ordering::Relaxed)
+    fuzzkit::Watch::largest()
 }
 
 fn corpus_dir() -> PathBuf {
