@@ -50,6 +50,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // Parsed here rather than by clap so that a bad value is one line on stderr.
     let diameter_um =
         parse_range(&args.diameter_um).map_err(|e| anyhow::anyhow!("detect: --diameter-um {e}"))?;
+    // The microscope's range of pixel sizes: 1e-300 would make every embryo a trillion pixels wide.
+    let optics = control::Optics {
+        um_per_px: args.um_per_px,
+        ..control::Optics::default()
+    };
+    if let Err(control::ControlError::InvalidConfig { what }) = optics.validate() {
+        let rule = what.strip_prefix("optics.um_per_px ").unwrap_or(&what);
+        anyhow::bail!("detect: --um-per-px {rule}");
+    }
     let cfg = DetectConfig {
         um_per_px: args.um_per_px,
         diameter_um,

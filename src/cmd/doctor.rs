@@ -102,11 +102,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 cfg
             }
             Err(e) => {
-                out.push(fail(
-                    "config",
-                    e.to_string(),
-                    "correct the key named above (rig.example.toml documents every key)",
-                ));
+                let fix = match &e {
+                    config::ConfigError::Read { .. } => "give the path of a rig file (a TOML text file)",
+                    _ => "correct the key named above (rig.example.toml documents every key)",
+                };
+                out.push(fail("config", e.to_string(), fix));
                 return out.finish();
             }
         },

@@ -109,8 +109,11 @@ fn annotate(
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    if args.min_score.is_nan() {
-        anyhow::bail!("--min-score is not a number");
+    if !(-1.0..=1.0).contains(&args.min_score) {
+        anyhow::bail!(
+            "--min-score {}: must be between -1 and 1 (a zero-mean NCC score)",
+            numfmt::Num(args.min_score)
+        );
     }
     let templ = devices::imagefile::load_gray(&args.template)?;
     let tview = templ.view()?;

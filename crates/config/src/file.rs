@@ -515,6 +515,15 @@ impl RigFile {
     fn check_optics(&self, c: &Check<'_>) -> Result<(), ConfigError> {
         let o = &self.optics;
         c.positive("optics.um_per_px", o.um_per_px)?;
+        // The microscope's range of pixel sizes, as the control sequence takes it.
+        let microscope = control::Optics {
+            um_per_px: o.um_per_px,
+            ..control::Optics::default()
+        };
+        if let Err(control::ControlError::InvalidConfig { what }) = microscope.validate() {
+            let rule = what.strip_prefix("optics.um_per_px ").unwrap_or(&what);
+            return c.fail("optics.um_per_px", rule.to_string());
+        }
         c.positive("optics.depth_of_field_um", o.depth_of_field_um)?;
         let (dlo, dhi) = o.embryo_diameter_um;
         if !(dlo.is_finite() && dhi.is_finite() && dlo > 0.0 && dlo <= dhi) {
