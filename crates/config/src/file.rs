@@ -16,8 +16,8 @@ use devices::imagefile::MAX_SIDE_PX;
 use devices::MAX_FPS;
 use numfmt::Num;
 
-// TODO(core): control::autofocus's own limits once they land on main.
-/// Finest autofocus step taken, um.
+/// Finest autofocus step taken, um: finer than any focus drive steps, and
+/// a plan of that step would never end (the autofocus refuses it too).
 const MIN_FINE_UM: f64 = 0.1;
 /// Most frames one autofocus search may take.
 const MAX_FRAME_BUDGET: usize = 1000;

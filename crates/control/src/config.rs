@@ -8,8 +8,7 @@ use crate::error::ControlError;
 
 /// Most embryos one job takes (`run`, the console, a rig file's job).
 pub const MAX_EMBRYOS: usize = 200;
-// TODO(core): control::autofocus::{MIN_FINE_UM, MAX_FRAME_BUDGET} once they land on main.
-/// Finest focus step taken, um.
+/// Finest focus step taken, um (the autofocus itself refuses finer).
 const MIN_FINE_UM: f64 = 0.1;
 /// Most frames one focus search may take.
 const MAX_FRAME_BUDGET: usize = 1000;
