@@ -68,6 +68,7 @@ impl CalibrationTable {
     pub(super) fn validate(self, path: &Path) -> Result<CalibrationRecord, ConfigError> {
         let fail = |key: &str, reason: String| ConfigError::Invalid {
             path: path.to_path_buf(),
+            line: None,
             key: format!("calibration.{key}"),
             reason,
         };

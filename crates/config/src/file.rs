@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use super::calibration::CalibrationTable;
+use super::sections::{PipetteSection, StageKind, StageSection, TargetSection, MOVED};
 use super::tip::TipTable;
 use super::{
     Autofocus, ConfigError, Injection, Optics, RigConfig, Servo, MP285_MAX_SPEED_UM_S, MP285_TRAVEL_UM,
@@ -27,6 +28,8 @@ pub enum CameraKind {
     Zstack,
     /// The frames of a recorded MCAP log.
     Mcap,
+    /// Frames from a bridge process over a local socket (vendor SDKs, Micro-Manager).
+    Stream,
 }
 
 /// Pixel format asked of a V4L2 camera.
@@ -67,6 +70,8 @@ pub struct CameraSection {
     pub looped: bool,
     /// MCAP: the image topic to play.
     pub topic: Option<String>,
+    /// Stream: the bridge's address, `127.0.0.1:PORT` or `unix:PATH`.
+    pub address: Option<String>,
 }
 
 impl Default for CameraSection {
@@ -81,6 +86,7 @@ impl Default for CameraSection {
             path: None,
             looped: false,
             topic: None,
+            address: None,
         }
     }
 }
@@ -266,16 +272,24 @@ impl Default for InjectorSection {
 #[serde(deny_unknown_fields, default)]
 struct OpticsTable {
     um_per_px: f64,
-    depth_of_field_um: f64,
+    na: f64,
+    magnification: f64,
+    wavelength_um: f64,
     embryo_diameter_um: (f64, f64),
+    /// Computed now; read only to say so.
+    depth_of_field_um: Option<f64>,
 }
 
 impl Default for OpticsTable {
     fn default() -> Self {
+        let o = control::Optics::default();
         Self {
-            um_per_px: 2.0,
-            depth_of_field_um: 63.2,
+            um_per_px: o.um_per_px,
+            na: o.na,
+            magnification: o.magnification,
+            wavelength_um: o.wavelength_um,
             embryo_diameter_um: (1_000.0, 1_400.0),
+            depth_of_field_um: None,
         }
     }
 }
@@ -319,7 +333,8 @@ impl Default for ServoTable {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 struct InjectionTable {
-    depth_um: f64,
+    /// Moved to `[pipette]`; read only to say so.
+    depth_um: Option<f64>,
     pressure_kpa: f64,
     duration_ms: f64,
 }
@@ -327,7 +342,7 @@ struct InjectionTable {
 impl Default for InjectionTable {
     fn default() -> Self {
         Self {
-            depth_um: 150.0,
+            depth_um: None,
             pressure_kpa: 100.0,
             duration_ms: 100.0,
         }
@@ -346,25 +361,29 @@ pub(super) struct RigFile {
     autofocus: AutofocusTable,
     servo: ServoTable,
     injection: InjectionTable,
+    pipette: PipetteSection,
+    target: TargetSection,
+    stage: StageSection,
     calibration: Option<CalibrationTable>,
     tip: Option<TipTable>,
 }
 
 /// Collects the first refusal with its key.
-struct Check<'a> {
-    path: &'a Path,
+pub(crate) struct Check<'a> {
+    pub(crate) path: &'a Path,
 }
 
 impl Check<'_> {
-    fn fail<T>(&self, key: &str, reason: impl Into<String>) -> Result<T, ConfigError> {
+    pub(crate) fn fail<T>(&self, key: &str, reason: impl Into<String>) -> Result<T, ConfigError> {
         Err(ConfigError::Invalid {
             path: self.path.to_path_buf(),
+            line: None,
             key: key.to_string(),
             reason: reason.into(),
         })
     }
 
-    fn positive(&self, key: &str, v: f64) -> Result<(), ConfigError> {
+    pub(crate) fn positive(&self, key: &str, v: f64) -> Result<(), ConfigError> {
         if v.is_finite() && v > 0.0 {
             Ok(())
         } else {
@@ -380,7 +399,7 @@ impl Check<'_> {
         }
     }
 
-    fn port(&self, section: &str, kind: &str, port: &Option<String>) -> Result<(), ConfigError> {
+    pub(crate) fn port(&self, section: &str, kind: &str, port: &Option<String>) -> Result<(), ConfigError> {
         match port.as_deref().map(str::trim) {
             Some(p) if !p.is_empty() => Ok(()),
             _ => self.fail(
@@ -390,7 +409,7 @@ impl Check<'_> {
         }
     }
 
-    fn baud(&self, section: &str, baud: u32) -> Result<(), ConfigError> {
+    pub(crate) fn baud(&self, section: &str, baud: u32) -> Result<(), ConfigError> {
         if (300..=4_000_000).contains(&baud) {
             Ok(())
         } else {
@@ -401,7 +420,7 @@ impl Check<'_> {
         }
     }
 
-    fn within_travel(&self, key: &str, (lo, hi): (f64, f64)) -> Result<(), ConfigError> {
+    pub(crate) fn within_travel(&self, key: &str, (lo, hi): (f64, f64)) -> Result<(), ConfigError> {
         self.range(key, (lo, hi))?;
         if lo < -MP285_TRAVEL_UM || hi > MP285_TRAVEL_UM {
             return self.fail(
@@ -423,9 +442,28 @@ impl RigFile {
         self.check_manipulator(&c)?;
         self.check_focus(&c)?;
         self.check_injector(&c)?;
+        self.check_moved(&c)?;
         let o = &self.optics;
         c.positive("optics.um_per_px", o.um_per_px)?;
-        c.positive("optics.depth_of_field_um", o.depth_of_field_um)?;
+        let microscope = control::Optics {
+            na: o.na,
+            magnification: o.magnification,
+            wavelength_um: o.wavelength_um,
+            um_per_px: o.um_per_px,
+        };
+        if let Err(e) = microscope.validate() {
+            // The message starts with the key it is about.
+            let text = e.to_string();
+            let key = ["na", "magnification", "wavelength_um", "um_per_px"]
+                .into_iter()
+                .map(|k| format!("optics.{k}"))
+                .find(|k| text.contains(k.as_str()))
+                .unwrap_or_else(|| "[optics]".into());
+            return c.fail(&key, text.replace(&format!("{key} "), ""));
+        }
+        let depth_of_field_um = microscope.depth_of_field_um();
+        self.check_pipette(&c)?;
+        self.check_stage(&c)?;
         let (dlo, dhi) = o.embryo_diameter_um;
         if !(dlo.is_finite() && dhi.is_finite() && dlo > 0.0 && dlo <= dhi) {
             return c.fail(
@@ -445,12 +483,12 @@ impl RigFile {
                 ),
             );
         }
-        if a.fine_um >= o.depth_of_field_um {
+        if a.fine_um >= depth_of_field_um {
             return c.fail(
                 "autofocus.fine_um",
                 format!(
-                    "{} must stay below the depth of field (optics.depth_of_field_um = {}) or the fine pass can step over the focus",
-                    a.fine_um, o.depth_of_field_um
+                    "{} must stay below the depth of field ({depth_of_field_um:.1} um from [optics]) or the fine pass can step over the focus",
+                    a.fine_um
                 ),
             );
         }
@@ -467,7 +505,6 @@ impl RigFile {
             return c.fail("servo.max_iterations", "0 must be at least 1");
         }
         let i = &self.injection;
-        c.positive("injection.depth_um", i.depth_um)?;
         c.positive("injection.duration_ms", i.duration_ms)?;
         if !(i.pressure_kpa.is_finite() && (0.0..=1_000.0).contains(&i.pressure_kpa)) {
             return c.fail(
@@ -499,10 +536,12 @@ impl RigFile {
             focus: self.focus,
             injector: self.injector,
             optics: Optics {
-                um_per_px: o.um_per_px,
-                depth_of_field_um: o.depth_of_field_um,
+                microscope,
                 embryo_diameter_um: o.embryo_diameter_um,
             },
+            pipette: self.pipette,
+            target: self.target,
+            stage: self.stage,
             autofocus: Autofocus {
                 coarse_um: a.coarse_um,
                 fine_um: a.fine_um,
@@ -514,7 +553,6 @@ impl RigFile {
                 calibration_max_rms_px: s.calibration_max_rms_px,
             },
             injection: Injection {
-                depth_um: i.depth_um,
                 pressure_kpa: i.pressure_kpa,
                 duration_ms: i.duration_ms,
             },
@@ -570,6 +608,21 @@ impl RigFile {
         }
         if cam.kind != CameraKind::Mcap && cam.topic.is_some() {
             return c.fail("camera.topic", "only for kind = \"mcap\"");
+        }
+        match (&cam.address, cam.kind) {
+            (None, CameraKind::Stream) => {
+                return c.fail(
+                    "camera.address",
+                    "missing: needed for kind = \"stream\" (e.g. \"127.0.0.1:7070\" or \"unix:/run/camera.sock\")",
+                )
+            }
+            (Some(a), CameraKind::Stream) => {
+                if let Err(e) = devices::stream::Address::parse(a) {
+                    return c.fail("camera.address", e.to_string());
+                }
+            }
+            (Some(_), _) => return c.fail("camera.address", "only for kind = \"stream\""),
+            (None, _) => {}
         }
         Ok(())
     }
@@ -652,6 +705,143 @@ impl RigFile {
                 "focus.kind",
                 "must be \"zstack\" when camera.kind = \"zstack\" (the stack answers each focus position)",
             );
+        }
+        Ok(())
+    }
+
+    /// Keys that moved or became computed are refused with where they went.
+    fn check_moved(&self, c: &Check<'_>) -> Result<(), ConfigError> {
+        let present = [
+            self.optics.depth_of_field_um.is_some(),
+            self.injection.depth_um.is_some(),
+        ];
+        match MOVED.iter().zip(present).find(|(_, p)| *p) {
+            Some(((key, why), _)) => c.fail(key, *why),
+            None => Ok(()),
+        }
+    }
+
+    fn check_pipette(&self, c: &Check<'_>) -> Result<(), ConfigError> {
+        let p = &self.pipette;
+        if !(p.angle_deg.is_finite() && p.angle_deg.abs() <= 60.0) {
+            return c.fail(
+                "pipette.angle_deg",
+                format!(
+                    "{} must be within +-60 degrees of straight in (beyond that set pipette.entry to the side it comes from)",
+                    numfmt::Num(p.angle_deg)
+                ),
+            );
+        }
+        let ranges = [
+            ("pipette.lift_um", p.lift_um, 10.0, 5_000.0),
+            ("pipette.approach_margin_um", p.approach_margin_um, 0.0, 1_000.0),
+            ("pipette.penetration_step_um", p.penetration_step_um, 1.0, 1_000.0),
+        ];
+        for (key, v, lo, hi) in ranges {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return c.fail(
+                    key,
+                    format!("{} must be between {lo} and {hi} um", numfmt::Num(v)),
+                );
+            }
+        }
+        Ok(())
+    }
+
+    fn check_stage(&self, c: &Check<'_>) -> Result<(), ConfigError> {
+        let s = &self.stage;
+        let only =
+            |key: &str, kind: &str| c.fail(&format!("stage.{key}"), format!("only for kind = \"{kind}\""));
+        if s.kind != StageKind::Manual && s.fields.is_some() {
+            return only("fields", "manual");
+        }
+        if s.kind != StageKind::Mp285 && s.fields_um.is_some() {
+            return only("fields_um", "mp285");
+        }
+        if s.kind != StageKind::Mp285 && s.port.is_some() {
+            return only("port", "mp285");
+        }
+        let simulated = self.camera.kind == CameraKind::Sim
+            && self.manipulator.kind == ManipulatorKind::Sim
+            && self.focus.kind == FocusKind::Sim
+            && self.injector.kind == InjectorKind::Sim;
+        if simulated && s.kind != StageKind::Fixed {
+            return c.fail(
+                "stage.kind",
+                "the simulated rig moves its own dish: leave [stage] out, or configure the real devices",
+            );
+        }
+        match s.kind {
+            StageKind::Fixed => {}
+            StageKind::Manual => {
+                let n = s.fields.unwrap_or(1);
+                if !(1..=200).contains(&n) {
+                    return c.fail("stage.fields", format!("{n} must be 1..=200"));
+                }
+            }
+            StageKind::Mp285 => {
+                c.port("stage", "mp285", &s.port)?;
+                c.baud("stage", s.baud)?;
+                if let Some(bad) = s.axis_sign.iter().find(|v| v.abs() != 1) {
+                    return c.fail(
+                        "stage.axis_sign",
+                        format!("{bad}: each axis sign must be 1 or -1"),
+                    );
+                }
+                let env = [s.envelope_x_um, s.envelope_y_um].map(|[a, b]| (a, b));
+                for (name, r) in ["x", "y"].iter().zip(env) {
+                    c.within_travel(&format!("stage.envelope_{name}_um"), r)?;
+                }
+                c.positive("stage.speed_um_s", s.speed_um_s)?;
+                if s.speed_um_s > MP285_MAX_SPEED_UM_S {
+                    return c.fail(
+                        "stage.speed_um_s",
+                        format!(
+                            "{} is faster than the MP-285's {MP285_MAX_SPEED_UM_S} um/s",
+                            s.speed_um_s
+                        ),
+                    );
+                }
+                let fields = s.fields_um.as_deref().unwrap_or(&[[0.0, 0.0]]);
+                if fields.is_empty() || fields.len() > 200 {
+                    return c.fail(
+                        "stage.fields_um",
+                        format!("{} fields: list 1 to 200 [x, y] positions", fields.len()),
+                    );
+                }
+                for (i, f) in fields.iter().enumerate() {
+                    // The envelope is in controller coordinates.
+                    let ctl = [f[0] * f64::from(s.axis_sign[0]), f[1] * f64::from(s.axis_sign[1])];
+                    let within = ctl
+                        .iter()
+                        .zip(env)
+                        .all(|(v, (lo, hi))| v.is_finite() && *v >= lo && *v <= hi);
+                    if !within {
+                        return c.fail(
+                            "stage.fields_um",
+                            format!(
+                                "field {} at [{}, {}] um lies outside stage.envelope_x_um / envelope_y_um",
+                                i + 1,
+                                numfmt::Num(f[0]),
+                                numfmt::Num(f[1])
+                            ),
+                        );
+                    }
+                }
+                let ports = [
+                    ("manipulator.port", &self.manipulator.port),
+                    ("focus.port", &self.focus.port),
+                    ("injector.port", &self.injector.port),
+                ];
+                for (other, port) in ports {
+                    if port.is_some() && port == &s.port {
+                        return c.fail(
+                            "stage.port",
+                            format!("is also {other}: each device needs its own port"),
+                        );
+                    }
+                }
+            }
         }
         Ok(())
     }

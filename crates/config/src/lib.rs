@@ -24,8 +24,10 @@
 
 mod calibration;
 mod file;
+mod locate;
 pub mod open;
 pub mod real;
+mod sections;
 mod tip;
 
 use std::path::{Path, PathBuf};
@@ -35,6 +37,7 @@ pub use file::{
     CameraKind, CameraSection, FocusKind, FocusSection, InjectorKind, InjectorSection, LineName,
     ManipulatorKind, ManipulatorSection, PixelFormat,
 };
+pub use sections::{Entry, PipetteSection, StageKind, StageSection, TargetRegion, TargetSection};
 pub use tip::TipConfig;
 
 /// Half the MP-285's travel per axis in um (its full travel is about 25 mm).
@@ -68,10 +71,12 @@ pub enum ConfigError {
         message: String,
     },
     /// A value is impossible or contradicts another.
-    #[error("{}: {key}: {reason}", path.display())]
+    #[error("{}{}: {key}: {reason}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
     Invalid {
         /// The file.
         path: PathBuf,
+        /// 1-based line of the key (or of its table when the key is left out), when known.
+        line: Option<usize>,
         /// The key (`optics.um_per_px`).
         key: String,
         /// Why it was refused.
@@ -90,12 +95,23 @@ pub enum ConfigError {
 /// Optics of the microscope and the sample.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Optics {
-    /// Object-space pixel size, um/px.
-    pub um_per_px: f64,
-    /// Depth of field, um.
-    pub depth_of_field_um: f64,
+    /// The microscope: NA, magnification, wavelength and the pixel size (the
+    /// one place it is set); the depth of field follows from them.
+    pub microscope: control::Optics,
     /// Embryo diameter range (min, max) um, chorion included.
     pub embryo_diameter_um: (f64, f64),
+}
+
+impl Optics {
+    /// Object-space pixel size, um/px.
+    pub fn um_per_px(&self) -> f64 {
+        self.microscope.um_per_px
+    }
+
+    /// The depth of field, um, from the NA, magnification and wavelength.
+    pub fn depth_of_field_um(&self) -> f64 {
+        self.microscope.depth_of_field_um()
+    }
 }
 
 /// Autofocus steps and budget.
@@ -123,8 +139,6 @@ pub struct Servo {
 /// The injection itself.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Injection {
-    /// How far past the chorion the tip goes into the yolk, um.
-    pub depth_um: f64,
     /// Pressure, kPa (set on pumps that take no pressure command).
     pub pressure_kpa: f64,
     /// Pulse duration, ms.
@@ -152,6 +166,12 @@ pub struct RigConfig {
     pub servo: Servo,
     /// Injection.
     pub injection: Injection,
+    /// How the pipette enters the image and moves.
+    pub pipette: PipetteSection,
+    /// Where the sample goes.
+    pub target: TargetSection,
+    /// What moves the dish.
+    pub stage: StageSection,
     /// The last calibration written back, if any.
     pub calibration: Option<CalibrationRecord>,
     /// This rig's pipette-tip template (required on a real rig; the simulator renders its own).
@@ -187,7 +207,20 @@ impl RigConfig {
     /// As [`RigConfig::load`].
     pub fn from_toml(text: &str, path: &Path) -> Result<RigConfig, ConfigError> {
         let raw: file::RigFile = toml::from_str(text).map_err(|e| file::parse_error(path, text, &e))?;
-        raw.validate(Some(path))
+        raw.validate(Some(path)).map_err(|e| match e {
+            ConfigError::Invalid {
+                path,
+                line: None,
+                key,
+                reason,
+            } => ConfigError::Invalid {
+                line: locate::line_of(text, &key),
+                path,
+                key,
+                reason,
+            },
+            other => other,
+        })
     }
 
     /// A path from the file, taken relative to the file's directory.
@@ -208,8 +241,9 @@ impl RigConfig {
 
     /// The control sequence's settings, from the defaults overridden by this file.
     pub fn job_config(&self) -> control::JobConfig {
+        let um_per_px = self.optics.um_per_px();
         let mut job = control::JobConfig {
-            um_per_px: self.optics.um_per_px,
+            um_per_px,
             coarse_um: self.autofocus.coarse_um,
             fine_um: self.autofocus.fine_um,
             focus_frame_budget: self.autofocus.frame_budget,
@@ -217,7 +251,16 @@ impl RigConfig {
             calib_max_rms_px: self.servo.calibration_max_rms_px,
             servo_tol_px: self.servo.tolerance_px,
             servo_max_iter: self.servo.max_iterations,
-            penetrate_step_um: self.injection.depth_um,
+            penetrate_step_um: self.pipette.penetration_step_um,
+            pipette_axis_deg: self.pipette.axis_deg(),
+            approach_margin_px: self.pipette.approach_margin_um / um_per_px,
+            lift_um: self.pipette.lift_um,
+            target: match self.target.region {
+                TargetRegion::Yolk => control::Target::Yolk,
+                TargetRegion::Cell => control::Target::Cell,
+                TargetRegion::Center => control::Target::Center,
+            },
+            fields_um: self.stage.fields_um(),
             inject_pressure_kpa: self.injection.pressure_kpa,
             inject_duration_ms: self.injection.duration_ms,
             manipulator_speed_um_s: self.manipulator.speed_um_s,
@@ -226,7 +269,7 @@ impl RigConfig {
         if let Some(s) = self.tip.as_ref().and_then(|t| t.min_score) {
             job.tip_min_score = s;
         }
-        job.detect.um_per_px = self.optics.um_per_px;
+        job.detect.um_per_px = um_per_px;
         job.detect.diameter_um = self.optics.embryo_diameter_um;
         job
     }

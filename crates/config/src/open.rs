@@ -12,12 +12,16 @@ use devices::injector_serial::{
 use devices::mcap::McapCamera;
 use devices::mp285::Mp285Manipulator;
 use devices::sequence::SequenceCamera;
+use devices::stage::{FixedStage, ManualStage, Mp285Stage, Prompt};
+use devices::stream::StreamCamera;
 use devices::zstack::ZStackFocus;
 use rig::oriented::Oriented;
-use rig::{Clock, ErrorKind};
+use rig::{Camera, Clock, ErrorKind};
 
-use crate::real::{CameraError, Port, RealCamera, RealFocus, RealInjector, RealManipulator};
-use crate::{CameraKind, FocusKind, InjectorKind, LineName, ManipulatorKind, PixelFormat, RigConfig};
+use crate::real::{CameraError, Port, RealCamera, RealFocus, RealInjector, RealManipulator, RealStage};
+use crate::{
+    CameraKind, FocusKind, InjectorKind, LineName, ManipulatorKind, PixelFormat, RigConfig, StageKind,
+};
 
 /// The serial read timeout of an injector port: how long one poll for a reply waits.
 const INJECTOR_READ_SLICE: Duration = Duration::from_millis(20);
@@ -77,6 +81,17 @@ pub enum OpenError {
     /// The injector refused to start.
     #[error("injector: {0}")]
     Injector(InjectorError),
+    /// The camera gives another frame size than the file says.
+    #[error(
+        "camera.width, camera.height: the file says {}x{}, the camera gives {}x{} frames",
+        want.0, want.1, got.0, got.1
+    )]
+    CameraSize {
+        /// The size in the file.
+        want: (usize, usize),
+        /// The camera's.
+        got: (usize, usize),
+    },
     /// The camera did not open.
     #[error("{key}: {error} (hint: {hint})")]
     Camera {
@@ -92,9 +107,11 @@ pub enum OpenError {
 impl rig::Error for OpenError {
     fn kind(&self) -> ErrorKind {
         match self {
-            Self::Simulated { .. } | Self::NoTip | Self::Tip { .. } | Self::ZstackFocus => {
-                ErrorKind::InvalidInput
-            }
+            Self::Simulated { .. }
+            | Self::NoTip
+            | Self::Tip { .. }
+            | Self::ZstackFocus
+            | Self::CameraSize { .. } => ErrorKind::InvalidInput,
             Self::Mp285 { error, .. } => devices::mp285::kind_of(error),
             Self::Focus(e) => rig::Error::kind(e),
             Self::Port { .. } => ErrorKind::Disconnected,
@@ -136,6 +153,8 @@ pub struct RealDevices<C: Clock> {
     pub manipulator: RealManipulator<C>,
     /// The injector.
     pub injector: RealInjector<C>,
+    /// The dish stage.
+    pub stage: RealStage<C>,
 }
 
 /// Refuses a simulated device among real ones, before anything is opened.
@@ -169,14 +188,19 @@ pub fn tip_template(cfg: &RigConfig) -> Result<vision::TipTemplate, OpenError> {
 
 /// Opens every device of a real rig on `clock`: the ports first (a missing
 /// port is the commonest mistake and the cheapest to find), then the camera
-/// and the focus drive.
+/// and the focus drive. A manual stage asks `prompt` before each field.
 ///
 /// # Errors
 /// The first device that does not open, naming its key.
-pub fn real_devices<C: Clock + Clone>(cfg: &RigConfig, clock: C) -> Result<RealDevices<C>, OpenError> {
+pub fn real_devices<C: Clock + Clone>(
+    cfg: &RigConfig,
+    clock: C,
+    prompt: Box<dyn Prompt>,
+) -> Result<RealDevices<C>, OpenError> {
     refuse_sim_kinds(cfg)?;
     let manipulator = manipulator(cfg, clock.clone())?;
     let injector = injector(cfg, clock.clone())?.ok_or(OpenError::Simulated { key: "injector.kind" })?;
+    let stage = stage(cfg, clock.clone(), prompt)?;
     let (camera, stack_focus) = camera(cfg, clock.clone())?;
     let focus = match cfg.focus.kind {
         FocusKind::Sim => return Err(OpenError::Simulated { key: "focus.kind" }),
@@ -188,7 +212,42 @@ pub fn real_devices<C: Clock + Clone>(cfg: &RigConfig, clock: C) -> Result<RealD
         focus,
         manipulator,
         injector,
+        stage,
     })
+}
+
+/// The dish stage of a rig file on `clock`; a manual stage asks `prompt`.
+///
+/// # Errors
+/// [`OpenError::Mp285`] naming `stage.port` when its controller does not open or answer.
+pub fn stage<C: Clock>(
+    cfg: &RigConfig,
+    clock: C,
+    prompt: Box<dyn Prompt>,
+) -> Result<RealStage<C>, OpenError> {
+    let s = &cfg.stage;
+    match s.kind {
+        StageKind::Fixed => Ok(RealStage::Fixed(FixedStage)),
+        StageKind::Manual => Ok(RealStage::Manual(ManualStage::new(prompt, s.fields_um().len()))),
+        StageKind::Mp285 => {
+            let port = s.port.clone().unwrap_or_default();
+            let failed = |source| OpenError::Mp285 {
+                key: "stage.port",
+                port: port.clone(),
+                error: Box::new(source),
+            };
+            let mut envelope = mp285::Config::default().envelope_um;
+            envelope[0] = (s.envelope_x_um[0], s.envelope_x_um[1]);
+            envelope[1] = (s.envelope_y_um[0], s.envelope_y_um[1]);
+            let dcfg = mp285::Config {
+                envelope_um: envelope,
+                ..mp285::Config::default()
+            };
+            let mut d = mp285::serial::open(&port, s.baud, dcfg, clock).map_err(failed)?;
+            d.set_velocity_um_s(s.speed_um_s).map_err(failed)?;
+            Ok(RealStage::Mp285(Box::new(Mp285Stage::new(d, s.axis_sign))))
+        }
+    }
 }
 
 /// The camera of a rig file on `clock`, with the z-stack's focus drive when it is a z-stack.
@@ -225,6 +284,18 @@ pub fn camera<C: Clock>(
             McapCamera::open(path, topic, clock)
                 .map(|cam| (RealCamera::Mcap(cam), None))
                 .map_err(|e| at_path(e.into()))
+        }
+        CameraKind::Stream => {
+            let address = c.address.clone().unwrap_or_default();
+            let cam =
+                StreamCamera::connect(&address, clock).map_err(|e| failed("camera.address")(e.into()))?;
+            if cam.size() != (c.width, c.height) {
+                return Err(OpenError::CameraSize {
+                    want: (c.width, c.height),
+                    got: cam.size(),
+                });
+            }
+            Ok((RealCamera::Stream(cam), None))
         }
         CameraKind::V4l2 => {
             let device = c.device.clone().unwrap_or_default();
@@ -263,6 +334,9 @@ pub fn camera_hint(cfg: &RigConfig) -> String {
         }
         CameraKind::Mcap => "camera.path must be a log written by `microinject run --log FILE.mcap`".into(),
         CameraKind::Zstack => "camera.path must be a directory with stack.csv (file,z_um)".into(),
+        CameraKind::Stream => {
+            "start the camera bridge first (see examples/stream_bridge_mmcore.py) and set camera.address to where it listens".into()
+        }
         _ => "check camera.path (a directory or a pattern such as frames/*.png)".into(),
     }
 }

@@ -7,10 +7,12 @@ use devices::injector_serial::{CommandInjector, InjectorError, LineTrigger};
 use devices::mcap::{McapCamera, McapError};
 use devices::mp285::Mp285Manipulator;
 use devices::sequence::{SequenceCamera, SequenceError};
+use devices::stage::{FixedStage, ManualStage, ManualStageError, Mp285Stage, Mp285StageError, NoStage};
+use devices::stream::{StreamCamera, StreamError};
 use devices::v4l2::V4l2Error;
 use devices::zstack::{ZStackCamera, ZStackError, ZStackFocus};
 use rig::oriented::Oriented;
-use rig::{Camera, Clock, ErrorKind, FocusDrive, Frame, Injector, WireRecord};
+use rig::{Camera, Clock, ErrorKind, FocusDrive, Frame, Injector, Stage, WireRecord};
 
 /// An open serial port.
 pub type Port = Box<dyn serialport::SerialPort>;
@@ -33,6 +35,9 @@ pub enum CameraError {
     /// The V4L2 camera.
     #[error(transparent)]
     V4l2(#[from] V4l2Error),
+    /// The stream camera.
+    #[error(transparent)]
+    Stream(#[from] StreamError),
 }
 
 impl rig::Error for CameraError {
@@ -42,6 +47,7 @@ impl rig::Error for CameraError {
             Self::Zstack(e) => rig::Error::kind(e),
             Self::Mcap(e) => rig::Error::kind(e),
             Self::V4l2(e) => rig::Error::kind(e),
+            Self::Stream(e) => rig::Error::kind(e),
         }
     }
 }
@@ -58,6 +64,8 @@ pub enum RealCamera<C: Clock> {
     /// A V4L2 camera.
     #[cfg(feature = "v4l2")]
     V4l2(devices::v4l2::V4l2Camera<C>),
+    /// Frames from a bridge process.
+    Stream(StreamCamera<C>),
 }
 
 impl<C: Clock> RealCamera<C> {
@@ -69,6 +77,7 @@ impl<C: Clock> RealCamera<C> {
             Self::Mcap(c) => c.label(),
             #[cfg(feature = "v4l2")]
             Self::V4l2(v) => format!("({:?}, driver rate {:.1} fps) ", v.format(), v.fps()),
+            Self::Stream(s) => format!("(stream bridge at {}) ", s.address()),
         }
     }
 
@@ -91,6 +100,7 @@ impl<C: Clock> Camera for RealCamera<C> {
             Self::Mcap(c) => c.size(),
             #[cfg(feature = "v4l2")]
             Self::V4l2(c) => c.size(),
+            Self::Stream(c) => c.size(),
         }
     }
 
@@ -101,6 +111,7 @@ impl<C: Clock> Camera for RealCamera<C> {
             Self::Mcap(c) => Ok(c.grab(frame)?),
             #[cfg(feature = "v4l2")]
             Self::V4l2(c) => Ok(c.grab(frame)?),
+            Self::Stream(c) => Ok(c.grab(frame)?),
         }
     }
 }
@@ -182,6 +193,61 @@ impl<C: Clock> Injector for RealInjector<C> {
         match self {
             Self::Trigger(t) => t.drain_wire(out),
             Self::Command(c) => c.drain_wire(out),
+        }
+    }
+}
+
+/// Why the stage of a rig file failed.
+#[derive(Debug, thiserror::Error)]
+pub enum StageError {
+    /// The fixed stage was asked to move.
+    #[error(transparent)]
+    Fixed(#[from] NoStage),
+    /// The operator stopped, or the prompt went unanswered.
+    #[error(transparent)]
+    Manual(#[from] ManualStageError),
+    /// The MP-285 stage.
+    #[error(transparent)]
+    Mp285(#[from] Mp285StageError),
+}
+
+impl rig::Error for StageError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Fixed(e) => rig::Error::kind(e),
+            Self::Manual(e) => rig::Error::kind(e),
+            Self::Mp285(e) => rig::Error::kind(e),
+        }
+    }
+}
+
+/// The dish stage of a rig file.
+#[derive(Debug)]
+pub enum RealStage<C: Clock> {
+    /// One field of view.
+    Fixed(FixedStage),
+    /// Moved by the operator, prompted field by field.
+    Manual(ManualStage),
+    /// The x and y axes of an MP-285.
+    Mp285(Box<Mp285Stage<Port, C>>),
+}
+
+impl<C: Clock> Stage for RealStage<C> {
+    type Error = StageError;
+
+    fn position_um(&mut self) -> Result<[f64; 2], StageError> {
+        match self {
+            Self::Fixed(s) => Ok(s.position_um()?),
+            Self::Manual(s) => Ok(s.position_um()?),
+            Self::Mp285(s) => Ok(s.position_um()?),
+        }
+    }
+
+    fn move_to_um(&mut self, target: [f64; 2]) -> Result<(), StageError> {
+        match self {
+            Self::Fixed(s) => Ok(s.move_to_um(target)?),
+            Self::Manual(s) => Ok(s.move_to_um(target)?),
+            Self::Mp285(s) => Ok(s.move_to_um(target)?),
         }
     }
 }

@@ -28,7 +28,7 @@ const REAL_PORTS: &str = "[manipulator]\nkind = \"mp285\"\nport = \"/dev/ttyUSB0
 fn an_empty_file_is_the_simulated_rig_with_the_published_figures() {
     let cfg = parse("").expect("empty is valid");
     assert!(cfg.is_simulated());
-    assert_eq!(cfg.optics.um_per_px, 2.0);
+    assert_eq!(cfg.optics.um_per_px(), 2.0);
     assert_eq!((cfg.autofocus.coarse_um, cfg.autofocus.fine_um), (200.0, 50.0));
     assert_eq!(cfg.camera.width * cfg.camera.height, 1280 * 1024);
     assert!(cfg.calibration.is_none());
@@ -47,6 +47,10 @@ fn the_committed_example_is_valid_and_says_what_it_says() {
     assert_eq!(cfg.focus.kind, FocusKind::Mp285);
     assert_eq!(cfg.injector.kind, InjectorKind::Trigger);
     assert_eq!(cfg.injector.line, Some(LineName::Dtr));
+    assert_eq!(cfg.stage.kind, StageKind::Fixed);
+    assert_eq!(cfg.pipette, PipetteSection::default());
+    assert_eq!(cfg.target.region, TargetRegion::Yolk);
+    assert!((cfg.optics.depth_of_field_um() - 63.2).abs() < 0.05);
     assert!(!cfg.is_simulated());
     let job = cfg.job_config();
     job.validate().expect("job valid");
@@ -209,7 +213,7 @@ fn the_error_line_names_file_key_and_reason() {
         RigConfig::from_toml("[optics]\num_per_px = -1.0\n", Path::new("/etc/rig.toml")).expect_err("bad");
     assert_eq!(
         err.to_string(),
-        "/etc/rig.toml: optics.um_per_px: -1 must be a positive number"
+        "/etc/rig.toml:2: optics.um_per_px: -1 must be a positive number"
     );
     let err = RigConfig::load(Path::new("/nonexistent/rig.toml")).expect_err("missing");
     assert!(
@@ -292,7 +296,7 @@ fn calibration_write_back_keeps_the_rest_of_the_file() {
     assert_eq!(rec.to_control(), cal);
     assert_eq!(rec.written_unix_s, 1_765_000_000);
     assert_eq!(rec.age_s(1_765_003_600), 3600);
-    assert_eq!(cfg.optics.um_per_px, 2.1);
+    assert_eq!(cfg.optics.um_per_px(), 2.1);
 
     // A second calibration replaces the table instead of adding one.
     let newer = control::calibrate::Calibration { rms_px: 0.3, ..cal };
@@ -393,4 +397,128 @@ fn a_tip_table_with_a_missing_file_or_a_bad_offset_is_refused_naming_the_key() {
         matches!(&junk, Err(ConfigError::Invalid { key, .. }) if key == "tip.template"),
         "{junk:?}"
     );
+}
+
+#[test]
+fn the_pipette_target_and_stage_tables_reach_the_job() {
+    let cfg = parse(
+        "[optics]\num_per_px = 2.5\n\n[pipette]\nentry = \"left\"\nangle_deg = -10.0\nlift_um = 600.0\n\
+         approach_margin_um = 50.0\npenetration_step_um = 80.0\n\n[target]\nregion = \"cell\"\n",
+    )
+    .expect("valid");
+    let job = cfg.job_config();
+    assert_eq!(job.pipette_axis_deg, 170.0, "left is 180, turned by -10");
+    assert_eq!(job.lift_um, 600.0);
+    assert_eq!(job.approach_margin_px, 20.0, "50 um at 2.5 um/px");
+    assert_eq!(job.penetrate_step_um, 80.0);
+    assert_eq!(job.target, control::Target::Cell);
+    assert_eq!(job.fields_um, vec![[0.0, 0.0]], "a fixed stage has one field");
+    job.validate().expect("job valid");
+    assert_eq!(
+        parse("").expect("empty").job_config().target,
+        control::Target::Yolk
+    );
+}
+
+#[test]
+fn the_depth_of_field_comes_from_the_optics() {
+    let cfg = parse("").expect("empty");
+    assert!((cfg.optics.depth_of_field_um() - 63.2).abs() < 0.05);
+    // A 10x NA 0.3 objective focuses thinner: the 50 um fine step no longer fits.
+    let (key, reason) = invalid_key("[optics]\nna = 0.3\nmagnification = 100.0\n");
+    assert_eq!(key, "autofocus.fine_um", "{reason}");
+    assert!(reason.contains("depth of field (7.8 um"), "{reason}");
+    let (key, reason) = invalid_key("[optics]\nna = 0.0\n");
+    assert_eq!(key, "optics.na", "{reason}");
+    let (key, reason) = invalid_key("[optics]\ndepth_of_field_um = 63.2\n");
+    assert_eq!(key, "optics.depth_of_field_um");
+    assert!(reason.contains("computed"), "{reason}");
+    let (key, reason) = invalid_key("[injection]\ndepth_um = 150.0\n");
+    assert_eq!(key, "injection.depth_um");
+    assert!(reason.contains("penetration_step_um"), "{reason}");
+}
+
+#[test]
+fn refused_values_name_their_line() {
+    let text = "# my rig\n[servo]\ntolerance_px = 3.0\n\n[pipette]\nentry = \"top\"\nangle_deg = 75.0\n";
+    match parse(text) {
+        Err(e @ ConfigError::Invalid { line: Some(7), .. }) => {
+            assert!(
+                e.to_string().starts_with("rig.toml:7: pipette.angle_deg: 75"),
+                "{e}"
+            )
+        }
+        other => panic!("{other:?}"),
+    }
+    // A value left out is reported on its table's header.
+    match parse("[autofocus]\nframe_budget = 20\n\n[optics]\nna = 0.3\nmagnification = 100.0\n") {
+        Err(ConfigError::Invalid { line, key, .. }) => {
+            assert_eq!((key.as_str(), line), ("autofocus.fine_um", Some(1)))
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn stage_kinds_take_only_their_keys_and_sane_fields() {
+    let manual = parse(&format!("{REAL_PORTS}[stage]\nkind = \"manual\"\nfields = 3\n")).expect("valid");
+    assert_eq!(manual.stage.kind, StageKind::Manual);
+    assert_eq!(manual.job_config().fields_um.len(), 3);
+    let mp = parse(&format!(
+        "{REAL_PORTS}[stage]\nkind = \"mp285\"\nport = \"/dev/ttyUSB3\"\nfields_um = [[0.0, 0.0], [3000.0, -2600.0]]\n"
+    ))
+    .expect("valid");
+    assert_eq!(mp.job_config().fields_um, vec![[0.0, 0.0], [3000.0, -2600.0]]);
+    let cases: &[(&str, &str, &str)] = &[
+        ("[stage]\nkind = \"mp285\"\n", "stage.port", "missing"),
+        (
+            "[stage]\nkind = \"manual\"\nfields = 0\n",
+            "stage.fields",
+            "1..=200",
+        ),
+        ("[stage]\nfields = 2\n", "stage.fields", "manual"),
+        (
+            "[stage]\nkind = \"manual\"\nfields_um = [[0.0, 0.0]]\n",
+            "stage.fields_um",
+            "mp285",
+        ),
+        (
+            "[stage]\nkind = \"mp285\"\nport = \"/dev/ttyUSB0\"\n",
+            "stage.port",
+            "manipulator.port",
+        ),
+        (
+            "[stage]\nkind = \"mp285\"\nport = \"/dev/ttyS9\"\nfields_um = [[20000.0, 0.0]]\n",
+            "stage.fields_um",
+            "outside",
+        ),
+        (
+            "[stage]\nkind = \"mp285\"\nport = \"/dev/ttyS9\"\nfields_um = []\n",
+            "stage.fields_um",
+            "0 fields",
+        ),
+    ];
+    for (section, key, word) in cases {
+        let (k, reason) = invalid_key(&format!("{REAL_PORTS}{section}"));
+        assert_eq!(&k, key, "{section}: {reason}");
+        assert!(reason.contains(word), "{section}: {reason}");
+    }
+    let (k, reason) = invalid_key("[stage]\nkind = \"manual\"\n");
+    assert_eq!(k, "stage.kind", "the simulated rig has its own stage: {reason}");
+}
+
+#[test]
+fn a_stream_camera_needs_a_local_address() {
+    let cfg = parse(&format!(
+        "{REAL_PORTS}[camera]\nkind = \"stream\"\naddress = \"127.0.0.1:7070\"\n"
+    ))
+    .expect("valid");
+    assert_eq!(cfg.camera.kind, CameraKind::Stream);
+    let (k, _) = invalid_key("[camera]\nkind = \"stream\"\n");
+    assert_eq!(k, "camera.address");
+    let (k, reason) = invalid_key("[camera]\nkind = \"stream\"\naddress = \"192.0.2.1:7070\"\n");
+    assert_eq!(k, "camera.address");
+    assert!(reason.contains("loopback"), "{reason}");
+    let (k, _) = invalid_key("[camera]\nkind = \"sequence\"\npath = \"f\"\naddress = \"127.0.0.1:1\"\n");
+    assert_eq!(k, "camera.address");
 }

@@ -47,6 +47,7 @@ impl TipTable {
     pub(super) fn validate(self, path: &Path, from_file: bool) -> Result<TipConfig, ConfigError> {
         let fail = |key: &str, reason: String| ConfigError::Invalid {
             path: path.to_path_buf(),
+            line: None,
             key: format!("tip.{key}"),
             reason,
         };

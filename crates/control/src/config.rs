@@ -6,6 +6,19 @@ use vision::DetectConfig;
 
 use crate::error::ControlError;
 
+/// Where in an embryo the sample is deposited.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Target {
+    /// The yolk (the published rig's deposit site).
+    #[default]
+    Yolk,
+    /// The cell (blastodisc) at the animal pole.
+    Cell,
+    /// The centre of the chorion's ellipse.
+    Center,
+}
+
 /// Settings of a whole job.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct JobConfig {
@@ -66,6 +79,9 @@ pub struct JobConfig {
     pub embryo_budget_s: f64,
     /// Stop after this many embryos have been injected (None: every embryo found).
     pub max_embryos: Option<usize>,
+    /// Where in each embryo the sample goes.
+    #[serde(default)]
+    pub target: Target,
 }
 
 impl Default for JobConfig {
@@ -99,6 +115,7 @@ impl Default for JobConfig {
             lift_um: 800.0,
             embryo_budget_s: 30.0,
             max_embryos: None,
+            target: Target::Yolk,
         }
     }
 }

@@ -41,7 +41,7 @@ mod report;
 pub mod sink;
 mod state;
 
-pub use config::JobConfig;
+pub use config::{JobConfig, Target};
 pub use error::ControlError;
 pub use fault::{Device, StepError};
 pub use focusing::{run_autofocus, AutofocusRun};

@@ -5,11 +5,12 @@
 //! - cameras: [`sequence::SequenceCamera`] (image files at a rate),
 //!   [`zstack`] (a z-stack on disk as a camera and a focus drive),
 //!   [`mcap::McapCamera`] (the frames of a recorded run), [`v4l2`] (USB/UVC
-//!   cameras, capture behind the `v4l2` feature);
+//!   cameras, capture behind the `v4l2` feature), [`stream::StreamCamera`]
+//!   (frames from a bridge process over a local socket);
 //! - [`mp285::Mp285Manipulator`] and [`focus_mp285::Mp285Focus`]: the MP-285
 //!   driver as the manipulator and as a focus drive;
 //! - [`injector_serial`]: a pulse on a serial control line, or a `P <ms>` command box;
-//! - [`stage::FixedStage`]: the one field of a rig without a motorised stage;
+//! - [`stage`]: the dish stage, fixed, moved by hand (with a prompt) or on an MP-285;
 //! - [`imagefile`]: decoding and writing the image files the cameras and commands read.
 //!
 //! Each backend takes the job's clock when it is made and reads time only
@@ -23,5 +24,6 @@ pub mod mcap;
 pub mod mp285;
 pub mod sequence;
 pub mod stage;
+pub mod stream;
 pub mod v4l2;
 pub mod zstack;

@@ -4,8 +4,9 @@
 //! simulated rig. The tip finder matches the file's `[tip]` template (the
 //! picture of this rig's pipette), never the simulator's rendered one.
 //!
-//! A rig file has no dish stage section yet (the operator moves the dish by
-//! hand), so the job gets `FixedStage`: one field of view at (0, 0).
+//! The dish stage is the file's `[stage]`: one fixed field, a second MP-285,
+//! or the operator moving the dish by hand, prompted on the terminal (the
+//! question on stderr, the answer, Enter or "s", on stdin) before each field.
 
 use std::io::Write;
 use std::sync::Arc;
@@ -14,7 +15,7 @@ use anyhow::Context;
 use config::{open, RigConfig};
 use control::calibrate::Calibration;
 use control::{Job, JobReport, Rig};
-use devices::stage::FixedStage;
+use devices::stage::LinePrompt;
 use rig::SystemClock;
 
 use super::sink::RunSink;
@@ -36,12 +37,17 @@ pub fn run_real<W: Write>(
     // time starts with it, at the wall-clock time now.
     let clock = Arc::new(SystemClock::new());
     let epoch_ns = super::header::wall_epoch_ns();
-    let devices = open::real_devices(cfg, clock.clone())?;
+    let prompt = LinePrompt::new(std::io::BufReader::new(std::io::stdin()), std::io::stderr());
+    let devices = open::real_devices(cfg, clock.clone(), Box::new(prompt))?;
     let job_cfg = cfg.job_config();
+    let o = &cfg.optics;
     let optics = serde_json::json!({
-        "um_per_px": cfg.optics.um_per_px,
-        "depth_of_field_um": cfg.optics.depth_of_field_um,
-        "embryo_diameter_um": [cfg.optics.embryo_diameter_um.0, cfg.optics.embryo_diameter_um.1],
+        "na": o.microscope.na,
+        "magnification": o.microscope.magnification,
+        "wavelength_um": o.microscope.wavelength_um,
+        "um_per_px": o.um_per_px(),
+        "depth_of_field_um": o.depth_of_field_um(),
+        "embryo_diameter_um": [o.embryo_diameter_um.0, o.embryo_diameter_um.1],
     });
     let template_path = cfg
         .tip
@@ -60,7 +66,7 @@ pub fn run_real<W: Write>(
         camera: devices.camera,
         focus: devices.focus,
         manipulator: devices.manipulator,
-        stage: FixedStage,
+        stage: devices.stage,
         injector: devices.injector,
         clock: clock.clone(),
     };
