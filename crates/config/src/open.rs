@@ -311,13 +311,13 @@ pub fn camera<C: Clock>(
                 },
             };
             let at_device = failed("camera.device");
-            #[cfg(feature = "v4l2")]
+            #[cfg(target_os = "linux")]
             {
                 devices::v4l2::open(&device, &vcfg, clock)
                     .map(|cam| (RealCamera::V4l2(cam), None))
                     .map_err(|e| at_device(e.into()))
             }
-            #[cfg(not(feature = "v4l2"))]
+            #[cfg(not(target_os = "linux"))]
             match devices::v4l2::open(&device, &vcfg, clock) {
                 Err(e) => Err(at_device(e.into())),
                 Ok(never) => match never {},

@@ -62,7 +62,7 @@ pub enum RealCamera<C: Clock> {
     /// The frames of a recorded log.
     Mcap(McapCamera<C>),
     /// A V4L2 camera.
-    #[cfg(feature = "v4l2")]
+    #[cfg(target_os = "linux")]
     V4l2(devices::v4l2::V4l2Camera<C>),
     /// Frames from a bridge process.
     Stream(StreamCamera<C>),
@@ -75,7 +75,7 @@ impl<C: Clock> RealCamera<C> {
             Self::Sequence(c) => format!("({} files) ", c.files().len()),
             Self::Zstack(c) => format!("(z-stack of {} planes) ", c.planes().len()),
             Self::Mcap(c) => c.label(),
-            #[cfg(feature = "v4l2")]
+            #[cfg(target_os = "linux")]
             Self::V4l2(v) => format!("({:?}, driver rate {:.1} fps) ", v.format(), v.fps()),
             Self::Stream(s) => format!("(stream bridge at {}) ", s.address()),
         }
@@ -98,7 +98,7 @@ impl<C: Clock> Camera for RealCamera<C> {
             Self::Sequence(c) => c.size(),
             Self::Zstack(c) => c.size(),
             Self::Mcap(c) => c.size(),
-            #[cfg(feature = "v4l2")]
+            #[cfg(target_os = "linux")]
             Self::V4l2(c) => c.size(),
             Self::Stream(c) => c.size(),
         }
@@ -109,7 +109,7 @@ impl<C: Clock> Camera for RealCamera<C> {
             Self::Sequence(c) => Ok(c.grab(frame)?),
             Self::Zstack(c) => Ok(c.grab(frame)?),
             Self::Mcap(c) => Ok(c.grab(frame)?),
-            #[cfg(feature = "v4l2")]
+            #[cfg(target_os = "linux")]
             Self::V4l2(c) => Ok(c.grab(frame)?),
             Self::Stream(c) => Ok(c.grab(frame)?),
         }

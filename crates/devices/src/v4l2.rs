@@ -3,9 +3,9 @@
 //! MJPEG decoded), with the frame rate asked and the driver's timestamp kept.
 //!
 //! The pixel conversions and the format choice are plain functions, tested
-//! without a camera. The capture itself ([`V4l2Camera`]) needs the `v4l2`
-//! cargo feature, which builds the `v4l` crate's kernel-header bindings and
-//! so needs libclang at build time (not at run time: the binary stays static).
+//! without a camera. The capture itself ([`V4l2Camera`], Linux only) goes
+//! through the pure-Rust `linuxvideo` crate, so every build has it and the
+//! binary stays static.
 
 use thiserror::Error;
 
@@ -95,8 +95,8 @@ pub enum V4l2Error {
         /// The OS's reason.
         reason: String,
     },
-    /// This build has no V4L2 capture.
-    #[error("{device}: this build has no V4L2 capture (rebuild with `--features v4l2`)")]
+    /// This system has no V4L2 (it is not Linux).
+    #[error("{device}: V4L2 cameras need Linux")]
     NotBuilt {
         /// The device path.
         device: String,
@@ -228,17 +228,16 @@ pub struct V4l2Config {
     pub format: Option<PixelFormat>,
 }
 
-#[cfg(feature = "v4l2")]
+#[cfg(target_os = "linux")]
 mod capture;
-#[cfg(feature = "v4l2")]
+#[cfg(target_os = "linux")]
 pub use capture::{open, V4l2Camera};
 
-/// Opens a V4L2 camera; without the `v4l2` feature this says so.
+/// Opens a V4L2 camera; off Linux this says there is none.
 ///
 /// # Errors
-/// [`V4l2Error::Open`] when the device is missing, the setup errors, or
-/// [`V4l2Error::NotBuilt`] in a build without the feature.
-#[cfg(not(feature = "v4l2"))]
+/// [`V4l2Error::Open`] when the device is missing, else [`V4l2Error::NotBuilt`].
+#[cfg(not(target_os = "linux"))]
 pub fn open<C: clock::Clock>(
     device: &str,
     _cfg: &V4l2Config,
@@ -319,7 +318,6 @@ mod tests {
         assert_eq!(err.kind(), ErrorKind::Protocol);
     }
 
-    #[cfg(not(feature = "v4l2"))]
     #[test]
     fn a_missing_device_is_named_before_anything_else() {
         let cfg = V4l2Config {
@@ -335,5 +333,18 @@ mod tests {
             "{err}"
         );
         assert_eq!(err.kind(), ErrorKind::Disconnected);
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_file_that_is_not_a_camera_is_refused_with_its_name() {
+        let cfg = V4l2Config {
+            width: 1280,
+            height: 1024,
+            fps: 25.0,
+            format: None,
+        };
+        let err = open("/dev/null", &cfg, clock::SimClock::new()).expect_err("not a camera");
+        assert!(err.to_string().starts_with("/dev/null"), "{err}");
     }
 }
