@@ -48,6 +48,9 @@ enum Command {
     /// Serve a simulated MP-285 on a pseudo-terminal.
     #[command(name = "mp285-sim")]
     Mp285Sim(cmd::mp285_sim::Args),
+    /// The simulated world behind real interfaces (ptys, a stream camera); writes a rig file.
+    #[command(name = "rig-sim")]
+    RigSim(cmd::rig_sim::Args),
 }
 
 fn main() -> ExitCode {
@@ -65,6 +68,7 @@ fn main() -> ExitCode {
         Command::Doctor(a) => cmd::doctor::run(a),
         Command::Mp285(a) => cmd::mp285::run(a),
         Command::Mp285Sim(a) => cmd::mp285_sim::run(a),
+        Command::RigSim(a) => cmd::rig_sim::run(a),
     };
     match outcome {
         Ok(code) => code,

@@ -8,6 +8,7 @@ pub mod mp285;
 pub mod mp285_sim;
 pub mod recover;
 pub mod replay;
+pub mod rig_sim;
 pub mod run;
 pub mod serve;
 pub mod threshold;

@@ -16,6 +16,7 @@
 #![warn(missing_docs)]
 
 mod devices;
+pub mod hil;
 mod options;
 mod template;
 mod world;
@@ -70,12 +71,7 @@ impl SimRig {
     /// simulator itself is broken).
     pub fn new(seed: u64, opts: &SimOptions) -> Result<SimRig, SimError> {
         let clock = SimClock::new();
-        let mut rng = synth::rng::Rng::stream(seed, 0x4D50);
-        let start_um = [
-            rng.range(-1500.0, 1500.0).round(),
-            rng.range(-1500.0, 1500.0).round(),
-            rng.range(-1000.0, 1000.0).round(),
-        ];
+        let start_um = hil::manipulator_start_um(seed);
         let cfg = mp285::sim::SimConfig::default();
         let div = f64::from(cfg.status.step_div.max(1));
         let start_steps = start_um.map(|v| (v * div).round() as i32); // ok: |v| <= 1500 um

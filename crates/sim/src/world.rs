@@ -309,6 +309,14 @@ impl World {
         &self.mapping
     }
 
+    /// Dish embryos pierced by the tip that hold no sample.
+    pub(crate) fn pierced_without_sample(&self) -> usize {
+        self.embryos
+            .iter()
+            .filter(|e| e.spec.pierced && !e.spec.injected)
+            .count()
+    }
+
     fn to_px(&self, p: [f64; 2]) -> (f64, f64) {
         (
             (p[0] - self.stage_um[0]) / UM_PER_PX + 0.5 * WIDTH as f64,
