@@ -7,7 +7,6 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-mod annotate;
 mod cmd;
 mod console;
 mod error_line;

@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::Context;
 use vision::{DetectConfig, Detector, Embryo, ImageView};
 
-use crate::annotate::{Canvas, GREEN, RED};
+use runlog::annotate::{Canvas, GREEN, RED};
 
 /// Arguments of `microinject detect`.
 #[derive(Debug, clap::Args)]

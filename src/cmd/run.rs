@@ -7,11 +7,11 @@
 //! FILE` the rig file's settings drive the job, on its real devices unless
 //! every device is `sim`, and an accepted calibration is written back to it.
 
-pub mod header;
 mod real;
-pub(crate) mod report;
-pub mod sink;
 pub mod template;
+
+pub use runlog::header::SimRun;
+pub use runlog::{header, report, sink};
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -53,15 +53,6 @@ pub struct Args {
 
 /// The largest simulated dish accepted.
 const MAX_EMBRYOS: usize = 200;
-
-/// What a simulated run is made from; logged first so `replay` can run it again.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct SimRun {
-    /// Dish seed.
-    pub seed: u64,
-    /// Embryos in the dish.
-    pub embryos: usize,
-}
 
 /// The simulated dish of `run`.
 ///

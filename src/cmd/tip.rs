@@ -15,7 +15,7 @@ use std::time::Instant;
 use anyhow::Context;
 use vision::{TipFinder, TipMatch, TipTemplate};
 
-use crate::annotate::{Canvas, GREEN, RED};
+use runlog::annotate::{Canvas, GREEN, RED};
 
 /// Arguments of `microinject tip`.
 #[derive(Debug, clap::Args)]

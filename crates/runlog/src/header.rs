@@ -13,7 +13,16 @@ use record::json::{RunConfig, SimDish, TipTemplateInfo};
 use sha2::{Digest, Sha256};
 use vision::TipTemplate;
 
-use super::SimRun;
+use crate::RunLogError;
+
+/// What a simulated run is made from; logged first so `replay` can run it again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimRun {
+    /// Dish seed.
+    pub seed: u64,
+    /// Embryos in the dish.
+    pub embryos: usize,
+}
 
 /// Log time of a simulated run's start: 2025-01-01T00:00:00Z, ns since the Unix epoch.
 pub const SIM_EPOCH_NS: u64 = 1_735_689_600_000_000_000;
@@ -68,8 +77,11 @@ pub fn sim_optics() -> Optics {
     }
 }
 
-fn to_value<T: serde::Serialize>(v: &T, what: &str) -> anyhow::Result<serde_json::Value> {
-    serde_json::to_value(v).map_err(|e| anyhow::anyhow!("cannot log the {what}: {e}"))
+fn to_value<T: serde::Serialize>(v: &T, what: &'static str) -> Result<serde_json::Value, RunLogError> {
+    serde_json::to_value(v).map_err(|e| RunLogError::Json {
+        what,
+        reason: e.to_string(),
+    })
 }
 
 /// The header of a simulated run (`run` or the console): the dish, the
@@ -83,7 +95,7 @@ pub fn sim_config(
     job: &JobConfig,
     template: &TipTemplate,
     config_file: Option<&Path>,
-) -> anyhow::Result<RunConfig> {
+) -> Result<RunConfig, RunLogError> {
     Ok(RunConfig {
         version: env!("CARGO_PKG_VERSION").into(),
         command: command.into(),
@@ -111,7 +123,7 @@ pub fn real_config(
     template_path: &Path,
     config_file: Option<&Path>,
     epoch_ns: u64,
-) -> anyhow::Result<RunConfig> {
+) -> Result<RunConfig, RunLogError> {
     Ok(RunConfig {
         version: env!("CARGO_PKG_VERSION").into(),
         command: COMMAND_RUN.into(),

@@ -20,6 +20,8 @@ use record::{palette, topics, Annotations, Level, Recorder};
 use rig::{Frame, Nanos};
 use vision::{Embryo, TipMatch};
 
+use crate::RunLogError;
+
 /// Control events to a recorder, stderr and pictures.
 pub struct RunSink<W: Write> {
     rec: Option<Recorder<W>>,
@@ -29,7 +31,8 @@ pub struct RunSink<W: Write> {
     progress: bool,
     /// Where each finished embryo's picture goes (`run --out`).
     pictures: Option<PathBuf>,
-    picture_error: Option<String>,
+    /// The first picture that could not be written: its file and why.
+    picture_error: Option<(PathBuf, String)>,
     /// The latest frame, copied only when pictures are wanted.
     last_frame: Frame,
     last_tip: Option<TipMatch>,
@@ -121,9 +124,12 @@ impl<W: Write> RunSink<W> {
     ///
     /// # Errors
     /// The file and the reason.
-    pub fn pictures_result(&self) -> anyhow::Result<()> {
+    pub fn pictures_result(&self) -> Result<(), RunLogError> {
         match &self.picture_error {
-            Some(e) => anyhow::bail!("{e}"),
+            Some(e) => Err(RunLogError::Picture {
+                path: e.0.clone(),
+                reason: e.1.clone(),
+            }),
             None => Ok(()),
         }
     }
@@ -132,7 +138,7 @@ impl<W: Write> RunSink<W> {
     ///
     /// # Errors
     /// The first write error of the run, or one from closing.
-    pub fn finish(&mut self) -> anyhow::Result<Option<W>> {
+    pub fn finish(&mut self) -> Result<Option<W>, RunLogError> {
         let w = match self.rec.take() {
             Some(rec) => match rec.finish() {
                 Ok(w) => Some(w),
@@ -144,7 +150,7 @@ impl<W: Write> RunSink<W> {
             None => None,
         };
         match &self.error {
-            Some(e) => anyhow::bail!("the log is incomplete: {e}"),
+            Some(e) => Err(RunLogError::Incomplete { reason: e.clone() }),
             None => Ok(w),
         }
     }
@@ -235,7 +241,7 @@ impl<W: Write> RunSink<W> {
             ),
             Ce::Row(r) => {
                 let mut ev = LogEvent::new("row", Some(r.index as u32), r.outcome.word());
-                ev.detail = super::report::row_json(r);
+                ev.detail = crate::report::row_json(r);
                 // Detection time is wall-clock time: in the table, never in
                 // the log, which must be the same bytes for the same seed.
                 if let Some(d) = ev.detail.as_object_mut() {
@@ -267,8 +273,11 @@ impl<W: Write> RunSink<W> {
         if view.is_empty() || self.picture_error.is_some() {
             return;
         }
-        if let Err(e) = super::report::embryo_png(dir, r, &view, self.last_tip.as_ref(), self.template_px) {
-            self.picture_error = Some(format!("{e:#}"));
+        if let Err(e) = crate::report::embryo_png(dir, r, &view, self.last_tip.as_ref(), self.template_px) {
+            self.picture_error = Some(match e {
+                RunLogError::Picture { path, reason } => (path, reason),
+                other => (dir.clone(), other.to_string()),
+            });
         }
     }
 
@@ -328,9 +337,8 @@ mod tests {
         let px: Vec<u8> = (0..72 * 40).map(|i| (i % 72 * 3) as u8).collect();
         let view = vision::ImageView::packed(&px, 72, 40).expect("view");
         let t = vision::TipTemplate::new(&view, (24, 20)).expect("template");
-        let run = super::super::SimRun { seed: 1, embryos: 1 };
-        super::super::header::sim_config("run", run, &control::JobConfig::default(), &t, None)
-            .expect("config")
+        let run = crate::header::SimRun { seed: 1, embryos: 1 };
+        crate::header::sim_config("run", run, &control::JobConfig::default(), &t, None).expect("config")
     }
 
     fn frame(seq: u64) -> Frame {

@@ -5,12 +5,12 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use anyhow::Context;
 use control::{EmbryoReport, JobReport};
 
 use vision::{ImageView, TipMatch};
 
 use crate::annotate::{Canvas, GREEN, RED, YELLOW};
+use crate::RunLogError;
 
 fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or_else(|| "-".into(), |v| format!("{v:.digits$}"))
@@ -80,7 +80,7 @@ pub fn table(report: &JobReport) -> String {
 }
 
 /// One results row as JSON (the `--out` table and the console's report).
-pub(crate) fn row_json(r: &EmbryoReport) -> serde_json::Value {
+pub fn row_json(r: &EmbryoReport) -> serde_json::Value {
     serde_json::json!({
         "embryo": r.index,
         "field": r.field,
@@ -221,14 +221,17 @@ pub fn focus_svg(curves: &[Vec<(f64, f64)>]) -> String {
 ///
 /// # Errors
 /// When the directory or a file cannot be written (named in the message).
-pub fn write_out(dir: &Path, report: &JobReport, curves: &[Vec<(f64, f64)>]) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+pub fn write_out(dir: &Path, report: &JobReport, curves: &[Vec<(f64, f64)>]) -> Result<(), RunLogError> {
+    std::fs::create_dir_all(dir).map_err(|e| RunLogError::io("cannot create", dir, e))?;
     let write = |name: &str, text: String| {
         let p = dir.join(name);
-        std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))
+        std::fs::write(&p, text).map_err(|e| RunLogError::io("cannot write", &p, e))
     };
     write("table.csv", csv(report))?;
-    let mut j = serde_json::to_string_pretty(&json(report)).context("report to JSON")?;
+    let mut j = serde_json::to_string_pretty(&json(report)).map_err(|e| RunLogError::Json {
+        what: "the results table",
+        reason: e.to_string(),
+    })?;
     j.push('\n');
     write("table.json", j)?;
     write("focus.svg", focus_svg(curves))?;
@@ -246,7 +249,7 @@ pub fn embryo_png(
     frame: &ImageView<'_>,
     tip: Option<&TipMatch>,
     tw: (f64, f64),
-) -> anyhow::Result<()> {
+) -> Result<(), RunLogError> {
     let mut c = Canvas::from_gray(frame);
     if let (Some(t), Some(axes), Some(angle)) = (r.target_px, r.axes_px, r.angle_deg) {
         c.ellipse(t.0, t.1, axes.0, axes.1, angle, 3.0, GREEN);
@@ -258,6 +261,8 @@ pub fn embryo_png(
         c.dot(m.tip.0, m.tip.1, 4.0, GREEN);
     }
     let p = dir.join(format!("embryo{:02}.png", r.index));
-    devices::imagefile::save_rgb_png(&p, &c.rgb, c.width, c.height)
-        .with_context(|| format!("cannot write {}", p.display()))
+    devices::imagefile::save_rgb_png(&p, &c.rgb, c.width, c.height).map_err(|e| RunLogError::Picture {
+        path: p.clone(),
+        reason: e.to_string(),
+    })
 }
