@@ -13,8 +13,6 @@ use std::process::ExitCode;
 
 use anyhow::Context as _;
 
-use crate::console;
-
 /// How many embryos a simulated dish may hold: more than a dish of real
 /// embryos in one field, and few enough to render.
 const EMBRYOS: std::ops::RangeInclusive<u64> = 1..=200;

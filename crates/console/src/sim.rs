@@ -20,7 +20,8 @@ use super::backend::{Backend, Finish, Publish};
 use super::guard::{Flags, GuardCamera, GuardManipulator, HaltingStop};
 use super::sink::{ConsoleSink, Pace};
 use super::state::{Event, Shot};
-use crate::cmd::run::{header, sink::RunSink, template, SimRun};
+use runlog::header::{self, SimRun};
+use runlog::sink::RunSink;
 
 /// The run's log sink (the same adapter `microinject run` uses).
 type LogSink = RunSink<BufWriter<File>>;
@@ -80,8 +81,9 @@ impl SimBackend {
             ..JobConfig::default()
         };
         cfg.validate()?;
-        let finder = template::sim_tip_finder().context("cannot build the tip template")?;
-        let template_px = template::size_px();
+        let finder = TipFinder::new(sim::tip_template().context("cannot build the tip template")?);
+        let (tw, th) = sim::TIP_TEMPLATE_SIZE;
+        let template_px = (tw as f64, th as f64);
         let rec =
             record::create_file(log_path).with_context(|| format!("cannot create {}", log_path.display()))?;
         let mut log = RunSink::new(Some(rec), template_px, false);
@@ -450,7 +452,7 @@ fn sink_embryos(embryos: &[vision::Embryo]) -> Vec<super::state::EmbryoInfo> {
 
 /// One run of Cell Auto Microinject as the report's JSON: the results table.
 fn report_json(r: &JobReport) -> serde_json::Value {
-    let rows: Vec<serde_json::Value> = r.rows.iter().map(crate::cmd::run::report::row_json).collect();
+    let rows: Vec<serde_json::Value> = r.rows.iter().map(runlog::report::row_json).collect();
     serde_json::json!({
         "rows": rows,
         "injected": r.injected(),

@@ -41,6 +41,14 @@ pub struct HaltingStop {
     pub flags: Arc<Flags>,
 }
 
+impl std::fmt::Debug for HaltingStop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HaltingStop")
+            .field("flags", &self.flags)
+            .finish_non_exhaustive()
+    }
+}
+
 impl StopHandle for HaltingStop {
     fn stop(&self) {
         // Refuse first, so that nothing queued behind the interrupted move starts.
