@@ -1,4 +1,10 @@
-//! `microinject serve`: the operator console in a browser.
+//! `microinject serve`: the operator console in a browser, on the
+//! simulated rig, or with `--config rig.toml` on the devices of a rig file
+//! (the same devices and control code as `run --config`).
+//!
+//! SIGINT or SIGTERM interrupts the manipulator at once, then ends the
+//! session as Exit does (the action under way stops at its next step, the
+//! log is closed with its summary, report.json written) and exits 130.
 //!
 //! Binds 127.0.0.1:8285 by default. Any other address needs `--bind` and a
 //! token: from `--token-file FILE`, the `MICROINJECT_TOKEN` environment
@@ -12,6 +18,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context as _;
+use config::RigConfig;
+
+use crate::signal;
 
 /// How many embryos a simulated dish may hold: more than a dish of real
 /// embryos in one field, and few enough to render.
@@ -26,9 +35,12 @@ const TOKEN_FILE_MAX: u64 = 4096;
 /// Arguments of `microinject serve`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Drive the simulated rig (the default until real backends are configured).
+    /// Drive the simulated rig (the default without --config).
     #[arg(long)]
     pub sim: bool,
+    /// A rig file: drive its devices (as `run --config` does).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
     /// Address to listen on; anything but loopback needs a token.
     #[arg(long, default_value = "127.0.0.1:8285", value_name = "ADDR")]
     pub bind: SocketAddr,
@@ -111,21 +123,65 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if !(args.speed.is_finite() && args.speed >= 0.0) {
         anyhow::bail!("--speed must be a number >= 0, got {}", numfmt::Num(args.speed));
     }
+    // Refused before anything is created, so a bad file leaves nothing behind.
+    let rig_cfg = match &args.config {
+        Some(p) => Some(RigConfig::load(p).map_err(|e| anyhow::anyhow!("--config {e}"))?),
+        None => None,
+    };
+    let real = rig_cfg.as_ref().filter(|c| !c.is_simulated());
+    if args.sim && real.is_some() {
+        anyhow::bail!("--sim with --config naming real devices: drop one of them");
+    }
+    let watch = signal::watch().context("cannot watch SIGINT and SIGTERM")?;
     let run_dir = args.out.clone().unwrap_or_else(console::worker::default_run_dir);
     std::fs::create_dir_all(&run_dir).with_context(|| format!("cannot create {}", run_dir.display()))?;
     let log_path = args.log.clone().unwrap_or_else(|| run_dir.join("console.mcap"));
-    let backend = console::sim::SimBackend::new(args.seed, args.embryos as usize, args.speed, &log_path)?;
+    let shutdown = console::Shutdown::new();
+    let backend: Box<dyn console::backend::Backend> = match real {
+        Some(c) => {
+            let prompt = console::prompt::ConsolePrompt::new(shutdown.clone());
+            let b = console::real::RealBackend::open(c, &log_path, Box::new(prompt.clone()))?;
+            Box::new(b.with_prompt(prompt))
+        }
+        None => Box::new(console::sim::SimBackend::new(
+            args.seed,
+            args.embryos as usize,
+            args.speed,
+            &log_path,
+        )?),
+    };
+    // Motion stops first, at once; then the session ends like Exit.
+    let stop = backend.stop_handle();
+    let ending = shutdown.clone();
+    watch.on_signal(move || {
+        stop.stop();
+        ending.request();
+    });
     let cfg = console::Config {
         bind: args.bind,
         token,
         run_dir: run_dir.clone(),
         log_path: log_path.clone(),
+        shutdown,
     };
-    console::serve(cfg, Box::new(backend), |url| {
+    let served = console::serve(cfg, backend, |url| {
         // The first line is the URL (scripts and tests read it); then where files go.
         println!("{url}");
         println!("run directory {}, log {}", run_dir.display(), log_path.display());
         let _ = std::io::stdout().flush();
-    })?;
+    });
+    if let Some(sig) = watch.caught() {
+        served?;
+        return Err(signal::Stopped {
+            signal: sig,
+            what: format!(
+                "the console (motion interrupted; log {} closed, report in {})",
+                log_path.display(),
+                run_dir.display()
+            ),
+        }
+        .into());
+    }
+    served?;
     Ok(ExitCode::SUCCESS)
 }

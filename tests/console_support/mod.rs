@@ -159,10 +159,24 @@ impl Console {
     /// Starts the console on `bind` with `extra` arguments and `env`
     /// variables (the token variable is unset unless `env` sets it).
     pub fn start_env(bind: &str, extra: &[&str], env: &[(&str, &str)]) -> Console {
+        let mut args = vec!["--sim"];
+        args.extend_from_slice(extra);
+        Self::spawn(bind, &args, env)
+    }
+
+    /// Starts the console on the devices of the rig file `config`.
+    pub fn start_config(config: &Path, extra: &[&str]) -> Console {
+        let config = config.to_str().expect("a UTF-8 path");
+        let mut args = vec!["--config", config];
+        args.extend_from_slice(extra);
+        Self::spawn("127.0.0.1:0", &args, &[])
+    }
+
+    fn spawn(bind: &str, extra: &[&str], env: &[(&str, &str)]) -> Console {
         let tmp = tempfile::tempdir().expect("temp dir");
         let run_dir = tmp.path().join("run");
         let mut child = Command::new(env!("CARGO_BIN_EXE_microinject"))
-            .args(["serve", "--sim", "--bind", bind, "--out"])
+            .args(["serve", "--bind", bind, "--out"])
             .arg(&run_dir)
             .args(extra)
             .env_remove("MICROINJECT_TOKEN")

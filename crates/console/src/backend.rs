@@ -70,6 +70,10 @@ pub trait Backend: Send {
     fn microinject(&mut self, out: &dyn Publish, finish: &Finish) -> anyhow::Result<String>;
     /// Logs that the operator saved `shot` to `image` (for the MCAP).
     fn note_saved(&mut self, shot: &Shot, image: &Path) -> anyhow::Result<()>;
+    /// The questions this rig may ask the operator (a manual stage), if any.
+    fn prompt(&self) -> Option<super::prompt::ConsolePrompt> {
+        None
+    }
     /// Closes the log cleanly and writes the report into `run_dir`; returns the report's path.
     fn finish(self: Box<Self>, run_dir: &Path) -> anyhow::Result<std::path::PathBuf>;
 }

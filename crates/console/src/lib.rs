@@ -12,6 +12,9 @@
 pub mod access;
 pub mod backend;
 pub mod guard;
+pub mod prompt;
+pub mod real;
+pub mod rig_backend;
 pub mod server;
 pub mod sim;
 pub mod sink;
@@ -45,6 +48,35 @@ pub struct Config {
     pub run_dir: PathBuf,
     /// The MCAP log.
     pub log_path: PathBuf,
+    /// Ends the session from outside (a signal), as Exit does.
+    pub shutdown: Shutdown,
+}
+
+/// Ends a console session from outside the page, as Exit does: the action
+/// under way stops at its next step, the log is closed with its summary and
+/// the report written. Cheap to clone; safe to call from a signal's thread.
+#[derive(Debug, Clone, Default)]
+pub struct Shutdown {
+    flag: Arc<std::sync::atomic::AtomicBool>,
+    finish: Finish,
+}
+
+impl Shutdown {
+    /// Not asked yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Asks the session to end.
+    pub fn request(&self) {
+        self.flag.store(true, std::sync::atomic::Ordering::SeqCst);
+        self.finish.request();
+    }
+
+    /// Whether the end was asked for.
+    pub fn requested(&self) -> bool {
+        self.flag.load(std::sync::atomic::Ordering::SeqCst)
+    }
 }
 
 /// Whether `token` can be put in a URL and a page as is.
@@ -65,7 +97,9 @@ pub fn serve(cfg: Config, backend: Box<dyn Backend>, started: impl FnOnce(&str))
         cfg.log_path.clone(),
         backend.um_per_px(),
     ));
-    let finish = Finish::new();
+    // A shutdown asks the running action to finish through the same flag as Exit.
+    let finish = cfg.shutdown.finish.clone();
+    let shutdown = cfg.shutdown.clone();
     let (tx, rx) = mpsc::channel();
     let listener =
         std::net::TcpListener::bind(cfg.bind).with_context(|| format!("cannot listen on {}", cfg.bind))?;
@@ -80,6 +114,7 @@ pub fn serve(cfg: Config, backend: Box<dyn Backend>, started: impl FnOnce(&str))
         worker: tx,
         stop: backend.stop_handle(),
         finish: finish.clone(),
+        prompt: backend.prompt(),
     });
     let server = server::http::Server::start(listener, server::http::Limits::default(), server::handler(ctx))
         .context("cannot start the console's HTTP server")?;
@@ -88,7 +123,7 @@ pub fn serve(cfg: Config, backend: Box<dyn Backend>, started: impl FnOnce(&str))
     let worker_shared = shared.clone();
     let worker = std::thread::Builder::new()
         .name("console-rig".into())
-        .spawn(move || worker::run(backend, worker_shared, rx, finish))
+        .spawn(move || worker::run(backend, worker_shared, rx, finish, shutdown))
         .context("cannot start the rig worker")?;
     let worker_result = worker.join();
     if worker_result.is_err() {

@@ -200,6 +200,8 @@ function render(s) {
   if (!you && lease) { lease = null; sessionStorage.removeItem("microinject-lease"); }
   $("operator-text").textContent = you ? "you have control"
     : s.operator.held ? "viewing (read-only): " + s.operator.name + " has control" : "viewing (read-only)";
+  $("prompt").hidden = !s.prompt;
+  $("prompt-text").textContent = s.prompt || "";
   $("claim").hidden = you;
   $("claim").disabled = s.operator.held;
   $("release").hidden = !you;

@@ -56,6 +56,8 @@ pub struct Ctx {
     pub stop: Arc<dyn StopHandle>,
     /// Asks a long action to end at the next safe point.
     pub finish: Finish,
+    /// The rig's questions to the operator, if it asks any.
+    pub prompt: Option<crate::prompt::ConsolePrompt>,
 }
 
 impl std::fmt::Debug for Ctx {
@@ -268,6 +270,18 @@ fn post(
     {
         return error(403, "take control first: another operator or none holds it");
     }
+    if action == Action::Continue {
+        // The worker is busy running the job that asked: the answer goes straight to it.
+        let answered = ctx
+            .prompt
+            .as_ref()
+            .is_some_and(|p| p.answer(devices::stage::Answer::Continue));
+        return if answered {
+            json(202, &serde_json::json!({ "accepted": "continue" }))
+        } else {
+            error(409, "there is no question to continue from")
+        };
+    }
     if let Err(why) = ctx.shared.accept(action) {
         return error(409, why);
     }
@@ -283,6 +297,10 @@ fn post(
 fn emergency_stop(ctx: &Ctx) {
     // Motion first: the interrupt is a flag the driver polls, no lock.
     ctx.stop.stop();
+    // A job waiting for the operator to move the dish stops too.
+    if let Some(p) = &ctx.prompt {
+        p.answer(devices::stage::Answer::Stop);
+    }
     let mut s = ctx.shared.lock();
     s.stopped = true;
     let line = "EMERGENCY STOP: motion interrupted".to_string();
@@ -298,13 +316,15 @@ fn state_json(ctx: &Ctx, lease: Option<&str>) -> Reply {
         (l.holder_name(now), you)
     };
     let s = ctx.shared.lock();
+    let question = ctx.prompt.as_ref().and_then(|p| p.question());
     let enabled: serde_json::Map<String, serde_json::Value> = Action::ALL
         .into_iter()
         .map(|a| {
-            (
-                a.slug().to_string(),
-                serde_json::Value::Bool(s.allowed(a).is_ok()),
-            )
+            let on = match a {
+                Action::Continue => question.is_some(),
+                _ => s.allowed(a).is_ok(),
+            };
+            (a.slug().to_string(), serde_json::Value::Bool(on))
         })
         .collect();
     let frame = s.shot.as_ref().map(|shot| {
@@ -318,6 +338,7 @@ fn state_json(ctx: &Ctx, lease: Option<&str>) -> Reply {
         "live": s.live,
         "busy": s.busy.map(Action::slug),
         "exiting": s.exiting,
+        "prompt": question,
         "exited": s.exited,
         "stopped": s.stopped,
         "frame": frame,

@@ -1,65 +1,19 @@
-//! The console's backend on the simulated rig (`serve --sim`): the seeded
-//! `sim::SimRig`, driven only through `control` (the autofocus, the
-//! whole sequence) and `vision` (Image Process), every event logged to the
-//! MCAP through run's own log sink. The console adds no rig logic of its own.
+//! The console on the simulated rig (plain `serve`): the seeded
+//! `sim::SimRig` with the settings `microinject run` uses on it.
 
-use std::fs::File;
-use std::io::BufWriter;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::Ordering;
-use std::sync::Arc;
+use std::path::Path;
 
 use anyhow::Context as _;
-use control::{Event as Ce, JobConfig, JobReport, Rig, Sink};
-use rig::{Camera, FocusDrive, Frame, Manipulator, StopHandle};
-use rig::{Clock, SimClock, SystemClock};
-use sim::{SimCamera, SimFocusDrive, SimInjector, SimManipulator, SimOptions, SimRig, SimStage};
-use vision::{Detector, TipFinder};
-
-use super::backend::{Backend, Finish, Publish};
-use super::guard::{Flags, GuardCamera, GuardManipulator, HaltingStop};
-use super::sink::{ConsoleSink, Pace};
-use super::state::{Event, Shot};
+use control::{JobConfig, Rig};
+use rig::SimClock;
 use runlog::header::{self, SimRun};
-use runlog::sink::RunSink;
+use sim::{SimCamera, SimFocusDrive, SimInjector, SimManipulator, SimOptions, SimRig, SimStage};
+use vision::TipFinder;
 
-/// The run's log sink (the same adapter `microinject run` uses).
-type LogSink = RunSink<BufWriter<File>>;
-
-type SimConsoleRig = Rig<
-    GuardCamera<SimCamera>,
-    SimFocusDrive,
-    GuardManipulator<SimManipulator>,
-    SimStage,
-    SimInjector,
-    SimClock,
->;
+use crate::rig_backend::{LogSink, Parts, RigBackend};
 
 /// The simulated rig behind the console.
-pub struct SimBackend {
-    rig: Option<SimConsoleRig>,
-    cfg: JobConfig,
-    finder: TipFinder,
-    detector: Detector,
-    log: LogSink,
-    template_px: (f64, f64),
-    flags: Arc<Flags>,
-    stop: Arc<dyn StopHandle>,
-    speed: f64,
-    embryos: usize,
-    frame: Frame,
-    manip_um: Option<[f64; 3]>,
-    reports: Vec<JobReport>,
-    seed: u64,
-}
-
-impl std::fmt::Debug for SimBackend {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SimBackend")
-            .field("seed", &self.seed)
-            .finish_non_exhaustive()
-    }
-}
+pub type SimBackend = RigBackend<SimCamera, SimFocusDrive, SimManipulator, SimStage, SimInjector, SimClock>;
 
 impl SimBackend {
     /// A simulated dish of `embryos` from `seed`, logging to `log_path`;
@@ -68,8 +22,9 @@ impl SimBackend {
     /// # Errors
     /// When the log cannot be created or the simulated rig cannot start.
     pub fn new(seed: u64, embryos: usize, speed: f64, log_path: &Path) -> anyhow::Result<Self> {
+        let embryos = embryos.max(1);
         let opts = SimOptions {
-            embryos: embryos.max(1),
+            embryos,
             ..SimOptions::default()
         };
         let sim = SimRig::new(seed, &opts).context("the simulated rig did not start")?;
@@ -82,15 +37,11 @@ impl SimBackend {
         };
         cfg.validate()?;
         let finder = TipFinder::new(sim::tip_template().context("cannot build the tip template")?);
-        let (tw, th) = sim::TIP_TEMPLATE_SIZE;
-        let template_px = (tw as f64, th as f64);
         let rec =
             record::create_file(log_path).with_context(|| format!("cannot create {}", log_path.display()))?;
-        let mut log = RunSink::new(Some(rec), template_px, false);
-        let run = SimRun {
-            seed,
-            embryos: embryos.max(1),
-        };
+        let (tw, th) = sim::TIP_TEMPLATE_SIZE;
+        let mut log = LogSink::new(Some(rec), (tw as f64, th as f64), false);
+        let run = SimRun { seed, embryos };
         log.start(&header::sim_config(
             header::COMMAND_SERVE,
             run,
@@ -98,11 +49,6 @@ impl SimBackend {
             finder.template(),
             None,
         )?);
-        let flags = Arc::new(Flags::default());
-        let stop: Arc<dyn StopHandle> = Arc::new(HaltingStop {
-            inner: sim.manipulator.stop_handle(),
-            flags: flags.clone(),
-        });
         let SimRig {
             camera,
             focus,
@@ -112,352 +58,27 @@ impl SimBackend {
             clock,
             ..
         } = sim;
-        let mut rig = Rig {
-            camera: GuardCamera {
-                inner: camera,
-                flags: flags.clone(),
-            },
+        let rig = Rig {
+            camera,
             focus,
-            manipulator: GuardManipulator {
-                inner: manipulator,
-                flags: flags.clone(),
-            },
+            manipulator,
             stage,
             injector,
             clock,
         };
-        // One position read at start; the live view never polls the MP-285
-        // (a query while the hand wheel turns can crash a real one).
-        let manip_um = rig.manipulator.position_um().ok();
-        let mut wire = Vec::new();
-        rig.manipulator.drain_wire(&mut wire);
-        for w in &wire {
-            log.event(w.t_ns, &Ce::Wire(w));
-        }
-        note(
-            &mut log,
-            rig.clock.now_ns(),
-            &format!("session start: seed {seed}, {embryos} embryos"),
-        );
-        Ok(SimBackend {
-            rig: Some(rig),
-            cfg,
-            finder,
-            template_px,
-            detector: Detector::new(),
-            log,
-            flags,
-            stop,
-            speed,
-            embryos: embryos.max(1),
-            frame: Frame::new(),
-            manip_um,
-            reports: Vec::new(),
-            seed,
-        })
-    }
-
-    /// Clears an emergency stop: a new action is the operator's decision to move again.
-    fn start_action(&mut self) {
-        self.flags.halted.store(false, Ordering::SeqCst);
-        // Only Exit sets `closing`, and no action starts after Exit.
-        self.flags.closing.store(false, Ordering::SeqCst);
-    }
-}
-
-/// What a new [`ConsoleSink`] starts from.
-struct Start {
-    flags: Arc<Flags>,
-    speed: f64,
-    of: usize,
-    z_um: Option<f64>,
-    manip_um: Option<[f64; 3]>,
-}
-
-/// Logs an operator action, in the run's log topic.
-fn note(log: &mut LogSink, t_ns: rig::Nanos, what: &str) {
-    let message = format!("console: {what}");
-    log.event(
-        t_ns,
-        &Ce::Log {
-            level: control::Level::Info,
-            message: &message,
-        },
-    );
-}
-
-fn sink<'a>(
-    out: &'a dyn Publish,
-    log: &'a mut LogSink,
-    finish: &'a Finish,
-    template_px: (f64, f64),
-    start: Start,
-) -> ConsoleSink<'a> {
-    ConsoleSink {
-        out,
-        log,
-        pace: Pace::new(start.speed),
-        finish,
-        flags: start.flags,
-        template_px,
-        of: start.of,
-        z_um: start.z_um,
-        manip_um: start.manip_um,
-        rows: 0,
-        embryo: 0,
-    }
-}
-
-impl Backend for SimBackend {
-    fn um_per_px(&self) -> f64 {
-        self.cfg.um_per_px
-    }
-
-    fn fps(&self) -> f64 {
-        1e9 / sim::FRAME_NS as f64
-    }
-
-    fn stop_handle(&self) -> Arc<dyn StopHandle> {
-        self.stop.clone()
-    }
-
-    fn positions(&mut self) -> (Option<f64>, Option<[f64; 3]>) {
-        let z = self.rig.as_mut().and_then(|r| r.focus.z_um().ok());
-        (z, self.manip_um)
-    }
-
-    fn grab(&mut self) -> anyhow::Result<Shot> {
-        let rig = self.rig.as_mut().context("the rig is busy")?;
-        rig.camera.inner.grab(&mut self.frame)?;
-        let z_um = rig.focus.z_um().ok();
-        Ok(Shot {
-            frame: self.frame.clone(),
-            z_um,
-            manip_um: self.manip_um,
-        })
-    }
-
-    fn autofocus(&mut self, out: &dyn Publish, finish: &Finish) -> anyhow::Result<String> {
-        self.start_action();
-        let (lo, hi) = self.cfg.focus_range_um;
-        let mut af = control::autofocus::AutofocusConfig::new(lo, hi);
-        af.coarse_um = self.cfg.coarse_um;
-        af.fine_um = self.cfg.fine_um;
-        af.frame_budget = self.cfg.focus_frame_budget;
-        out.publish(Event::FocusStart);
-        let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
-        let rig = self.rig.as_mut().context("the rig is busy")?;
-        let z0 = rig.focus.z_um().ok();
-        // Upward from where the drive stands, as the sequence's own field autofocus does.
-        if let Some(z) = z0 {
-            af.start_um = z.clamp(lo, hi);
-        }
-        note(&mut self.log, rig.clock.now_ns(), "Cell Autofocus");
-        let start = Start {
-            flags,
-            speed,
-            of,
-            z_um: z0,
-            manip_um,
-        };
-        let mut sink = sink(out, &mut self.log, finish, self.template_px, start);
-        let run = control::run_autofocus(
-            &mut rig.camera,
-            &mut rig.focus,
-            &rig.clock,
-            af,
-            None,
-            &mut self.frame,
-            &mut sink,
-        );
-        let run = match run {
-            Ok(r) => r,
-            Err(e) => {
-                out.publish(Event::FocusDone { best_z_um: None });
-                return Err(e.into());
-            }
-        };
-        let best = run.outcome.z_um();
-        out.publish(Event::FocusDone { best_z_um: best });
-        sink.z_um = rig.focus.z_um().ok();
-        out.publish(Event::Positions {
-            z_um: sink.z_um,
-            manip_um: None,
-        });
-        // Show the image at the chosen focus.
-        if rig.camera.grab(&mut self.frame).is_ok() {
-            let t = rig.clock.now_ns();
-            sink.event(t, &Ce::Frame(&self.frame));
-        }
-        Ok(match best {
-            Some(z) => format!("best z {z:.1} um in {} frames", run.curve.len()),
-            None => format!("no focus found in {} frames", run.curve.len()),
-        })
-    }
-
-    fn image_process(&mut self, out: &dyn Publish) -> anyhow::Result<String> {
-        self.start_action();
-        let finish = Finish::new();
-        let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
-        let rig = self.rig.as_mut().context("the rig is busy")?;
-        let z0 = rig.focus.z_um().ok();
-        note(&mut self.log, rig.clock.now_ns(), "Image Process");
-        let start = Start {
-            flags,
-            speed,
-            of,
-            z_um: z0,
-            manip_um,
-        };
-        let mut sink = sink(out, &mut self.log, &finish, self.template_px, start);
-        rig.camera.grab(&mut self.frame)?;
-        let t = rig.clock.now_ns();
-        sink.event(t, &Ce::Frame(&self.frame));
-        let view = self.frame.view()?;
-        // The detection time shown is compute time, measured at the edge.
-        let watch = SystemClock::new();
-        let seen = control::image_process(
-            &mut self.detector,
-            &mut self.finder,
-            &view,
-            &self.cfg,
-            Some(&watch),
-        )?;
-        let (embryos, tip) = (&seen.embryos, seen.tip);
-        let detect_ms = seen.detect_ms.unwrap_or(0.0);
-        let seq = self.frame.seq;
-        sink.event(
-            t,
-            &Ce::Detections {
-                frame_seq: seq,
+        let mut about = serde_json::Map::new();
+        about.insert("seed".into(), seed.into());
+        Ok(RigBackend::from_parts(
+            rig,
+            Parts {
+                cfg,
+                finder,
+                log,
+                speed,
                 embryos,
+                fps: 1e9 / sim::FRAME_NS as f64,
+                about,
             },
-        );
-        sink.event(
-            t,
-            &Ce::Tip {
-                frame_seq: seq,
-                tip: tip.as_ref(),
-            },
-        );
-        let alive = embryos.iter().filter(|e| !e.dead).count();
-        out.publish(Event::Detections {
-            embryos: sink_embryos(embryos),
-            elapsed_ms: Some(detect_ms),
-        });
-        // The embryo the sequence would inject first.
-        let target = seen.first.map(|i| [embryos[i].center.0, embryos[i].center.1]);
-        out.publish(Event::Target(target));
-        Ok(format!(
-            "{} embryo(s) ({} dead) in {:.0} ms; tip {}",
-            embryos.len(),
-            embryos.len() - alive,
-            detect_ms,
-            match tip {
-                Some(m) => format!("at ({:.1}, {:.1}) px, score {:.3}", m.tip.0, m.tip.1, m.score),
-                None => "not found".into(),
-            }
         ))
     }
-
-    fn microinject(&mut self, out: &dyn Publish, finish: &Finish) -> anyhow::Result<String> {
-        self.start_action();
-        let rig = self.rig.take().context("the rig is busy")?;
-        let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
-        let z0 = None;
-        let t = rig.clock.now_ns();
-        note(&mut self.log, t, "Cell Auto Microinject");
-        let start = Start {
-            flags,
-            speed,
-            of,
-            z_um: z0,
-            manip_um,
-        };
-        let mut sink = sink(out, &mut self.log, finish, self.template_px, start);
-        let finder = self.finder.clone();
-        let job = control::Job::new(rig, self.cfg.clone(), finder, &mut sink);
-        let mut job = match job {
-            Ok(j) => j.with_stopwatch(Box::new(SystemClock::new())),
-            Err(e) => return Err(e.into()),
-        };
-        let report = job.run();
-        let mut rig = job.into_rig();
-        self.manip_um = sink.manip_um;
-        drop(sink);
-        self.manip_um = rig.manipulator.position_um().ok().or(self.manip_um);
-        let mut wire = Vec::new();
-        rig.manipulator.drain_wire(&mut wire);
-        for w in &wire {
-            self.log.event(w.t_ns, &Ce::Wire(w));
-        }
-        out.publish(Event::Positions {
-            z_um: rig.focus.z_um().ok(),
-            manip_um: self.manip_um,
-        });
-        self.rig = Some(rig);
-        let summary = format!(
-            "{} of {} injected{}",
-            report.injected(),
-            report.rows.len(),
-            report
-                .stop_reason
-                .as_ref()
-                .map(|r| format!("; stopped safely: {r}"))
-                .unwrap_or_default()
-        );
-        let stopped = report.safe_stopped;
-        self.reports.push(report);
-        if stopped {
-            anyhow::bail!("{summary}");
-        }
-        Ok(summary)
-    }
-
-    fn note_saved(&mut self, shot: &Shot, image: &Path) -> anyhow::Result<()> {
-        note(
-            &mut self.log,
-            shot.frame.t_ns,
-            &format!("Save Image: {}", image.display()),
-        );
-        Ok(())
-    }
-
-    fn finish(mut self: Box<Self>, run_dir: &Path) -> anyhow::Result<PathBuf> {
-        let t = self.rig.as_ref().map(|r| r.clock.now_ns()).unwrap_or(0);
-        note(&mut self.log, t, "Exit");
-        let report = run_dir.join("report.json");
-        let runs: Vec<serde_json::Value> = self.reports.iter().map(report_json).collect();
-        let value = serde_json::json!({ "seed": self.seed, "runs": runs });
-        let text = serde_json::to_string_pretty(&value)?;
-        std::fs::write(&report, text).with_context(|| format!("cannot write {}", report.display()))?;
-        self.log.finish()?;
-        Ok(report)
-    }
-}
-
-fn sink_embryos(embryos: &[vision::Embryo]) -> Vec<super::state::EmbryoInfo> {
-    embryos
-        .iter()
-        .map(|e| super::state::EmbryoInfo {
-            center: [e.center.0, e.center.1],
-            axes: [e.axes.0, e.axes.1],
-            angle_deg: e.angle_deg,
-            block: e.block,
-            param1: e.param1,
-            dead: e.dead,
-        })
-        .collect()
-}
-
-/// One run of Cell Auto Microinject as the report's JSON: the results table.
-fn report_json(r: &JobReport) -> serde_json::Value {
-    let rows: Vec<serde_json::Value> = r.rows.iter().map(runlog::report::row_json).collect();
-    serde_json::json!({
-        "rows": rows,
-        "injected": r.injected(),
-        "safe_stopped": r.safe_stopped,
-        "stop_reason": r.stop_reason,
-        "elapsed_s": r.elapsed_ns as f64 * 1e-9,
-    })
 }

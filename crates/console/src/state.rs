@@ -34,11 +34,13 @@ pub enum Action {
     Exit,
     /// Emergency stop of all motion.
     Stop,
+    /// Continue: the operator did what the rig asked (moved the dish).
+    Continue,
 }
 
 impl Action {
     /// Every action, in the order of the page's buttons.
-    pub const ALL: [Action; 8] = [
+    pub const ALL: [Action; 9] = [
         Action::StartLive,
         Action::StopLive,
         Action::SaveImage,
@@ -47,6 +49,7 @@ impl Action {
         Action::Microinject,
         Action::Exit,
         Action::Stop,
+        Action::Continue,
     ];
 
     /// The name used in URLs (`/api/action/<name>`).
@@ -60,6 +63,7 @@ impl Action {
             Action::Microinject => "microinject",
             Action::Exit => "exit",
             Action::Stop => "stop",
+            Action::Continue => "continue",
         }
     }
 
@@ -79,6 +83,7 @@ impl Action {
             Action::Microinject => "Cell Auto Microinject",
             Action::Exit => "Exit",
             Action::Stop => "Stop",
+            Action::Continue => "Continue",
         }
     }
 

@@ -132,6 +132,7 @@ fn buttons_flow_through_server_and_worker() {
         token: None,
         run_dir: dir.clone(),
         log_path: dir.join("console.mcap"),
+        shutdown: super::Shutdown::new(),
     };
     let (tx, rx) = mpsc::channel();
     let server =

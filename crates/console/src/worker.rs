@@ -16,13 +16,24 @@ use super::state::{Action, Event, Saved, Shared, Shot};
 /// How often an idle worker looks at its channel.
 const IDLE_POLL: Duration = Duration::from_millis(100);
 
-/// Runs the worker until Exit (or until every sender is gone).
-pub fn run(mut backend: Box<dyn Backend>, shared: Arc<Shared>, rx: Receiver<Action>, finish: Finish) {
+/// Runs the worker until Exit, a shutdown, or until every sender is gone.
+pub fn run(
+    mut backend: Box<dyn Backend>,
+    shared: Arc<Shared>,
+    rx: Receiver<Action>,
+    finish: Finish,
+    shutdown: crate::Shutdown,
+) {
     let interval = Duration::from_secs_f64(1.0 / backend.fps().clamp(0.5, 200.0));
     let mut next_grab = Instant::now();
     let (z_um, manip_um) = backend.positions();
     shared.publish(Event::Positions { z_um, manip_um });
     loop {
+        if shutdown.requested() {
+            shared.lock().exiting = true;
+            shared.publish(Event::Status("signal: stopping like Exit".into()));
+            break;
+        }
         let live = shared.lock().live;
         let wait = if live {
             next_grab.saturating_duration_since(Instant::now())
@@ -112,7 +123,7 @@ fn handle(backend: &mut dyn Backend, shared: &Shared, action: Action, finish: &F
             shared.lock().busy = None;
             shared.publish(Event::Status(line));
         }
-        Action::Exit | Action::Stop => {}
+        Action::Exit | Action::Stop | Action::Continue => {}
     }
 }
 

@@ -112,6 +112,19 @@ pub fn sim_config(
     })
 }
 
+/// The optics of a real rig as its header logs them: the microscope, its
+/// depth of field and the embryo sizes looked for.
+pub fn real_optics(microscope: &Optics, embryo_diameter_um: (f64, f64)) -> serde_json::Value {
+    serde_json::json!({
+        "na": microscope.na,
+        "magnification": microscope.magnification,
+        "wavelength_um": microscope.wavelength_um,
+        "um_per_px": microscope.um_per_px,
+        "depth_of_field_um": microscope.depth_of_field_um(),
+        "embryo_diameter_um": [embryo_diameter_um.0, embryo_diameter_um.1],
+    })
+}
+
 /// The header of a run on real devices, whose log starts at `epoch_ns`.
 ///
 /// # Errors

@@ -40,15 +40,7 @@ pub fn run_real<W: Write>(
     let prompt = LinePrompt::new(std::io::BufReader::new(std::io::stdin()), std::io::stderr());
     let devices = open::real_devices(cfg, clock.clone(), Box::new(prompt))?;
     let job_cfg = cfg.job_config();
-    let o = &cfg.optics;
-    let optics = serde_json::json!({
-        "na": o.microscope.na,
-        "magnification": o.microscope.magnification,
-        "wavelength_um": o.microscope.wavelength_um,
-        "um_per_px": o.um_per_px(),
-        "depth_of_field_um": o.depth_of_field_um(),
-        "embryo_diameter_um": [o.embryo_diameter_um.0, o.embryo_diameter_um.1],
-    });
+    let optics = super::header::real_optics(&cfg.optics.microscope, cfg.optics.embryo_diameter_um);
     let template_path = cfg
         .tip
         .as_ref()
