@@ -6,67 +6,14 @@
 //! truth, printed on SIGTERM, says where every shot went. The log's time
 //! must never go back, across every topic and device.
 
-use std::io::Read as _;
+mod rig_sim_support;
+
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Stdio};
+
+use rig_sim_support::{start, stop};
 
 const BIN: &str = env!("CARGO_BIN_EXE_microinject");
-
-/// A running `rig-sim`, killed if the test fails before it is stopped.
-struct RigSim(Child);
-
-impl Drop for RigSim {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn start(seed: u64, embryos: usize, cfg: &Path) -> RigSim {
-    let child = Command::new(BIN)
-        .args([
-            "rig-sim",
-            "--seed",
-            &seed.to_string(),
-            "--embryos",
-            &embryos.to_string(),
-        ])
-        .arg("--write-config")
-        .arg(cfg)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("rig-sim starts");
-    let t0 = Instant::now();
-    while !cfg.exists() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "rig-sim wrote no rig file"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    RigSim(child)
-}
-
-/// SIGTERM, then the one JSON line of ground truth.
-fn stop(mut sim: RigSim) -> serde_json::Value {
-    let pid = sim.0.id().to_string();
-    let killed = Command::new("kill").args(["-TERM", &pid]).status().expect("kill");
-    assert!(killed.success());
-    let status = sim.0.wait().expect("rig-sim ends");
-    let mut out = String::new();
-    sim.0
-        .stdout
-        .take()
-        .expect("stdout")
-        .read_to_string(&mut out)
-        .expect("read");
-    assert!(status.success(), "rig-sim: {status:?}, stdout {out}");
-    let lines: Vec<&str> = out.lines().collect();
-    assert_eq!(lines.len(), 1, "one JSON line: {out}");
-    serde_json::from_str(lines[0]).expect("JSON truth")
-}
 
 /// Every message's log time, in file order, never goes back.
 fn assert_log_time_monotonic(log: &Path) -> usize {

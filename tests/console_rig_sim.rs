@@ -6,54 +6,12 @@
 
 mod console_support;
 
-use std::io::Read as _;
-use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+mod rig_sim_support;
+
+use std::time::Duration;
 
 use console_support::{request, wait_for, Console};
-
-const BIN: &str = env!("CARGO_BIN_EXE_microinject");
-
-struct RigSim(Child);
-
-impl Drop for RigSim {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn rig_sim(seed: u64, embryos: usize, cfg: &Path) -> RigSim {
-    let child = Command::new(BIN)
-        .args([
-            "rig-sim",
-            "--seed",
-            &seed.to_string(),
-            "--embryos",
-            &embryos.to_string(),
-        ])
-        .arg("--write-config")
-        .arg(cfg)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("rig-sim starts");
-    let t0 = Instant::now();
-    while !cfg.exists() {
-        assert!(t0.elapsed() < Duration::from_secs(20), "no rig file");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    RigSim(child)
-}
-
-fn sigterm(pid: u32) {
-    let ok = Command::new("kill")
-        .args(["-TERM", &pid.to_string()])
-        .status()
-        .expect("kill");
-    assert!(ok.success());
-}
+use rig_sim_support::{sigterm, start, stop};
 
 fn state(c: &Console) -> serde_json::Value {
     let r = request(c.addr, "GET", "/api/state", &[], None);
@@ -74,7 +32,7 @@ fn the_console_injects_the_hil_rig_through_the_real_drivers_and_sigterm_ends_it_
     let dir = tempfile::tempdir().expect("temp dir");
     let cfg = dir.path().join("rig.toml");
     let embryos = 2;
-    let mut sim = rig_sim(11, embryos, &cfg);
+    let sim = start(11, embryos, &cfg);
     let mut c = Console::start_config(&cfg, &[]);
     let lease = post(&c, "/api/claim", None, r#"{"name":"op"}"#).json()["lease"]
         .as_str()
@@ -122,16 +80,7 @@ fn the_console_injects_the_hil_rig_through_the_real_drivers_and_sigterm_ends_it_
         last = (t, format!("{} {m:?}", m.topic()).chars().take(300).collect());
     }
 
-    sigterm(sim.0.id());
-    sim.0.wait().expect("rig-sim ends");
-    let mut out = String::new();
-    sim.0
-        .stdout
-        .take()
-        .expect("stdout")
-        .read_to_string(&mut out)
-        .expect("read");
-    let truth: serde_json::Value = serde_json::from_str(out.trim()).expect("truth JSON");
+    let truth = stop(sim);
     assert_eq!(truth["into_yolk"], embryos, "{truth}");
     assert_eq!(truth["shots"], embryos, "{truth}");
     assert_eq!(truth["collisions"], 0, "{truth}");

@@ -216,6 +216,24 @@ pub fn real_devices<C: Clock + Clone>(
     })
 }
 
+/// The control sequence's rig over the devices of a rig file.
+pub type RealRig<C, K> =
+    control::Rig<RealCamera<C>, RealFocus<C>, RealManipulator<C>, RealStage<C>, RealInjector<C>, K>;
+
+impl<C: Clock> RealDevices<C> {
+    /// The devices as the control sequence takes them, on `clock`.
+    pub fn into_rig<K>(self, clock: K) -> RealRig<C, K> {
+        control::Rig {
+            camera: self.camera,
+            focus: self.focus,
+            manipulator: self.manipulator,
+            stage: self.stage,
+            injector: self.injector,
+            clock,
+        }
+    }
+}
+
 /// The dish stage of a rig file on `clock`; a manual stage asks `prompt`.
 ///
 /// # Errors

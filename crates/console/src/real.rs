@@ -11,7 +11,6 @@ use anyhow::Context as _;
 use config::open;
 use config::real::{RealCamera, RealFocus, RealInjector, RealManipulator, RealStage};
 use config::RigConfig;
-use control::Rig;
 use devices::stage::Prompt;
 use rig::SystemClock;
 use runlog::header;
@@ -67,14 +66,7 @@ impl RealBackend {
         )?;
         first.command = header::COMMAND_SERVE.into();
         log.start(&first);
-        let rig = Rig {
-            camera: devices.camera,
-            focus: devices.focus,
-            manipulator: devices.manipulator,
-            stage: devices.stage,
-            injector: devices.injector,
-            clock,
-        };
+        let rig = devices.into_rig(clock);
         let mut about = serde_json::Map::new();
         if let Some(p) = &cfg.path {
             about.insert("config".into(), p.display().to_string().into());

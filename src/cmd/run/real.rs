@@ -14,7 +14,7 @@ use std::sync::Arc;
 use anyhow::Context;
 use config::{open, RigConfig};
 use control::calibrate::Calibration;
-use control::{Job, JobReport, Rig};
+use control::{Job, JobReport};
 use devices::stage::LinePrompt;
 use rig::SystemClock;
 
@@ -54,14 +54,7 @@ pub fn run_real<W: Write>(
         cfg.path.as_deref(),
         epoch_ns,
     )?);
-    let rig = Rig {
-        camera: devices.camera,
-        focus: devices.focus,
-        manipulator: devices.manipulator,
-        stage: devices.stage,
-        injector: devices.injector,
-        clock: clock.clone(),
-    };
+    let rig = devices.into_rig(clock.clone());
     let mut job = Job::new(rig, job_cfg, finder, sink)
         .context("job settings")?
         .with_stopwatch(Box::new(clock));
