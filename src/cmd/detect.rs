@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::Context;
 use vision::{DetectConfig, DetectMethod, Detector, Ellipse, Embryo, ImageView, PaperRun};
 
-use crate::annotate::{Canvas, CYAN, GREEN, RED, YELLOW};
+use runlog::annotate::{Canvas, CYAN, GREEN, RED, YELLOW};
 
 /// Arguments of `microinject detect`.
 #[derive(Debug, clap::Args)]

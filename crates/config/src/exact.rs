@@ -34,6 +34,12 @@ pub(super) fn pair<'de, D: Deserializer<'de>>(d: D) -> Result<(f64, f64), D::Err
     array::<D, f64, 2>(d).map(|[a, b]| (a, b))
 }
 
+/// `deserialize_with` for a list of `[x, y]` points, each of exactly two values.
+pub(super) fn points<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<[f64; 2]>>, D::Error> {
+    let rows = Vec::<Exact<f64, 2>>::deserialize(d)?;
+    Ok(Some(rows.into_iter().map(|r| r.0).collect()))
+}
+
 /// `deserialize_with` for a 2x2 matrix written as two rows of two.
 pub(super) fn matrix2<'de, D: Deserializer<'de>>(d: D) -> Result<[[f64; 2]; 2], D::Error> {
     array::<D, Exact<f64, 2>, 2>(d).map(|rows| rows.map(|r| r.0))

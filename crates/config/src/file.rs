@@ -8,6 +8,7 @@ use serde::Deserialize;
 
 use super::calibration::CalibrationTable;
 use super::exact;
+use super::sections::{PipetteSection, StageKind, StageSection, TargetSection, MOVED};
 use super::tip::TipTable;
 use super::{
     Autofocus, ConfigError, Injection, Optics, RigConfig, Servo, MP285_MAX_SPEED_UM_S, MP285_TRAVEL_UM,
@@ -41,6 +42,8 @@ pub enum CameraKind {
     Zstack,
     /// The frames of a recorded MCAP log.
     Mcap,
+    /// Frames from a bridge process over a local socket (vendor SDKs, Micro-Manager).
+    Stream,
 }
 
 /// Pixel format asked of a V4L2 camera.
@@ -81,6 +84,8 @@ pub struct CameraSection {
     pub looped: bool,
     /// MCAP: the image topic to play.
     pub topic: Option<String>,
+    /// Stream: the bridge's address, `127.0.0.1:PORT` or `unix:PATH`.
+    pub address: Option<String>,
 }
 
 impl Default for CameraSection {
@@ -95,6 +100,7 @@ impl Default for CameraSection {
             path: None,
             looped: false,
             topic: None,
+            address: None,
         }
     }
 }
@@ -285,17 +291,25 @@ impl Default for InjectorSection {
 #[serde(deny_unknown_fields, default)]
 struct OpticsTable {
     um_per_px: f64,
-    depth_of_field_um: f64,
+    na: f64,
+    magnification: f64,
+    wavelength_um: f64,
     #[serde(deserialize_with = "exact::pair")]
     embryo_diameter_um: (f64, f64),
+    /// Computed now; read only to say so.
+    depth_of_field_um: Option<f64>,
 }
 
 impl Default for OpticsTable {
     fn default() -> Self {
+        let o = control::Optics::default();
         Self {
-            um_per_px: 2.0,
-            depth_of_field_um: 63.2,
+            um_per_px: o.um_per_px,
+            na: o.na,
+            magnification: o.magnification,
+            wavelength_um: o.wavelength_um,
             embryo_diameter_um: (1_000.0, 1_400.0),
+            depth_of_field_um: None,
         }
     }
 }
@@ -339,7 +353,8 @@ impl Default for ServoTable {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 struct InjectionTable {
-    depth_um: f64,
+    /// Moved to `[pipette]`; read only to say so.
+    depth_um: Option<f64>,
     pressure_kpa: f64,
     duration_ms: f64,
 }
@@ -347,7 +362,7 @@ struct InjectionTable {
 impl Default for InjectionTable {
     fn default() -> Self {
         Self {
-            depth_um: 150.0,
+            depth_um: None,
             pressure_kpa: 100.0,
             duration_ms: 100.0,
         }
@@ -366,25 +381,29 @@ pub(super) struct RigFile {
     autofocus: AutofocusTable,
     servo: ServoTable,
     injection: InjectionTable,
+    pipette: PipetteSection,
+    target: TargetSection,
+    stage: StageSection,
     calibration: Option<CalibrationTable>,
     tip: Option<TipTable>,
 }
 
 /// Collects the first refusal with its key.
-struct Check<'a> {
-    path: &'a Path,
+pub(crate) struct Check<'a> {
+    pub(crate) path: &'a Path,
 }
 
 impl Check<'_> {
-    fn fail<T>(&self, key: &str, reason: impl Into<String>) -> Result<T, ConfigError> {
+    pub(crate) fn fail<T>(&self, key: &str, reason: impl Into<String>) -> Result<T, ConfigError> {
         Err(ConfigError::Invalid {
             path: self.path.to_path_buf(),
+            line: None,
             key: key.to_string(),
             reason: reason.into(),
         })
     }
 
-    fn positive(&self, key: &str, v: f64) -> Result<(), ConfigError> {
+    pub(crate) fn positive(&self, key: &str, v: f64) -> Result<(), ConfigError> {
         if v.is_finite() && v > 0.0 {
             Ok(())
         } else {
@@ -421,7 +440,7 @@ impl Check<'_> {
         }
     }
 
-    fn port(&self, section: &str, kind: &str, port: &Option<String>) -> Result<(), ConfigError> {
+    pub(crate) fn port(&self, section: &str, kind: &str, port: &Option<String>) -> Result<(), ConfigError> {
         match port.as_deref().map(str::trim) {
             Some(p) if !p.is_empty() => Ok(()),
             _ => self.fail(
@@ -431,7 +450,7 @@ impl Check<'_> {
         }
     }
 
-    fn baud(&self, section: &str, baud: u32) -> Result<(), ConfigError> {
+    pub(crate) fn baud(&self, section: &str, baud: u32) -> Result<(), ConfigError> {
         if (300..=4_000_000).contains(&baud) {
             Ok(())
         } else {
@@ -442,7 +461,7 @@ impl Check<'_> {
         }
     }
 
-    fn within_travel(&self, key: &str, (lo, hi): (f64, f64)) -> Result<(), ConfigError> {
+    pub(crate) fn within_travel(&self, key: &str, (lo, hi): (f64, f64)) -> Result<(), ConfigError> {
         self.range(key, (lo, hi))?;
         if lo < -MP285_TRAVEL_UM || hi > MP285_TRAVEL_UM {
             return self.fail(
@@ -468,8 +487,11 @@ impl RigFile {
         self.check_manipulator(&c)?;
         self.check_focus(&c)?;
         self.check_injector(&c)?;
-        self.check_optics(&c)?;
-        self.check_autofocus(&c)?;
+        self.check_moved(&c)?;
+        let microscope = self.check_optics(&c)?;
+        self.check_pipette(&c)?;
+        self.check_stage(&c)?;
+        self.check_autofocus(&c, microscope.depth_of_field_um())?;
         self.check_servo(&c)?;
         self.check_injection(&c)?;
         let (o, a, s, i) = (&self.optics, &self.autofocus, &self.servo, &self.injection);
@@ -488,10 +510,12 @@ impl RigFile {
             focus: self.focus,
             injector: self.injector,
             optics: Optics {
-                um_per_px: o.um_per_px,
-                depth_of_field_um: o.depth_of_field_um,
+                microscope,
                 embryo_diameter_um: o.embryo_diameter_um,
             },
+            pipette: self.pipette,
+            target: self.target,
+            stage: self.stage,
             autofocus: Autofocus {
                 coarse_um: a.coarse_um,
                 fine_um: a.fine_um,
@@ -503,7 +527,6 @@ impl RigFile {
                 calibration_max_rms_px: s.calibration_max_rms_px,
             },
             injection: Injection {
-                depth_um: i.depth_um,
                 pressure_kpa: i.pressure_kpa,
                 duration_ms: i.duration_ms,
             },
@@ -512,19 +535,26 @@ impl RigFile {
         })
     }
 
-    fn check_optics(&self, c: &Check<'_>) -> Result<(), ConfigError> {
+    /// The microscope of `[optics]`, checked.
+    fn check_optics(&self, c: &Check<'_>) -> Result<control::Optics, ConfigError> {
         let o = &self.optics;
         c.positive("optics.um_per_px", o.um_per_px)?;
-        // The microscope's range of pixel sizes, as the control sequence takes it.
         let microscope = control::Optics {
+            na: o.na,
+            magnification: o.magnification,
+            wavelength_um: o.wavelength_um,
             um_per_px: o.um_per_px,
-            ..control::Optics::default()
         };
         if let Err(control::ControlError::InvalidConfig { what }) = microscope.validate() {
-            let rule = what.strip_prefix("optics.um_per_px ").unwrap_or(&what);
-            return c.fail("optics.um_per_px", rule.to_string());
+            // The message starts with the key it is about.
+            let key = ["na", "magnification", "wavelength_um", "um_per_px"]
+                .into_iter()
+                .map(|k| format!("optics.{k}"))
+                .find(|k| what.starts_with(k.as_str()))
+                .unwrap_or_else(|| "[optics]".into());
+            let rule = what.strip_prefix(&format!("{key} ")).unwrap_or(&what);
+            return c.fail(&key, rule.to_string());
         }
-        c.positive("optics.depth_of_field_um", o.depth_of_field_um)?;
         let (dlo, dhi) = o.embryo_diameter_um;
         if !(dlo.is_finite() && dhi.is_finite() && dlo > 0.0 && dlo <= dhi) {
             return c.fail(
@@ -536,11 +566,11 @@ impl RigFile {
                 ),
             );
         }
-        Ok(())
+        Ok(microscope)
     }
 
-    fn check_autofocus(&self, c: &Check<'_>) -> Result<(), ConfigError> {
-        let (a, o) = (&self.autofocus, &self.optics);
+    fn check_autofocus(&self, c: &Check<'_>, depth_of_field_um: f64) -> Result<(), ConfigError> {
+        let a = &self.autofocus;
         let (lo, hi) = self.focus.range_um;
         c.up_to(
             "autofocus.coarse_um",
@@ -568,13 +598,12 @@ impl RigFile {
                 ),
             );
         }
-        if a.fine_um >= o.depth_of_field_um {
+        if a.fine_um >= depth_of_field_um {
             return c.fail(
                 "autofocus.fine_um",
                 format!(
-                    "{} must stay below the depth of field (optics.depth_of_field_um = {}) or the fine pass can step over the focus",
+                    "{} must stay below the depth of field ({depth_of_field_um:.1} um from [optics]) or the fine pass can step over the focus",
                     Num(a.fine_um),
-                    Num(o.depth_of_field_um)
                 ),
             );
         }
@@ -590,13 +619,6 @@ impl RigFile {
 
     fn check_injection(&self, c: &Check<'_>) -> Result<(), ConfigError> {
         let i = &self.injection;
-        let deepest = self.optics.embryo_diameter_um.1;
-        c.up_to(
-            "injection.depth_um",
-            i.depth_um,
-            deepest,
-            "um (optics.embryo_diameter_um's max)",
-        )?;
         c.positive("injection.duration_ms", i.duration_ms)?;
         if !(i.pressure_kpa.is_finite() && (0.0..=1_000.0).contains(&i.pressure_kpa)) {
             return c.fail(
@@ -658,6 +680,21 @@ impl RigFile {
         }
         if cam.kind != CameraKind::Mcap && cam.topic.is_some() {
             return c.fail("camera.topic", "only for kind = \"mcap\"");
+        }
+        match (&cam.address, cam.kind) {
+            (None, CameraKind::Stream) => {
+                return c.fail(
+                    "camera.address",
+                    "missing: needed for kind = \"stream\" (e.g. \"127.0.0.1:7070\" or \"unix:/run/camera.sock\")",
+                )
+            }
+            (Some(a), CameraKind::Stream) => {
+                if let Err(e) = devices::stream::Address::parse(a) {
+                    return c.fail("camera.address", e.to_string());
+                }
+            }
+            (Some(_), _) => return c.fail("camera.address", "only for kind = \"stream\""),
+            (None, _) => {}
         }
         Ok(())
     }
@@ -743,6 +780,143 @@ impl RigFile {
                 "focus.kind",
                 "must be \"zstack\" when camera.kind = \"zstack\" (the stack answers each focus position)",
             );
+        }
+        Ok(())
+    }
+
+    /// Keys that moved or became computed are refused with where they went.
+    fn check_moved(&self, c: &Check<'_>) -> Result<(), ConfigError> {
+        let present = [
+            self.optics.depth_of_field_um.is_some(),
+            self.injection.depth_um.is_some(),
+        ];
+        match MOVED.iter().zip(present).find(|(_, p)| *p) {
+            Some(((key, why), _)) => c.fail(key, *why),
+            None => Ok(()),
+        }
+    }
+
+    fn check_pipette(&self, c: &Check<'_>) -> Result<(), ConfigError> {
+        let p = &self.pipette;
+        if !(p.angle_deg.is_finite() && p.angle_deg.abs() <= 60.0) {
+            return c.fail(
+                "pipette.angle_deg",
+                format!(
+                    "{} must be within +-60 degrees of straight in (beyond that set pipette.entry to the side it comes from)",
+                    numfmt::Num(p.angle_deg)
+                ),
+            );
+        }
+        let ranges = [
+            ("pipette.lift_um", p.lift_um, 10.0, 5_000.0),
+            ("pipette.approach_margin_um", p.approach_margin_um, 0.0, 1_000.0),
+            ("pipette.penetration_step_um", p.penetration_step_um, 1.0, 1_000.0),
+        ];
+        for (key, v, lo, hi) in ranges {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return c.fail(
+                    key,
+                    format!("{} must be between {lo} and {hi} um", numfmt::Num(v)),
+                );
+            }
+        }
+        Ok(())
+    }
+
+    fn check_stage(&self, c: &Check<'_>) -> Result<(), ConfigError> {
+        let s = &self.stage;
+        let only =
+            |key: &str, kind: &str| c.fail(&format!("stage.{key}"), format!("only for kind = \"{kind}\""));
+        if s.kind != StageKind::Manual && s.fields.is_some() {
+            return only("fields", "manual");
+        }
+        if s.kind != StageKind::Mp285 && s.fields_um.is_some() {
+            return only("fields_um", "mp285");
+        }
+        if s.kind != StageKind::Mp285 && s.port.is_some() {
+            return only("port", "mp285");
+        }
+        let simulated = self.camera.kind == CameraKind::Sim
+            && self.manipulator.kind == ManipulatorKind::Sim
+            && self.focus.kind == FocusKind::Sim
+            && self.injector.kind == InjectorKind::Sim;
+        if simulated && s.kind != StageKind::Fixed {
+            return c.fail(
+                "stage.kind",
+                "the simulated rig moves its own dish: leave [stage] out, or configure the real devices",
+            );
+        }
+        match s.kind {
+            StageKind::Fixed => {}
+            StageKind::Manual => {
+                let n = s.fields.unwrap_or(1);
+                if !(1..=200).contains(&n) {
+                    return c.fail("stage.fields", format!("{n} must be 1..=200"));
+                }
+            }
+            StageKind::Mp285 => {
+                c.port("stage", "mp285", &s.port)?;
+                c.baud("stage", s.baud)?;
+                if let Some(bad) = s.axis_sign.iter().find(|v| v.abs() != 1) {
+                    return c.fail(
+                        "stage.axis_sign",
+                        format!("{bad}: each axis sign must be 1 or -1"),
+                    );
+                }
+                let env = [s.envelope_x_um, s.envelope_y_um].map(|[a, b]| (a, b));
+                for (name, r) in ["x", "y"].iter().zip(env) {
+                    c.within_travel(&format!("stage.envelope_{name}_um"), r)?;
+                }
+                c.positive("stage.speed_um_s", s.speed_um_s)?;
+                if s.speed_um_s > MP285_MAX_SPEED_UM_S {
+                    return c.fail(
+                        "stage.speed_um_s",
+                        format!(
+                            "{} is faster than the MP-285's {MP285_MAX_SPEED_UM_S} um/s",
+                            s.speed_um_s
+                        ),
+                    );
+                }
+                let fields = s.fields_um.as_deref().unwrap_or(&[[0.0, 0.0]]);
+                if fields.is_empty() || fields.len() > 200 {
+                    return c.fail(
+                        "stage.fields_um",
+                        format!("{} fields: list 1 to 200 [x, y] positions", fields.len()),
+                    );
+                }
+                for (i, f) in fields.iter().enumerate() {
+                    // The envelope is in controller coordinates.
+                    let ctl = [f[0] * f64::from(s.axis_sign[0]), f[1] * f64::from(s.axis_sign[1])];
+                    let within = ctl
+                        .iter()
+                        .zip(env)
+                        .all(|(v, (lo, hi))| v.is_finite() && *v >= lo && *v <= hi);
+                    if !within {
+                        return c.fail(
+                            "stage.fields_um",
+                            format!(
+                                "field {} at [{}, {}] um lies outside stage.envelope_x_um / envelope_y_um",
+                                i + 1,
+                                numfmt::Num(f[0]),
+                                numfmt::Num(f[1])
+                            ),
+                        );
+                    }
+                }
+                let ports = [
+                    ("manipulator.port", &self.manipulator.port),
+                    ("focus.port", &self.focus.port),
+                    ("injector.port", &self.injector.port),
+                ];
+                for (other, port) in ports {
+                    if port.is_some() && port == &s.port {
+                        return c.fail(
+                            "stage.port",
+                            format!("is also {other}: each device needs its own port"),
+                        );
+                    }
+                }
+            }
         }
         Ok(())
     }

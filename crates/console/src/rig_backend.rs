@@ -1,7 +1,9 @@
-//! The console's backend on the simulated rig (`serve --sim`): the seeded
-//! `sim::SimRig`, driven only through `control` (the autofocus, the
-//! whole sequence) and `vision` (Image Process), every event logged to the
-//! MCAP through run's own log sink. The console adds no rig logic of its own.
+//! The console's backend over any rig: its devices (the seeded simulated
+//! rig of plain `serve`, or the devices of a rig file with `serve
+//! --config`) driven only through `control` (the autofocus, the whole
+//! sequence) and `vision` (Image Process), every event logged to the MCAP
+//! through run's own log sink. The console adds no rig logic of its own,
+//! and nothing here knows which kind of rig it drives.
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -11,32 +13,25 @@ use std::sync::Arc;
 
 use anyhow::Context as _;
 use control::{Event as Ce, JobConfig, JobReport, Rig, Sink};
-use rig::{Camera, FocusDrive, Frame, Manipulator, StopHandle};
-use rig::{Clock, SimClock, SystemClock};
-use sim::{SimCamera, SimFocusDrive, SimInjector, SimManipulator, SimOptions, SimRig, SimStage};
+use rig::{Camera, FocusDrive, Frame, Injector, Manipulator, Stage, StopHandle};
+use rig::{Clock, SystemClock};
 use vision::{Detector, TipFinder};
 
 use super::backend::{Backend, Finish, Publish};
 use super::guard::{Flags, GuardCamera, GuardManipulator, HaltingStop};
 use super::sink::{ConsoleSink, Pace};
 use super::state::{Event, Shot};
-use crate::cmd::run::{header, sink::RunSink, template, SimRun};
+use runlog::sink::RunSink;
 
 /// The run's log sink (the same adapter `microinject run` uses).
-type LogSink = RunSink<BufWriter<File>>;
+pub(crate) type LogSink = RunSink<BufWriter<File>>;
 
-type SimConsoleRig = Rig<
-    GuardCamera<SimCamera>,
-    SimFocusDrive,
-    GuardManipulator<SimManipulator>,
-    SimStage,
-    SimInjector,
-    SimClock,
->;
+/// The devices as the console holds them: Stop and Exit reach into the camera and the manipulator.
+pub(crate) type GuardedRig<C, F, M, S, I, K> = Rig<GuardCamera<C>, F, GuardManipulator<M>, S, I, K>;
 
-/// The simulated rig behind the console.
-pub struct SimBackend {
-    rig: Option<SimConsoleRig>,
+/// A rig behind the console.
+pub struct RigBackend<C, F, M, S, I, K> {
+    rig: Option<GuardedRig<C, F, M, S, I, K>>,
     cfg: JobConfig,
     finder: TipFinder,
     detector: Detector,
@@ -49,68 +44,71 @@ pub struct SimBackend {
     frame: Frame,
     manip_um: Option<[f64; 3]>,
     reports: Vec<JobReport>,
-    seed: u64,
+    /// What report.json says about the rig (`{"seed": 1}`, `{"config": "rig.toml"}`).
+    about: serde_json::Map<String, serde_json::Value>,
+    fps: f64,
+    prompt: Option<crate::prompt::ConsolePrompt>,
 }
 
-impl std::fmt::Debug for SimBackend {
+impl<C, F, M, S, I, K> std::fmt::Debug for RigBackend<C, F, M, S, I, K> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SimBackend")
-            .field("seed", &self.seed)
+        f.debug_struct("RigBackend")
+            .field("about", &self.about)
             .finish_non_exhaustive()
     }
 }
 
-impl SimBackend {
-    /// A simulated dish of `embryos` from `seed`, logging to `log_path`;
-    /// actions run at `speed` simulated seconds per wall second (0: flat out).
-    ///
-    /// # Errors
-    /// When the log cannot be created or the simulated rig cannot start.
-    pub fn new(seed: u64, embryos: usize, speed: f64, log_path: &Path) -> anyhow::Result<Self> {
-        let opts = SimOptions {
-            embryos: embryos.max(1),
-            ..SimOptions::default()
-        };
-        let sim = SimRig::new(seed, &opts).context("the simulated rig did not start")?;
-        // The same settings as `microinject run` on the simulated rig.
-        let cfg = JobConfig {
-            um_per_px: sim::UM_PER_PX,
-            fields_um: sim.fields_um(),
-            focus_range_um: sim::FOCUS_RANGE_UM,
-            ..JobConfig::default()
-        };
-        cfg.validate()?;
-        let finder = template::sim_tip_finder().context("cannot build the tip template")?;
-        let template_px = template::size_px();
-        let rec =
-            record::create_file(log_path).with_context(|| format!("cannot create {}", log_path.display()))?;
-        let mut log = RunSink::new(Some(rec), template_px, false);
-        let run = SimRun {
-            seed,
-            embryos: embryos.max(1),
-            envelope_um: None,
-        };
-        log.start(&header::sim_config(
-            header::COMMAND_SERVE,
-            run,
-            &cfg,
-            finder.template(),
-            None,
-        )?);
+/// What a backend is built from, besides its devices.
+pub(crate) struct Parts {
+    /// The job's settings.
+    pub cfg: JobConfig,
+    /// The tip finder for this rig's pipette.
+    pub finder: TipFinder,
+    /// The log, its header already written.
+    pub log: LogSink,
+    /// Simulated seconds per wall second (0: no pacing; a real rig's clock is the wall's).
+    pub speed: f64,
+    /// How many embryos the dish is expected to hold (for "embryo k of N").
+    pub embryos: usize,
+    /// The camera's frame rate.
+    pub fps: f64,
+    /// What report.json says about the rig.
+    pub about: serde_json::Map<String, serde_json::Value>,
+}
+
+impl<C, F, M, S, I, K> RigBackend<C, F, M, S, I, K>
+where
+    C: Camera,
+    F: FocusDrive,
+    M: Manipulator,
+    S: Stage,
+    I: Injector,
+    K: Clock,
+{
+    /// The console over `rig` with `parts`: the positions read once, the session's start logged.
+    pub(crate) fn from_parts(rig: Rig<C, F, M, S, I, K>, parts: Parts) -> Self {
+        let Parts {
+            cfg,
+            finder,
+            mut log,
+            speed,
+            embryos,
+            fps,
+            about,
+        } = parts;
         let flags = Arc::new(Flags::default());
         let stop: Arc<dyn StopHandle> = Arc::new(HaltingStop {
-            inner: sim.manipulator.stop_handle(),
+            inner: rig.manipulator.stop_handle(),
             flags: flags.clone(),
         });
-        let SimRig {
+        let Rig {
             camera,
             focus,
-            stage,
             manipulator,
+            stage,
             injector,
             clock,
-            ..
-        } = sim;
+        } = rig;
         let mut rig = Rig {
             camera: GuardCamera {
                 inner: camera,
@@ -128,21 +126,19 @@ impl SimBackend {
         // One position read at start; the live view never polls the MP-285
         // (a query while the hand wheel turns can crash a real one).
         let manip_um = rig.manipulator.position_um().ok();
-        let mut wire = Vec::new();
-        rig.manipulator.drain_wire(&mut wire);
-        for w in &wire {
-            log.event(w.t_ns, &Ce::Wire(w));
-        }
+        drain(&mut log, &mut rig);
+        let about_text = serde_json::Value::Object(about.clone()).to_string();
         note(
             &mut log,
             rig.clock.now_ns(),
-            &format!("session start: seed {seed}, {embryos} embryos"),
+            &format!("session start: {about_text}, {embryos} embryos"),
         );
-        Ok(SimBackend {
+        let (tw, th) = (finder.template().width(), finder.template().height());
+        RigBackend {
             rig: Some(rig),
             cfg,
             finder,
-            template_px,
+            template_px: (tw as f64, th as f64),
             detector: Detector::new(),
             log,
             flags,
@@ -152,8 +148,16 @@ impl SimBackend {
             frame: Frame::new(),
             manip_um,
             reports: Vec::new(),
-            seed,
-        })
+            about,
+            fps,
+            prompt: None,
+        }
+    }
+
+    /// Shows this rig's questions (a manual stage's) on the page through `prompt`.
+    pub fn with_prompt(mut self, prompt: crate::prompt::ConsolePrompt) -> Self {
+        self.prompt = Some(prompt);
+        self
     }
 
     /// Clears an emergency stop: a new action is the operator's decision to move again.
@@ -161,6 +165,25 @@ impl SimBackend {
         self.flags.halted.store(false, Ordering::SeqCst);
         // Only Exit sets `closing`, and no action starts after Exit.
         self.flags.closing.store(false, Ordering::SeqCst);
+    }
+}
+
+/// Logs the devices' byte-level exchanges since the last call, oldest
+/// first: each device read outside the control sequence is logged at once,
+/// so log time never goes back.
+fn drain<C, F, M, S, I, K>(log: &mut dyn Sink, rig: &mut GuardedRig<C, F, M, S, I, K>)
+where
+    F: FocusDrive,
+    M: Manipulator,
+    I: Injector,
+{
+    let mut wire = Vec::new();
+    rig.manipulator.drain_wire(&mut wire);
+    rig.focus.drain_wire(&mut wire);
+    rig.injector.drain_wire(&mut wire);
+    wire.sort_by_key(|w| w.t_ns);
+    for w in &wire {
+        log.event(w.t_ns, &Ce::Wire(w));
     }
 }
 
@@ -207,13 +230,21 @@ fn sink<'a>(
     }
 }
 
-impl Backend for SimBackend {
+impl<C, F, M, S, I, K> Backend for RigBackend<C, F, M, S, I, K>
+where
+    C: Camera + Send,
+    F: FocusDrive + Send,
+    M: Manipulator + Send,
+    S: Stage + Send,
+    I: Injector + Send,
+    K: Clock + Send,
+{
     fn um_per_px(&self) -> f64 {
         self.cfg.um_per_px
     }
 
     fn fps(&self) -> f64 {
-        1e9 / sim::FRAME_NS as f64
+        self.fps
     }
 
     fn stop_handle(&self) -> Arc<dyn StopHandle> {
@@ -222,6 +253,9 @@ impl Backend for SimBackend {
 
     fn positions(&mut self) -> (Option<f64>, Option<[f64; 3]>) {
         let z = self.rig.as_mut().and_then(|r| r.focus.z_um().ok());
+        if let Some(rig) = self.rig.as_mut() {
+            drain(&mut self.log, rig);
+        }
         (z, self.manip_um)
     }
 
@@ -229,6 +263,7 @@ impl Backend for SimBackend {
         let rig = self.rig.as_mut().context("the rig is busy")?;
         rig.camera.inner.grab(&mut self.frame)?;
         let z_um = rig.focus.z_um().ok();
+        drain(&mut self.log, rig);
         Ok(Shot {
             frame: self.frame.clone(),
             z_um,
@@ -247,6 +282,7 @@ impl Backend for SimBackend {
         let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
         let rig = self.rig.as_mut().context("the rig is busy")?;
         let z0 = rig.focus.z_um().ok();
+        drain(&mut self.log, rig);
         // Upward from where the drive stands, as the sequence's own field autofocus does.
         if let Some(z) = z0 {
             af.start_um = z.clamp(lo, hi);
@@ -279,6 +315,7 @@ impl Backend for SimBackend {
         let best = run.outcome.z_um();
         out.publish(Event::FocusDone { best_z_um: best });
         sink.z_um = rig.focus.z_um().ok();
+        drain(&mut sink, rig);
         out.publish(Event::Positions {
             z_um: sink.z_um,
             manip_um: None,
@@ -300,6 +337,7 @@ impl Backend for SimBackend {
         let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
         let rig = self.rig.as_mut().context("the rig is busy")?;
         let z0 = rig.focus.z_um().ok();
+        drain(&mut self.log, rig);
         note(&mut self.log, rig.clock.now_ns(), "Image Process");
         let start = Start {
             flags,
@@ -385,13 +423,10 @@ impl Backend for SimBackend {
         self.manip_um = sink.manip_um;
         drop(sink);
         self.manip_um = rig.manipulator.position_um().ok().or(self.manip_um);
-        let mut wire = Vec::new();
-        rig.manipulator.drain_wire(&mut wire);
-        for w in &wire {
-            self.log.event(w.t_ns, &Ce::Wire(w));
-        }
+        let z_um = rig.focus.z_um().ok();
+        drain(&mut self.log, &mut rig);
         out.publish(Event::Positions {
-            z_um: rig.focus.z_um().ok(),
+            z_um,
             manip_um: self.manip_um,
         });
         self.rig = Some(rig);
@@ -413,6 +448,10 @@ impl Backend for SimBackend {
         Ok(summary)
     }
 
+    fn prompt(&self) -> Option<crate::prompt::ConsolePrompt> {
+        self.prompt.clone()
+    }
+
     fn note_saved(&mut self, shot: &Shot, image: &Path) -> anyhow::Result<()> {
         note(
             &mut self.log,
@@ -427,7 +466,9 @@ impl Backend for SimBackend {
         note(&mut self.log, t, "Exit");
         let report = run_dir.join("report.json");
         let runs: Vec<serde_json::Value> = self.reports.iter().map(report_json).collect();
-        let value = serde_json::json!({ "seed": self.seed, "runs": runs });
+        let mut value = self.about.clone();
+        value.insert("runs".into(), serde_json::Value::Array(runs));
+        let value = serde_json::Value::Object(value);
         let text = serde_json::to_string_pretty(&value)?;
         std::fs::write(&report, text).with_context(|| format!("cannot write {}", report.display()))?;
         self.log.finish()?;
@@ -451,7 +492,7 @@ fn sink_embryos(embryos: &[vision::Embryo]) -> Vec<super::state::EmbryoInfo> {
 
 /// One run of Cell Auto Microinject as the report's JSON: the results table.
 fn report_json(r: &JobReport) -> serde_json::Value {
-    let rows: Vec<serde_json::Value> = r.rows.iter().map(crate::cmd::run::report::row_json).collect();
+    let rows: Vec<serde_json::Value> = r.rows.iter().map(runlog::report::row_json).collect();
     serde_json::json!({
         "rows": rows,
         "injected": r.injected(),

@@ -13,7 +13,19 @@ use record::json::{RunConfig, SimDish, TipTemplateInfo};
 use sha2::{Digest, Sha256};
 use vision::TipTemplate;
 
-use super::SimRun;
+use crate::RunLogError;
+
+/// What a simulated run is made from; logged first so `replay` can run it again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimRun {
+    /// Dish seed.
+    pub seed: u64,
+    /// Embryos in the dish.
+    pub embryos: usize,
+    /// The manipulator envelope of a rig file, controller coordinates
+    /// (None: the driver's default), kept as a real rig keeps it.
+    pub envelope_um: Option<[(f64, f64); 3]>,
+}
 
 /// Log time of a simulated run's start: 2025-01-01T00:00:00Z, ns since the Unix epoch.
 pub const SIM_EPOCH_NS: u64 = 1_735_689_600_000_000_000;
@@ -68,8 +80,11 @@ pub fn sim_optics() -> Optics {
     }
 }
 
-fn to_value<T: serde::Serialize>(v: &T, what: &str) -> anyhow::Result<serde_json::Value> {
-    serde_json::to_value(v).map_err(|e| anyhow::anyhow!("cannot log the {what}: {e}"))
+fn to_value<T: serde::Serialize>(v: &T, what: &'static str) -> Result<serde_json::Value, RunLogError> {
+    serde_json::to_value(v).map_err(|e| RunLogError::Json {
+        what,
+        reason: e.to_string(),
+    })
 }
 
 /// The header of a simulated run (`run` or the console): the dish, the
@@ -83,7 +98,7 @@ pub fn sim_config(
     job: &JobConfig,
     template: &TipTemplate,
     config_file: Option<&Path>,
-) -> anyhow::Result<RunConfig> {
+) -> Result<RunConfig, RunLogError> {
     Ok(RunConfig {
         version: env!("CARGO_PKG_VERSION").into(),
         command: command.into(),
@@ -101,6 +116,19 @@ pub fn sim_config(
     })
 }
 
+/// The optics of a real rig as its header logs them: the microscope, its
+/// depth of field and the embryo sizes looked for.
+pub fn real_optics(microscope: &Optics, embryo_diameter_um: (f64, f64)) -> serde_json::Value {
+    serde_json::json!({
+        "na": microscope.na,
+        "magnification": microscope.magnification,
+        "wavelength_um": microscope.wavelength_um,
+        "um_per_px": microscope.um_per_px,
+        "depth_of_field_um": microscope.depth_of_field_um(),
+        "embryo_diameter_um": [embryo_diameter_um.0, embryo_diameter_um.1],
+    })
+}
+
 /// The header of a run on real devices, whose log starts at `epoch_ns`.
 ///
 /// # Errors
@@ -112,7 +140,7 @@ pub fn real_config(
     template_path: &Path,
     config_file: Option<&Path>,
     epoch_ns: u64,
-) -> anyhow::Result<RunConfig> {
+) -> Result<RunConfig, RunLogError> {
     Ok(RunConfig {
         version: env!("CARGO_PKG_VERSION").into(),
         command: COMMAND_RUN.into(),
