@@ -105,9 +105,9 @@ fn steps_rates_and_counts_outside_their_range_are_refused() {
         ),
         ("[camera]\nwidth = 8193\n", "camera.width", "1..=8192"),
         (
-            "[injection]\ndepth_um = 5000.0\n",
-            "injection.depth_um",
-            "at most 1400 um",
+            "[pipette]\npenetration_step_um = 5000.0\n",
+            "pipette.penetration_step_um",
+            "5000 must be between 1 and 1000 um",
         ),
         (
             "[injector]\nmax_pulse_ms = 1e308\n",

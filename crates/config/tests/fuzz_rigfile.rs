@@ -53,7 +53,7 @@ fn harness(bytes: &[u8]) -> fuzzkit::Verdict {
                 }
             }
             let a = &cfg.autofocus;
-            if !(a.fine_um >= 0.1 && a.fine_um < cfg.optics.depth_of_field_um && a.fine_um <= a.coarse_um) {
+            if !(a.fine_um >= 0.1 && a.fine_um < cfg.optics.depth_of_field_um() && a.fine_um <= a.coarse_um) {
                 return Err(format!("fine step {} taken", a.fine_um));
             }
             Ok(true)

@@ -41,7 +41,11 @@ impl SimBackend {
             record::create_file(log_path).with_context(|| format!("cannot create {}", log_path.display()))?;
         let (tw, th) = sim::TIP_TEMPLATE_SIZE;
         let mut log = LogSink::new(Some(rec), (tw as f64, th as f64), false);
-        let run = SimRun { seed, embryos };
+        let run = SimRun {
+            seed,
+            embryos,
+            envelope_um: None,
+        };
         log.start(&header::sim_config(
             header::COMMAND_SERVE,
             run,

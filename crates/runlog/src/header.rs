@@ -16,7 +16,7 @@ use vision::TipTemplate;
 use crate::RunLogError;
 
 /// What a simulated run is made from; logged first so `replay` can run it again.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimRun {
     /// Dish seed.
     pub seed: u64,
