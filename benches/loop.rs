@@ -151,7 +151,7 @@ fn bench_loop(c: &mut Criterion) {
                         flip = -flip;
                         let target = (tip0[0] + flip, tip0[1]);
                         let t0 = Instant::now();
-                        let tip = job.servo_step(1, target, z).expect("servo step");
+                        let tip = job.servo_step(1, 0, target, z).expect("servo step");
                         let dt = t0.elapsed();
                         black_box(tip);
                         total += dt;

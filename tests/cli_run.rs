@@ -68,8 +68,19 @@ fn a_simulated_run_injects_every_embryo_and_writes_its_files() {
         assert_eq!(json["injected"], 3);
         for r in json["rows"].as_array().expect("rows") {
             assert_eq!(r["injected"], true);
+            assert_eq!(r["tip_seen"], true, "{r}");
+            assert_eq!(r["target"], "yolk", "{r}");
             let major = r["major_px"].as_f64().expect("major");
             assert!((560.0..=680.0).contains(&major), "{r}");
+            // Where the servo started (beside the embryo) and the last tip seen (at the target).
+            let xy = |k: &str| -> (f64, f64) {
+                let a = r[k].as_array().unwrap_or_else(|| panic!("{k} in {r}"));
+                (a[0].as_f64().expect("x"), a[1].as_f64().expect("y"))
+            };
+            let (t, start, tip) = (xy("target_px"), xy("tip_start_px"), xy("tip_px"));
+            assert!((t.0 - start.0).hypot(t.1 - start.1) > 100.0, "{r}");
+            assert!((t.0 - tip.0).hypot(t.1 - tip.1) <= 3.0, "{r}");
+            assert_ne!(t, tip, "the tip seen, not the target: {r}");
         }
         for k in 1..=3 {
             let png = devices::imagefile::load_gray(&out.join(format!("embryo{k:02}.png"))).expect("png");
@@ -200,9 +211,12 @@ fn the_log_reads_back_with_the_independent_python_checker() {
 #[test]
 fn bad_input_is_one_clear_line_and_the_log_is_closed() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let o = bin().args(["run", "--embryos", "0"]).output().expect("runs");
+    let o = bin().args(["run", "--embryos", "201"]).output().expect("runs");
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--embryos"));
+    let o = bin().args(["run", "--target", "heart"]).output().expect("runs");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("yolk, cell, center"));
     let o = bin()
         .args(["run", "--log", "/nonexistent-dir/x.mcap"])
         .output()
@@ -262,4 +276,138 @@ fn the_log_draws_with_the_readme_palette_and_numbers_embryos_from_one() {
         vec![1, 2],
         "embryos are numbered from 1 on /injector too"
     );
+}
+
+#[test]
+fn an_empty_dish_fails_saying_no_embryos_were_found_and_where_it_looked() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("out");
+    let o = bin()
+        .args(["run", "--embryos", "0", "--out"])
+        .arg(&out)
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("no embryos found: searched 1 field of view (field 0 at (0, 0) um"),
+        "{stderr}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("table.json")).expect("json"))
+            .expect("valid json");
+    assert_eq!(json["no_embryos_found"], true, "{json}");
+    assert_eq!(json["searched"].as_array().map(Vec::len), Some(1), "{json}");
+}
+
+#[test]
+fn the_chosen_target_is_in_every_row_the_injector_event_and_the_truth() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (log, out) = (dir.path().join("run.mcap"), dir.path().join("out"));
+    let o = bin()
+        .args([
+            "run",
+            "--seed",
+            "3",
+            "--embryos",
+            "1",
+            "--target",
+            "center",
+            "--log",
+        ])
+        .arg(&log)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("runs");
+    assert!(o.status.code().is_some());
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("table.json")).expect("json"))
+            .expect("valid json");
+    for r in json["rows"].as_array().expect("rows") {
+        assert_eq!(r["target"], "center", "{r}");
+    }
+    let reader = record::LogReader::open(&log).expect("reads");
+    let (mut injector, mut truth, mut wire) = (Vec::new(), Vec::new(), Vec::new());
+    for m in reader.messages() {
+        match m.expect("message") {
+            record::Message::Json(j) if j.topic == record::topics::INJECTOR => injector.push(j.value),
+            record::Message::Json(j) if j.topic == record::topics::SIM_TRUTH => truth.push(j.value),
+            record::Message::Json(j) if j.topic == "/injector/wire" => wire.push(j.value),
+            _ => {}
+        }
+    }
+    assert!(!injector.is_empty());
+    for i in &injector {
+        assert_eq!(i["target"], "center", "{i}");
+        assert_eq!(i["ok"], true, "{i}");
+        assert_eq!(i["tip_seen"], true, "{i}");
+    }
+    // The ground truth has its own topic, scored against the chosen target...
+    assert_eq!(truth.len(), 1);
+    assert_eq!(truth[0]["aim"], "center", "{}", truth[0]);
+    assert_eq!(truth[0]["shots"], injector.len(), "{}", truth[0]);
+    // ...and the injector's own record says nothing the device did not say.
+    assert!(!wire.is_empty());
+    for w in &wire {
+        let note = w.to_string();
+        assert!(!note.contains("Yolk") && !note.contains("tip in"), "{note}");
+    }
+}
+
+#[test]
+fn sigint_during_a_run_withdraws_closes_the_log_writes_the_table_and_exits_130() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (log, out) = (dir.path().join("run.mcap"), dir.path().join("out"));
+    let mut child = bin()
+        .args(["run", "--seed", "1", "--embryos", "3", "--log"])
+        .arg(&log)
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starts");
+    let stderr = child.stderr.take().expect("stderr");
+    let mut lines = BufReader::new(stderr).lines();
+    let mut seen = Vec::new();
+    // Once the first embryo is being approached, press Ctrl-C.
+    for line in lines.by_ref() {
+        let line = line.expect("utf-8");
+        let go = line.contains("approach embryo 1");
+        seen.push(line);
+        if go {
+            break;
+        }
+    }
+    let pid = child.id().to_string();
+    let killed = Command::new("kill")
+        .args(["-INT", &pid])
+        .status()
+        .expect("kill runs");
+    assert!(killed.success());
+    seen.extend(lines.map_while(Result::ok));
+    let status = child.wait().expect("exits");
+    let said = seen.join("\n");
+    assert_eq!(status.code(), Some(130), "{said}");
+    assert!(said.contains("SIGINT: stopped the run"), "{said}");
+    // The log is whole (its summary readable), and ends in the safe stop.
+    let reader = record::LogReader::open(&log).expect("a complete log");
+    let mut states = Vec::new();
+    for m in reader.messages() {
+        if let record::Message::Json(j) = m.expect("message") {
+            if j.topic == record::topics::EVENTS && j.value["kind"] == "state" {
+                states.push(j.value["state"].as_str().unwrap_or("").to_string());
+            }
+        }
+    }
+    assert_eq!(states.last().map(String::as_str), Some("safe-stop"), "{states:?}");
+    assert!(!states.iter().any(|s| s == "done"), "{states:?}");
+    // The table so far is written.
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("table.json")).expect("json"))
+            .expect("valid json");
+    assert_eq!(json["safe_stopped"], true, "{json}");
 }

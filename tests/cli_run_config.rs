@@ -86,11 +86,43 @@ fn a_simulated_rig_file_runs_injects_and_gets_its_calibration_written_back() {
     assert!(written.contains("written_at = "), "{written}");
     assert!(written.contains("rms_px = "), "{written}");
 
-    // The file with its calibration is still a valid rig file and runs again.
+    // The same rig again: the file's calibration is loaded, checked at 3
+    // fresh points and kept (the log says so), not refitted.
+    let again = dir.path().join("again.mcap");
+    let o = run_config(
+        &cfg,
+        &[
+            "--seed",
+            "3",
+            "--embryos",
+            "2",
+            "--log",
+            again.to_str().expect("utf-8"),
+        ],
+    );
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    let said: Vec<String> = record::LogReader::open(&again)
+        .expect("reads")
+        .messages()
+        .filter_map(|m| match m.expect("message") {
+            record::Message::Log(l) => Some(l.message),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        said.iter()
+            .any(|m| m.contains("calibration from the rig file kept")),
+        "{said:?}"
+    );
+    assert!(!said.iter().any(|m| m.starts_with("calibrated:")), "{said:?}");
+
+    // Another dish (another mapping): the check fails, it is refitted, and the run goes on.
     let o = run_config(&cfg, &["--seed", "4", "--embryos", "1"]);
     let (stdout, stderr) = text(&o);
     assert!(o.status.success(), "{stdout}\n{stderr}");
     assert!(stdout.contains("1 of 1 injected"), "{stdout}");
+    assert!(stderr.contains("failed its 3-point check"), "{stderr}");
 }
 
 /// Runs a bad file with --log and checks the refusal: exit 2, one line naming `want`, no log.

@@ -212,7 +212,22 @@ fn rerun(
         live: &mut live,
         error: None,
     };
-    run_on_sim(&mut sim, job, TipFinder::new(template), &mut checked, false)?;
+    let aim = super::run::aim(job.target);
+    run_on_sim(
+        &mut sim,
+        job,
+        TipFinder::new(template),
+        &mut checked,
+        false,
+        control::Cancel::new(),
+    )?;
+    // The ground truth closes a simulated run's log, as `run` writes it.
+    super::run::log_truth(&sim, aim, checked.sink);
+    if checked.error.is_none() {
+        if let Err(e) = checked.live.poll() {
+            checked.error = Some(e);
+        }
+    }
     if let Some(e) = checked.error.take() {
         return Err(flat(e));
     }

@@ -3,9 +3,13 @@
 //! stdout, the MCAP log with `--log`, the table (CSV, JSON), one annotated
 //! PNG per embryo and the focus curves (SVG) with `--out`. The exit status
 //! is 0 when every embryo was injected (or deliberately skipped), 1 when
-//! any failed or the run stopped safely, 2 on bad input. With `--config
+//! any failed, none was found or the run stopped safely, 2 on bad input,
+//! 130 after SIGINT or SIGTERM (the MP-285 interrupted at once, the pipette
+//! withdrawn, the log closed and the table so far written). With `--config
 //! FILE` the rig file's settings drive the job, on its real devices unless
-//! every device is `sim`, and an accepted calibration is written back to it.
+//! every device is `sim`; its `[calibration]` is checked and reused, and
+//! an accepted calibration is written back to it. A simulated run ends its
+//! log with the simulator's ground truth on `/sim/truth`.
 
 pub mod header;
 mod real;
@@ -20,13 +24,15 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use control::calibrate::Calibration;
-use control::{Job, JobConfig, JobReport, Rig, Sink};
-use rig::SystemClock;
-use sim::{SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
+use control::{Cancel, Job, JobConfig, JobReport, Rig, Sink, Target};
+use rig::{Clock, Manipulator, SystemClock};
+use sim::{Aim, SimOptions, SimRig, Tally, FOCUS_RANGE_UM, UM_PER_PX};
 use vision::TipFinder;
 
 use config::{now_unix_s, write_calibration, CalibrationRecord, RigConfig};
 use sink::RunSink;
+
+use crate::signal::{self, Watch};
 
 /// Arguments of `microinject run`.
 #[derive(Debug, clap::Args)]
@@ -37,9 +43,12 @@ pub struct Args {
     /// Seed of the simulated dish.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Embryos in the simulated dish.
+    /// Embryos in the simulated dish (0: an empty dish).
     #[arg(long, default_value_t = 4)]
     pub embryos: usize,
+    /// Where in each embryo the sample goes: yolk (the paper's site), cell or center.
+    #[arg(long, value_parser = parse_target)]
+    pub target: Option<Target>,
     /// Write every frame and command to this MCAP file.
     #[arg(long)]
     pub log: Option<PathBuf>,
@@ -53,6 +62,22 @@ pub struct Args {
 
 /// The largest simulated dish accepted.
 const MAX_EMBRYOS: usize = 200;
+
+fn parse_target(s: &str) -> Result<Target, String> {
+    Target::parse(s).ok_or_else(|| {
+        let names: Vec<&str> = Target::ALL.iter().map(|t| t.name()).collect();
+        format!("{s:?} is not a target: use one of {}", names.join(", "))
+    })
+}
+
+/// The ground truth's scoring aim for a job's target.
+pub fn aim(t: Target) -> Aim {
+    match t {
+        Target::Yolk => Aim::Yolk,
+        Target::Cell => Aim::Cell,
+        Target::Center => Aim::Center,
+    }
+}
 
 /// What a simulated run is made from; logged first so `replay` can run it again.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -96,8 +121,8 @@ pub fn sim_job_config(sim: &SimRig, rig_cfg: Option<&RigConfig>) -> JobConfig {
 }
 
 /// Runs the job with `cfg` on the simulated rig into `sink`; `stopwatch`
-/// times detection for the table. Returns the report and the calibration
-/// the job accepted.
+/// times detection for the table; `cancel` stops it. Returns the report
+/// and the calibration the job accepted.
 ///
 /// # Errors
 /// When the job settings are refused.
@@ -107,6 +132,7 @@ pub fn run_on_sim(
     finder: TipFinder,
     sink: &mut dyn Sink,
     stopwatch: bool,
+    cancel: Cancel,
 ) -> anyhow::Result<(JobReport, Option<Calibration>)> {
     let rig = Rig {
         camera: &mut sim.camera,
@@ -116,7 +142,9 @@ pub fn run_on_sim(
         injector: &mut sim.injector,
         clock: sim.clock.clone(),
     };
-    let job = Job::new(rig, cfg, finder, sink).context("job settings")?;
+    let job = Job::new(rig, cfg, finder, sink)
+        .context("job settings")?
+        .with_cancel(cancel);
     let mut job = if stopwatch {
         job.with_stopwatch(Box::new(SystemClock::new()))
     } else {
@@ -126,14 +154,21 @@ pub fn run_on_sim(
     Ok((report, job.calibration().cloned()))
 }
 
-/// The simulated run of `run`: its log header first, then the job.
+/// The simulated run of `run`: its log header first, then the job, then
+/// the simulator's ground truth on `/sim/truth` (kept apart from every
+/// device's own record). A signal interrupts the MP-285 and stops the job.
 fn run_sim<W: Write>(
     run: SimRun,
     rig_cfg: Option<&RigConfig>,
+    target: Option<Target>,
     sink: &mut RunSink<W>,
+    watch: &Watch,
 ) -> anyhow::Result<(JobReport, Option<Calibration>)> {
     let mut sim = sim_rig(run)?;
-    let cfg = sim_job_config(&sim, rig_cfg);
+    let mut cfg = sim_job_config(&sim, rig_cfg);
+    if let Some(t) = target {
+        cfg.target = t;
+    }
     let template = sim::tip_template()?;
     let file = rig_cfg.and_then(|c| c.path.as_deref());
     sink.start(&header::sim_config(
@@ -143,7 +178,50 @@ fn run_sim<W: Write>(
         &template,
         file,
     )?);
-    run_on_sim(&mut sim, cfg, TipFinder::new(template), sink, true)
+    let cancel = Cancel::new();
+    let (stop, asked) = (sim.manipulator.stop_handle(), cancel.clone());
+    watch.on_signal(move || {
+        stop.stop();
+        asked.request();
+    });
+    let aim = aim(cfg.target);
+    let out = run_on_sim(&mut sim, cfg, TipFinder::new(template), sink, true, cancel)?;
+    log_truth(&sim, aim, sink);
+    Ok(out)
+}
+
+/// Logs the simulator's ground truth, scored against `aim`, at the end of a simulated run.
+pub fn log_truth<W: Write>(sim: &SimRig, aim: Aim, sink: &mut RunSink<W>) {
+    sink.truth(sim.clock.now_ns(), &truth_json(&sim.truth(), aim));
+}
+
+/// The simulator's ground truth of a run: every shot and where it went,
+/// scored against the job's target.
+pub fn truth_json(truth: &sim::Truth, aim: Aim) -> serde_json::Value {
+    let tally = Tally::of(&truth.injections, aim);
+    let shots: Vec<serde_json::Value> = truth
+        .injections
+        .iter()
+        .map(|i| {
+            serde_json::json!({
+                "t_ns": i.t_ns,
+                "embryo_id": i.embryo,
+                "site": format!("{:?}", i.site).to_lowercase(),
+                "hit": i.hit(aim),
+                "tip_px": i.tip_px,
+                "height_um": i.height_um,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "aim": format!("{aim:?}").to_lowercase(),
+        "shots": tally.shots,
+        "into_yolk": tally.into_yolk,
+        "into_cell": tally.into_cell,
+        "into_target": tally.into_target,
+        "missed": tally.missed,
+        "injections": shots,
+    })
 }
 
 /// Runs the subcommand.
@@ -156,9 +234,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.sim && rig_cfg.as_ref().is_some_and(|c| !c.is_simulated()) {
         anyhow::bail!("--sim with --config naming real devices: drop one of them");
     }
-    if args.embryos == 0 || args.embryos > MAX_EMBRYOS {
-        anyhow::bail!("--embryos {}: must be between 1 and {MAX_EMBRYOS}", args.embryos);
+    if args.embryos > MAX_EMBRYOS {
+        anyhow::bail!("--embryos {}: must be between 0 and {MAX_EMBRYOS}", args.embryos);
     }
+    // Watched before any device opens: a signal during setup still stops what follows.
+    let watch = signal::watch().context("cannot watch for Ctrl-C (SIGINT)")?;
     if let Some(out) = &args.out {
         std::fs::create_dir_all(out).with_context(|| format!("cannot create --out {}", out.display()))?;
     }
@@ -176,8 +256,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         embryos: args.embryos,
     };
     let outcome = match &rig_cfg {
-        Some(c) if !c.is_simulated() => real::run_real(c, &mut sink),
-        _ => run_sim(run, rig_cfg.as_ref(), &mut sink),
+        Some(c) if !c.is_simulated() => real::run_real(c, args.target, &mut sink, &watch),
+        _ => run_sim(run, rig_cfg.as_ref(), args.target, &mut sink, &watch),
     };
     // Close the log cleanly whatever happened.
     let closed = sink.finish();
@@ -195,6 +275,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     print!("{}", report::table(&report));
     if let Some(out) = &args.out {
         report::write_out(out, &report, &sink.focus_curves)?;
+    }
+    if let Some(signal) = watch.caught() {
+        return Err(anyhow::Error::new(signal::Stopped {
+            signal,
+            what: format!(
+                "the run after {} of {} embryos injected; the pipette was withdrawn and the log closed",
+                report.injected(),
+                report.rows.len()
+            ),
+        }));
+    }
+    if let Some(line) = report.nothing_found_line() {
+        eprintln!("microinject: {line}");
     }
     Ok(if report.all_ok() {
         ExitCode::SUCCESS

@@ -171,10 +171,22 @@ impl Sink for ConsoleSink<'_> {
                 });
             }
             Ce::ServoError { target_px, .. } => self.out.publish(Event::Target(Some(pair(target_px)))),
-            Ce::Injection { embryo, tip_px, .. } => self.out.publish(Event::Status(format!(
-                "embryo {embryo}: injected at ({:.1}, {:.1}) px",
-                tip_px.0, tip_px.1
-            ))),
+            Ce::Injection {
+                embryo,
+                tip_px,
+                ok,
+                target,
+                ..
+            } => self.out.publish(Event::Status(match (ok, tip_px) {
+                (false, _) => format!("embryo {embryo}: the injector failed"),
+                (true, Some(p)) => format!(
+                    "embryo {embryo}: injected into the {target}, tip seen at ({:.1}, {:.1}) px",
+                    p.0, p.1
+                ),
+                (true, None) => {
+                    format!("embryo {embryo}: fired with the tip not seen at the {target}: unverified")
+                }
+            })),
             Ce::Row(r) => {
                 self.rows += 1;
                 if r.autofocus_ok {

@@ -217,12 +217,13 @@ impl RigConfig {
             calib_max_rms_px: self.servo.calibration_max_rms_px,
             servo_tol_px: self.servo.tolerance_px,
             servo_max_iter: self.servo.max_iterations,
-            penetrate_step_um: self.injection.depth_um,
             inject_pressure_kpa: self.injection.pressure_kpa,
             inject_duration_ms: self.injection.duration_ms,
             manipulator_speed_um_s: self.manipulator.speed_um_s,
             ..control::JobConfig::default()
         };
+        job.pipette.penetrate_step_um = self.injection.depth_um;
+        job.calibration = self.calibration.as_ref().map(CalibrationRecord::to_control);
         if let Some(s) = self.tip.as_ref().and_then(|t| t.min_score) {
             job.tip_min_score = s;
         }

@@ -8,7 +8,7 @@ use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 use crate::error::ControlError;
 
 /// `px = A * um + t`: manipulator x, y in um to image x, y in pixels.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Affine {
     /// The linear part, row-major: `[[a, b], [c, d]]`.
     pub a: [[f64; 2]; 2],
@@ -57,7 +57,7 @@ impl Affine {
 }
 
 /// A fitted and accepted calibration.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Calibration {
     /// The mapping.
     pub map: Affine,

@@ -1,9 +1,13 @@
 //! Every setting of the sequence, with the rig's defaults (RIG.md), in one
-//! validated struct the binary fills from the command line or a rig file.
+//! validated struct the binary fills from the command line or a rig file:
+//! the whole job in [`JobConfig`], the pipette's geometry in
+//! [`PipetteConfig`] (a rig file's `[pipette]` table) and the point inside
+//! each embryo the sample goes to in [`Target`] (`[target]`, `run --target`).
 
 use numfmt::Num;
 use vision::DetectConfig;
 
+use crate::calibrate::Calibration;
 use crate::error::ControlError;
 
 /// Settings of a whole job.
@@ -43,25 +47,28 @@ pub struct JobConfig {
     pub calib_max_rms_px: f64,
     /// Largest offset drift (px) the per-embryo re-check corrects without recalibrating.
     pub recheck_max_px: f64,
-    /// Direction from the tip back along the pipette, in the image, degrees
-    /// (0 = towards +x: the pipette enters from the right).
-    pub pipette_axis_deg: f64,
-    /// Distance outside the chorion of the approach point, px.
-    pub approach_margin_px: f64,
+    /// Largest residual (px) of a loaded calibration on its 3-point check,
+    /// after the common offset is taken out (beyond it the map is refitted).
+    pub calib_check_max_px: f64,
+    /// The pipette's geometry in the image and its moves.
+    pub pipette: PipetteConfig,
+    /// Where in each embryo the sample goes.
+    pub target: Target,
+    /// A calibration an earlier run accepted (the rig file's
+    /// `[calibration]`): checked against 3 fresh points before it is used,
+    /// refitted only when the check fails.
+    #[serde(default)]
+    pub calibration: Option<Calibration>,
     /// Servo tolerance, px.
     pub servo_tol_px: f64,
     /// Most corrections per servo target.
     pub servo_max_iter: usize,
-    /// Step along the insertion line while penetrating, um.
-    pub penetrate_step_um: f64,
     /// Injection pressure, kPa.
     pub inject_pressure_kpa: f64,
     /// Injection duration, ms.
     pub inject_duration_ms: f64,
     /// Manipulator speed, um/s.
     pub manipulator_speed_um_s: f64,
-    /// How far the pipette is raised (um) to travel clear of the embryos.
-    pub lift_um: f64,
     /// Largest simulated time one embryo may take, s.
     pub embryo_budget_s: f64,
     /// Stop after this many embryos have been injected (None: every embryo found).
@@ -88,15 +95,15 @@ impl Default for JobConfig {
             calib_span_um: 150.0,
             calib_max_rms_px: 2.0,
             recheck_max_px: 25.0,
-            pipette_axis_deg: 0.0,
-            approach_margin_px: 30.0,
+            calib_check_max_px: 4.0,
+            pipette: PipetteConfig::default(),
+            target: Target::Yolk,
+            calibration: None,
             servo_tol_px: 3.0,
             servo_max_iter: 6,
-            penetrate_step_um: 150.0,
             inject_pressure_kpa: 100.0,
             inject_duration_ms: 100.0,
             manipulator_speed_um_s: 3000.0,
-            lift_um: 800.0,
             embryo_budget_s: 30.0,
             max_embryos: None,
         }
@@ -120,7 +127,7 @@ impl JobConfig {
             ("calib_max_rms_px", self.calib_max_rms_px),
             ("recheck_max_px", self.recheck_max_px),
             ("servo_tol_px", self.servo_tol_px),
-            ("penetrate_step_um", self.penetrate_step_um),
+            ("calib_check_max_px", self.calib_check_max_px),
             ("inject_duration_ms", self.inject_duration_ms),
             ("manipulator_speed_um_s", self.manipulator_speed_um_s),
             ("embryo_budget_s", self.embryo_budget_s),
@@ -132,16 +139,21 @@ impl JobConfig {
         }
         let finite = [
             ("refocus_below_um", self.refocus_below_um),
-            ("pipette_axis_deg", self.pipette_axis_deg),
-            ("approach_margin_px", self.approach_margin_px),
-            ("lift_um", self.lift_um),
             ("inject_pressure_kpa", self.inject_pressure_kpa),
             ("tip_search_um.0", self.tip_search_um.0),
             ("tip_search_um.1", self.tip_search_um.1),
         ];
         for (name, v) in finite {
-            if !v.is_finite() || v < 0.0 && name != "pipette_axis_deg" {
+            if !v.is_finite() || v < 0.0 {
                 return bad(format!("{name} must be a finite number >= 0, got {}", Num(v)));
+            }
+        }
+        self.pipette.validate()?;
+        if let Some(c) = &self.calibration {
+            let m = &c.map;
+            let finite = m.a.iter().flatten().chain(m.t.iter()).all(|v| v.is_finite());
+            if !finite || m.to_um([0.0, 0.0]).is_none() || m.px_per_um() < 1e-9 {
+                return bad("calibration: the map is not finite and invertible".into());
             }
         }
         let (lo, hi) = self.focus_range_um;
@@ -175,6 +187,176 @@ impl JobConfig {
         }
         if self.fields_um.iter().flatten().any(|v| !v.is_finite()) {
             return bad("a field position is not a finite number".into());
+        }
+        Ok(())
+    }
+}
+
+/// The point inside an embryo where the sample is deposited.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Target {
+    /// The yolk's centre: the paper's deposit site (the default).
+    #[default]
+    Yolk,
+    /// The cell (blastodisc) at the animal pole, as for CRISPR reagents.
+    Cell,
+    /// The centre of the chorion's ellipse (the paper's image target).
+    Center,
+}
+
+impl Target {
+    /// Every target, in the order the command line lists them.
+    pub const ALL: [Target; 3] = [Target::Yolk, Target::Cell, Target::Center];
+
+    /// The name used on the command line, in rig files and in the table.
+    pub fn name(self) -> &'static str {
+        match self {
+            Target::Yolk => "yolk",
+            Target::Cell => "cell",
+            Target::Center => "center",
+        }
+    }
+
+    /// The target named `s` (`centre` is accepted for `center`).
+    pub fn parse(s: &str) -> Option<Target> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "yolk" => Some(Target::Yolk),
+            "cell" => Some(Target::Cell),
+            "center" | "centre" => Some(Target::Center),
+            _ => None,
+        }
+    }
+}
+
+impl std::fmt::Display for Target {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The edge of the frame the pipette comes in from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EntrySide {
+    /// From the right (+x), as in the paper's rig.
+    #[default]
+    Right,
+    /// From the left (-x).
+    Left,
+    /// From the top (-y).
+    Top,
+    /// From the bottom (+y).
+    Bottom,
+}
+
+impl EntrySide {
+    /// The name used in rig files.
+    pub fn name(self) -> &'static str {
+        match self {
+            EntrySide::Right => "right",
+            EntrySide::Left => "left",
+            EntrySide::Top => "top",
+            EntrySide::Bottom => "bottom",
+        }
+    }
+
+    /// The unit vector in the image pointing out of the frame through this edge.
+    pub fn outward(self) -> (f64, f64) {
+        match self {
+            EntrySide::Right => (1.0, 0.0),
+            EntrySide::Left => (-1.0, 0.0),
+            EntrySide::Top => (0.0, -1.0),
+            EntrySide::Bottom => (0.0, 1.0),
+        }
+    }
+}
+
+/// The pipette's geometry in the image and how it moves: the settings of a
+/// rig file's `[pipette]` table (same names).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PipetteConfig {
+    /// Direction from the tip back up the shaft, in the image, degrees from
+    /// +x towards +y (0: the shaft lies to the right of its tip).
+    pub axis_deg: f64,
+    /// The frame edge the shaft comes in from; `axis_deg` must point within
+    /// 90 degrees of it.
+    pub entry: EntrySide,
+    /// How far above the working plane (um) the tip travels clear of the embryos.
+    pub lift_um: f64,
+    /// Distance (px) outside the chorion of the approach point, where the
+    /// tip is lowered and the servo takes it before penetrating.
+    pub approach_margin_px: f64,
+    /// Step (um) along the insertion line while penetrating; the tip is
+    /// tracked after each.
+    pub penetrate_step_um: f64,
+    /// Manipulator speed (um/s) while penetrating; `None`: the travel speed.
+    pub penetrate_speed_um_s: Option<f64>,
+}
+
+impl Default for PipetteConfig {
+    fn default() -> Self {
+        Self {
+            axis_deg: 0.0,
+            entry: EntrySide::Right,
+            lift_um: 800.0,
+            approach_margin_px: 30.0,
+            penetrate_step_um: 150.0,
+            penetrate_speed_um_s: None,
+        }
+    }
+}
+
+impl PipetteConfig {
+    /// The unit vector from the tip back up the shaft, in the image.
+    pub fn axis(&self) -> (f64, f64) {
+        let a = self.axis_deg.to_radians();
+        (a.cos(), a.sin())
+    }
+
+    /// Checks every setting.
+    ///
+    /// # Errors
+    /// [`ControlError::InvalidConfig`] naming the key (`pipette.<name>`) and the rule.
+    pub fn validate(&self) -> Result<(), ControlError> {
+        let bad = |what: String| Err(ControlError::InvalidConfig { what });
+        if !self.axis_deg.is_finite() {
+            return bad(format!(
+                "pipette.axis_deg must be a finite number, got {}",
+                Num(self.axis_deg)
+            ));
+        }
+        for (name, v) in [
+            ("pipette.lift_um", self.lift_um),
+            ("pipette.approach_margin_px", self.approach_margin_px),
+        ] {
+            if !v.is_finite() || v < 0.0 {
+                return bad(format!("{name} must be a finite number >= 0, got {}", Num(v)));
+            }
+        }
+        if !(self.penetrate_step_um.is_finite() && self.penetrate_step_um > 0.0) {
+            return bad(format!(
+                "pipette.penetrate_step_um must be a positive number, got {}",
+                Num(self.penetrate_step_um)
+            ));
+        }
+        if let Some(v) = self.penetrate_speed_um_s {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!(
+                    "pipette.penetrate_speed_um_s must be a positive number, got {}",
+                    Num(v)
+                ));
+            }
+        }
+        let (ax, ay) = self.axis();
+        let (ox, oy) = self.entry.outward();
+        if ax * ox + ay * oy <= 1e-9 {
+            return bad(format!(
+                "pipette.axis_deg {} points away from pipette.entry = \"{}\": the shaft must come in \
+                 through that edge (within 90 degrees of it)",
+                Num(self.axis_deg),
+                self.entry.name()
+            ));
         }
         Ok(())
     }
@@ -232,10 +414,23 @@ mod tests {
             ),
             (
                 JobConfig {
-                    approach_margin_px: -1.0,
+                    pipette: PipetteConfig {
+                        approach_margin_px: -1.0,
+                        ..PipetteConfig::default()
+                    },
                     ..JobConfig::default()
                 },
-                "approach_margin_px",
+                "pipette.approach_margin_px",
+            ),
+            (
+                JobConfig {
+                    pipette: PipetteConfig {
+                        axis_deg: 180.0,
+                        ..PipetteConfig::default()
+                    },
+                    ..JobConfig::default()
+                },
+                "pipette.entry",
             ),
         ];
         for (cfg, word) in cases {
@@ -256,10 +451,13 @@ mod tests {
             ),
             (
                 JobConfig {
-                    lift_um: -1e308,
+                    pipette: PipetteConfig {
+                        lift_um: -1e308,
+                        ..PipetteConfig::default()
+                    },
                     ..JobConfig::default()
                 },
-                "lift_um must be a finite number >= 0, got -1e308",
+                "pipette.lift_um must be a finite number >= 0, got -1e308",
             ),
             (
                 JobConfig {
@@ -281,5 +479,35 @@ mod tests {
             assert!(err.contains(want), "{err} lacks {want}");
             assert!(err.len() < 120, "{} characters: {err}", err.len());
         }
+    }
+
+    #[test]
+    fn targets_and_entry_sides_read_and_write_by_name() {
+        for t in Target::ALL {
+            assert_eq!(Target::parse(t.name()), Some(t));
+        }
+        assert_eq!(Target::parse("Centre"), Some(Target::Center));
+        assert_eq!(Target::parse("heart"), None);
+        assert_eq!(
+            JobConfig::default().target,
+            Target::Yolk,
+            "the paper's deposit site"
+        );
+        let cfg = JobConfig {
+            target: Target::Cell,
+            pipette: PipetteConfig {
+                axis_deg: 180.0,
+                entry: EntrySide::Left,
+                ..PipetteConfig::default()
+            },
+            ..JobConfig::default()
+        };
+        cfg.validate()
+            .expect("a pipette from the left pointing left is valid");
+        let v = serde_json::to_value(&cfg).expect("json");
+        assert_eq!(v["target"], "cell");
+        assert_eq!(v["pipette"]["entry"], "left");
+        let back: JobConfig = serde_json::from_value(v).expect("reads back");
+        assert_eq!(back, cfg);
     }
 }

@@ -9,13 +9,16 @@ use vision::Embryo;
 
 use crate::fault::{Device, StepError};
 use crate::field::FieldFocus;
-use crate::geometry::{approach_point, dist, line_points};
-use crate::job::Job;
+use crate::geometry::{approach_through, dist, line_points, target_point};
+use crate::job::{Job, Sightings};
 use crate::report::{EmbryoReport, Outcome};
 use crate::sink::{Event, Level};
 use crate::state::State;
 
 type Fatal = (State, StepError);
+
+/// Extra frames grabbed at the target when the tip is not seen in the first.
+const UNSEEN_LOOKS: usize = 2;
 
 /// How closely the servo must bring the tip to a point.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -55,26 +58,47 @@ where
         row.block = Some(e.block);
         row.param1 = Some(e.param1);
         row.detect_ms = detect_ms;
-        row.target_px = Some(e.center);
+        row.target = self.cfg.target;
         row.angle_deg = Some(e.angle_deg);
         if e.dead {
             self.skip(row, "dead (opaque) embryo".into());
             return Ok(());
         }
-        let approach = approach_point(e, self.cfg.pipette_axis_deg, self.cfg.approach_margin_px);
-        if !self.trackable(e.center) {
+        let Some(target) = target_point(e, self.cfg.target) else {
+            let why = format!("no {} found in this embryo", self.cfg.target);
+            self.skip(row, why);
+            return Ok(());
+        };
+        row.target_px = Some(target);
+        let pip = &self.cfg.pipette;
+        let approach = approach_through(e, target, pip.axis_deg, pip.approach_margin_px);
+        if !self.trackable(target) {
             let why = format!(
                 "target ({:.0}, {:.0}) px is too near the frame's edge to see the tip there",
-                e.center.0, e.center.1
+                target.0, target.1
             );
             self.skip(row, why);
             return Ok(());
         }
-        match self.embryo_steps(index, &mut row, approach, e.center, t0) {
+        self.sightings = Some(Sightings::default());
+        let steps = self.embryo_steps(index, &mut row, approach, target, t0);
+        if let Some(seen) = self.sightings.take() {
+            row.tip_start_px = seen.first;
+            row.tip_px = seen.last;
+        }
+        match steps {
             Ok(()) => {
-                row.outcome = Outcome::Injected;
                 row.elapsed_s = self.now().saturating_sub(t0) as f64 * 1e-9;
-                self.log(Level::Info, &format!("embryo {index}: injected"));
+                if row.injected {
+                    row.outcome = Outcome::Injected;
+                    self.log(Level::Info, &format!("embryo {index}: injected"));
+                } else {
+                    let reason = "fired with the tip not seen at the target (placed by the calibrated map): \
+                                  not counted as injected"
+                        .to_string();
+                    self.log(Level::Warn, &format!("embryo {index}: unverified: {reason}"));
+                    row.outcome = Outcome::Unverified { reason };
+                }
                 self.push_row(row);
                 self.tip_lost_in_a_row = 0;
                 Ok(())
@@ -141,45 +165,46 @@ where
             // point; the servo takes over once the tip is in view.
             self.travel_to(approach, z).map_err(|e| (State::Approach, e))?;
             let msg = format!("embryo {index}: approach point out of view, placed by the map");
-            self.log(Level::Info, &msg);
+            self.log(Level::Warn, &msg);
         } else {
-            let tip = self
-                .servo(index, approach, z, Accuracy::Closed)
+            self.servo(index, approach, z, Accuracy::Closed)
                 .map_err(|e| (State::Approach, e))?;
-            row.tip_px = Some(tip);
         }
         self.budget(t0).map_err(|e| (State::Approach, e))?;
 
         self.enter(State::Penetrate, Some(index));
-        let step_px = self.cfg.penetrate_step_um * self.px_per_um();
+        let step_px = self.cfg.pipette.penetrate_step_um * self.px_per_um();
         let pts = line_points(approach, target, step_px);
         for p in &pts[..pts.len().saturating_sub(1)] {
             let um = self.px_to_um(*p, z).map_err(|e| (State::Penetrate, e))?;
             self.move_manip(um).map_err(|e| (State::Penetrate, e))?;
             self.grab().map_err(|e| (State::Penetrate, e))?;
             if let Some(m) = self.track_near(*p).map_err(|e| (State::Penetrate, e))? {
-                self.servo_report(index, *p, m.tip);
-                row.tip_px = Some(m.tip);
+                self.servo_report(index, 0, *p, m.tip);
             }
         }
-        let tip = self
+        let seen = self
             .servo(index, target, z, Accuracy::ClosedOrMapped)
             .map_err(|e| (State::Penetrate, e))?;
-        row.tip_px = Some(tip);
         self.budget(t0).map_err(|e| (State::Penetrate, e))?;
 
         self.enter(State::Inject, Some(index));
         let (p, d) = (self.cfg.inject_pressure_kpa, self.cfg.inject_duration_ms);
         let r = self.rig.injector.pulse(p, d);
         self.drain_injector();
-        r.map_err(|e| (State::Inject, StepError::device(Device::Injector, &e)))?;
         self.emit(&Event::Injection {
             embryo: index,
             pressure_kpa: p,
             duration_ms: d,
-            tip_px: tip,
+            ok: r.is_ok(),
+            tip_seen: seen.is_some(),
+            tip_px: seen,
+            target: self.cfg.target,
         });
-        row.injected = true;
+        r.map_err(|e| (State::Inject, StepError::device(Device::Injector, &e)))?;
+        row.fired = true;
+        row.tip_seen = seen.is_some();
+        row.injected = seen.is_some();
         // A frame with the bolus in the yolk, for the record.
         self.grab().map_err(|e| (State::Inject, e))?;
 
@@ -229,9 +254,10 @@ where
         self.find_tip(Some(p), r, self.cfg.tip_min_score)
     }
 
-    fn servo_report(&mut self, embryo: usize, target: (f64, f64), tip: (f64, f64)) {
+    fn servo_report(&mut self, embryo: usize, iteration: usize, target: (f64, f64), tip: (f64, f64)) {
         self.emit(&Event::ServoError {
             embryo,
+            iteration,
             target_px: target,
             tip_px: tip,
             error_px: dist(target, tip),
@@ -276,8 +302,10 @@ where
     /// The map re-checked with the tip raised above pixel `p` (which must be
     /// in view) and the objective raised by the same height.
     fn recheck_raised(&mut self, p: (f64, f64), z: f64) -> Result<(), StepError> {
-        let lift = self.cfg.lift_um;
+        let lift = self.cfg.pipette.lift_um;
         let high = z + lift;
+        // Seen raised, the tip is not where the servo starts from.
+        let sightings = self.sightings.take();
         let um = self.px_to_um(p, high)?;
         let pos = self.manip_position()?;
         self.move_manip([pos[0], pos[1], pos[2].max(high)])?;
@@ -285,6 +313,7 @@ where
         let focus0 = self.focus_position()?;
         self.move_focus(focus0 + lift)?;
         let r = self.recheck_offset(high);
+        self.sightings = sightings;
         self.move_focus(focus0)?;
         r
     }
@@ -293,7 +322,7 @@ where
     fn travel_to(&mut self, p: (f64, f64), z: f64) -> Result<(), StepError> {
         let um = self.px_to_um(p, z)?;
         let pos = self.manip_position()?;
-        let high = z + self.cfg.lift_um;
+        let high = z + self.cfg.pipette.lift_um;
         if self.reachable([pos[0], pos[1], high]) && self.reachable([um[0], um[1], high]) {
             // Already raised (after parking): no need to ask for the same place again.
             if (pos[2] - high).abs() > 1e-6 {
@@ -306,26 +335,52 @@ where
 
     /// Move, look, correct: the tip brought onto pixel `p` within tolerance.
     /// Each sighting corrects the map's offset, so later targets start closer.
-    fn servo(&mut self, index: usize, p: (f64, f64), z: f64, acc: Accuracy) -> Result<(f64, f64), StepError> {
+    /// Returns where the tip was seen within tolerance; with
+    /// [`Accuracy::ClosedOrMapped`], `None` when the tip could not be seen
+    /// at `p` in any of a few frames (the map alone placed it, logged at
+    /// WARNING). The target itself is never returned as a tip.
+    fn servo(
+        &mut self,
+        index: usize,
+        p: (f64, f64),
+        z: f64,
+        acc: Accuracy,
+    ) -> Result<Option<(f64, f64)>, StepError> {
         let tol = self.cfg.servo_tol_px;
         let mut last_err = f64::INFINITY;
         for it in 0..=self.cfg.servo_max_iter {
-            let Some(tip) = self.servo_step(index, p, z)? else {
-                if acc == Accuracy::ClosedOrMapped && it == 0 {
+            let mut tip = self.servo_step(index, it, p, z)?;
+            if tip.is_none() && acc == Accuracy::ClosedOrMapped && it == 0 {
+                // Each frame has its own noise: look again before giving up on seeing it.
+                for _ in 0..UNSEEN_LOOKS {
+                    self.grab()?;
+                    tip = self.track_near(p)?.map(|m| m.tip);
+                    if let Some(t) = tip {
+                        self.servo_report(index, it, p, t);
+                        break;
+                    }
+                }
+                if tip.is_none() {
                     self.log(
                         Level::Warn,
-                        &format!("embryo {index}: tip not seen at the target: placed by the map"),
+                        &format!(
+                            "embryo {index}: tip not seen at the target in {} frames: placed by the map",
+                            1 + UNSEEN_LOOKS
+                        ),
                     );
-                    return Ok(p);
+                    return Ok(None);
                 }
+            }
+            let Some(tip) = tip else {
                 return Err(StepError::TipLost {
                     min_score: self.cfg.tip_min_score,
                 });
             };
             last_err = dist(p, tip);
             if last_err <= tol {
-                return Ok(tip);
+                return Ok(Some(tip));
             }
+            self.correct_offset(p, tip);
         }
         Err(StepError::NotConverged {
             iterations: self.cfg.servo_max_iter,
@@ -334,11 +389,19 @@ where
         })
     }
 
-    /// One iteration of the visual servo (the loop `servo` repeats): the
-    /// manipulator commanded so the calibrated map puts the tip on pixel
-    /// `target_px` in plane `z_um` (envelope checked first), a frame
-    /// grabbed, the tip tracked near the target and reported, and the map's
-    /// offset corrected when the tip is off by more than the tolerance.
+    /// The tip seen at `tip` where the map put `target`: shift the map's offset.
+    fn correct_offset(&mut self, target: (f64, f64), tip: (f64, f64)) {
+        if let Some(c) = self.calibration.as_mut() {
+            c.map.t[0] += tip.0 - target.0;
+            c.map.t[1] += tip.1 - target.1;
+        }
+    }
+
+    /// One iteration of the visual servo (the loop `servo` repeats, which
+    /// then corrects the map's offset): the manipulator commanded so the
+    /// calibrated map puts the tip on pixel `target_px` in plane `z_um`
+    /// (envelope checked first), a frame grabbed, the tip tracked near the
+    /// target and reported as iteration `iteration` of embryo `embryo`.
     /// Returns where the tip was seen, `None` when it was not. Public so the
     /// loop bench times the very step a run takes; needs a calibration
     /// ([`Job::set_calibration`] or the job's own).
@@ -348,6 +411,7 @@ where
     pub fn servo_step(
         &mut self,
         embryo: usize,
+        iteration: usize,
         target_px: (f64, f64),
         z_um: f64,
     ) -> Result<Option<(f64, f64)>, StepError> {
@@ -357,14 +421,7 @@ where
         let Some(m) = self.track_near(target_px)? else {
             return Ok(None);
         };
-        self.servo_report(embryo, target_px, m.tip);
-        if dist(target_px, m.tip) > self.cfg.servo_tol_px {
-            // The tip shows where the map says the target's command lands: shift the offset.
-            if let Some(c) = self.calibration.as_mut() {
-                c.map.t[0] += m.tip.0 - target_px.0;
-                c.map.t[1] += m.tip.1 - target_px.1;
-            }
-        }
+        self.servo_report(embryo, iteration, target_px, m.tip);
         Ok(Some(m.tip))
     }
 
@@ -374,7 +431,7 @@ where
         let z = self.working_z().unwrap_or(pos[2]);
         let back = self.px_to_um(approach, z)?;
         self.move_manip([back[0], back[1], pos[2]])?;
-        let high = [back[0], back[1], pos[2].max(z + self.cfg.lift_um)];
+        let high = [back[0], back[1], pos[2].max(z + self.cfg.pipette.lift_um)];
         if self.reachable(high) {
             self.move_manip(high)?;
         }

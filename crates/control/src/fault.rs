@@ -99,6 +99,9 @@ pub enum StepError {
     /// The vision code refused the frame.
     #[error("vision: {0}")]
     Vision(#[from] VisionError),
+    /// A stop was asked for from outside (a signal, the operator).
+    #[error("stop requested")]
+    Stopped,
 }
 
 impl StepError {
@@ -121,7 +124,7 @@ impl StepError {
                 !(*device == Device::Injector
                     || *kind == ErrorKind::OutOfRange && *device == Device::Manipulator)
             }
-            Self::Calibration { .. } => true,
+            Self::Calibration { .. } | Self::Stopped => true,
             _ => false,
         }
     }

@@ -7,12 +7,13 @@ use rig::{Camera, FocusDrive, Injector, Manipulator, Stage};
 use vision::Rect;
 
 use crate::autofocus::{AutofocusConfig, AutofocusOutcome, AutofocusSearch, NoFocusReason};
+use crate::calibrate::Calibration;
 use crate::calibrate::{calibration_pattern, fit_affine_robust};
 use crate::fault::{Device, StepError};
 use crate::geometry::visiting_order;
 use crate::job::Job;
 use crate::process::{detect_timed, entry_point};
-use crate::report::{EmbryoReport, Outcome};
+use crate::report::{EmbryoReport, FieldSearch, Outcome};
 use crate::sink::{Event, FocusAxis, Level};
 use crate::state::State;
 
@@ -46,6 +47,12 @@ where
             Level::Info,
             &format!("field {field} at ({:.0}, {:.0}) um", pos[0], pos[1]),
         );
+        self.searched.push(FieldSearch {
+            field,
+            stage_um: pos,
+            focus: Err("not focused (the job stopped first)".into()),
+            embryos: None,
+        });
 
         self.enter(State::Autofocus, None);
         self.park().map_err(|e| (State::Autofocus, e))?;
@@ -53,6 +60,7 @@ where
         let focus = match af {
             Ok(f) => f,
             Err((reason, frames)) => {
+                self.note_search(|f| f.focus = Err(format!("no focus: {}", reason.describe())));
                 let mut row = EmbryoReport::new(self.rows.len() + 1, field);
                 row.autofocus_frames = frames;
                 let e = StepError::NoFocus { reason };
@@ -62,6 +70,7 @@ where
             }
         };
 
+        self.note_search(|f| f.focus = Ok(focus.z_um));
         if self.tip_focus_offset.is_none() {
             self.enter(State::TipToFocus, None);
             self.tip_to_focus(focus.z_um)
@@ -93,6 +102,7 @@ where
             }
         };
         let seq = self.frame.seq;
+        self.note_search(|f| f.embryos = Some(embryos.len()));
         self.emit(&Event::Detections {
             frame_seq: seq,
             embryos: &embryos,
@@ -101,9 +111,10 @@ where
             Level::Info,
             &format!("field {field}: {} embryos detected", embryos.len()),
         );
+        let (w, h) = (self.frame.width, self.frame.height);
         let tip = self
             .last_tip
-            .unwrap_or_else(|| entry_point(self.frame.width, self.frame.height));
+            .unwrap_or_else(|| entry_point(w, h, self.cfg.pipette.entry));
         for i in visiting_order(&embryos, tip) {
             if self.done_enough() {
                 break;
@@ -112,6 +123,13 @@ where
             self.embryo(index, field, &embryos[i], focus, detect_ms)?;
         }
         Ok(())
+    }
+
+    /// Updates what the report says about the field under way.
+    fn note_search(&mut self, f: impl FnOnce(&mut FieldSearch)) {
+        if let Some(last) = self.searched.last_mut() {
+            f(last);
+        }
     }
 
     /// The autofocus of a field: the whole range first, then from just below the last focus.
@@ -142,7 +160,7 @@ where
                 // The tip follows the focal plane: its offset is known after the first field.
                 if let (Some(offset), Some(_)) = (self.tip_focus_offset, shift) {
                     let pos = self.manip_position()?;
-                    self.move_manip([pos[0], pos[1], z_um - offset + self.cfg.lift_um])?;
+                    self.move_manip([pos[0], pos[1], z_um - offset + self.cfg.pipette.lift_um])?;
                 }
                 Ok(Ok(FieldFocus { z_um, frames }))
             }
@@ -168,14 +186,13 @@ where
         let size = (self.frame.width as f64, self.frame.height as f64);
         // The raised tip is blurred: keep its halo clear of the frame too.
         let margin = self.cfg.tip_roi_px as f64;
-        let a = self.cfg.pipette_axis_deg.to_radians();
-        let Some(out) = exit_along(tip, (a.cos(), a.sin()), size, margin) else {
+        let Some(out) = exit_along(tip, self.cfg.pipette.axis(), size, margin) else {
             return Ok(());
         };
         let Some(xy) = cal.map.to_um(out) else {
             return Ok(());
         };
-        let high = pos[2].max(z + self.cfg.lift_um);
+        let high = pos[2].max(z + self.cfg.pipette.lift_um);
         if self.reachable([xy[0], xy[1], high]) {
             if (high - pos[2]).abs() > 1e-6 {
                 self.move_manip([pos[0], pos[1], high])?;
@@ -190,7 +207,7 @@ where
         let pos = self.manip_position()?;
         let z = self
             .working_z()
-            .map_or(pos[2], |w| w + self.cfg.lift_um)
+            .map_or(pos[2], |w| w + self.cfg.pipette.lift_um)
             .max(pos[2]);
         if (z - pos[2]).abs() > 1e-6 {
             self.move_manip([pos[0], pos[1], z])?;
@@ -271,20 +288,21 @@ where
     /// The part of the frame on the pipette's side (the 45 % nearest its entry edge).
     fn side_roi(&self) -> Rect {
         let (w, h) = (self.frame.width, self.frame.height);
-        let part = w * 45 / 100;
-        if self.cfg.pipette_axis_deg.to_radians().cos() >= 0.0 {
-            Rect::new(w - part, 0, part, h)
-        } else {
-            Rect::new(0, 0, part, h)
+        let (pw, ph) = (w * 45 / 100, h * 45 / 100);
+        match self.cfg.pipette.entry {
+            crate::config::EntrySide::Right => Rect::new(w - pw, 0, pw, h),
+            crate::config::EntrySide::Left => Rect::new(0, 0, pw, h),
+            crate::config::EntrySide::Top => Rect::new(0, 0, w, ph),
+            crate::config::EntrySide::Bottom => Rect::new(0, h - ph, w, ph),
         }
     }
 
     /// The region scored for the tip's sharpness: a square reaching back up the pipette.
     pub(crate) fn tip_roi(&self, tip: (f64, f64)) -> Rect {
         let side = self.cfg.tip_roi_px as f64;
-        let a = self.cfg.pipette_axis_deg.to_radians();
-        let cx = tip.0 + a.cos() * side / 4.0;
-        let cy = tip.1 + a.sin() * side / 4.0;
+        let (ax, ay) = self.cfg.pipette.axis();
+        let cx = tip.0 + ax * side / 4.0;
+        let cy = tip.1 + ay * side / 4.0;
         let x = (cx - side / 2.0).max(0.0) as usize;
         let y = (cy - side / 2.0).max(0.0) as usize;
         Rect::new(x, y, self.cfg.tip_roi_px, self.cfg.tip_roi_px)
@@ -293,36 +311,35 @@ where
     /// Known moves around the current position, the tip found in each frame,
     /// and a least-squares affine fit; refused when the residual is too large.
     pub(crate) fn calibrate(&mut self) -> Result<(), StepError> {
-        let pos = self.manip_position()?;
-        let min = self.cfg.tip_min_score;
-        // Calibrate raised, with the focus raised alike: the tip stays sharp,
-        // it cannot touch an embryo, and the blurred embryos cannot be mistaken
-        // for it. The x, y map does not depend on the height.
-        let lift = self.cfg.lift_um;
-        let focus0 = self.focus_position()?;
-        let raised = self.reachable([pos[0], pos[1], pos[2] + lift]);
-        let z = if raised { pos[2] + lift } else { pos[2] };
-        if raised {
-            self.move_manip([pos[0], pos[1], z])?;
-            self.move_focus(focus0 + lift)?;
-        }
-        let mut pairs = Vec::new();
-        for p in calibration_pattern([pos[0], pos[1]], self.cfg.calib_span_um) {
-            self.move_manip([p[0], p[1], z])?;
-            self.grab()?;
-            match self.find_tip(None, 0, min)? {
-                Some(m) => pairs.push((p, [m.tip.0, m.tip.1])),
-                None => self.log(
+        if let Some(prior) = self.loaded_calibration.take() {
+            match self.check_loaded(&prior)? {
+                Ok(cal) => {
+                    self.log(
+                        Level::Info,
+                        &format!(
+                            "calibration from the rig file kept: checked at 3 fresh points, largest residual \
+                             {:.2} px after a ({:.1}, {:.1}) px offset",
+                            cal.max_px,
+                            cal.map.t[0] - prior.map.t[0],
+                            cal.map.t[1] - prior.map.t[1]
+                        ),
+                    );
+                    self.emit(&Event::Calibration(&cal));
+                    self.calibration = Some(cal);
+                    return Ok(());
+                }
+                Err(why) => self.log(
                     Level::Warn,
-                    &format!("calibration: no tip at ({:.0}, {:.0}) um", p[0], p[1]),
+                    &format!("calibration from the rig file failed its 3-point check ({why}): refitting"),
                 ),
             }
         }
-        self.move_manip([pos[0], pos[1], z])?;
-        if raised {
-            self.move_focus(focus0)?;
-            self.move_manip(pos)?;
-        }
+        let pattern = calibration_pattern([0.0, 0.0], self.cfg.calib_span_um);
+        let pairs = self.sight_raised(&pattern)?;
+        let pairs: Vec<([f64; 2], [f64; 2])> = pairs
+            .into_iter()
+            .filter_map(|(p, seen)| seen.map(|t| (p, t)))
+            .collect();
         // The pattern visits its centre first and last: the tip must come back.
         if let (Some(first), Some(last)) = (pairs.first(), pairs.last()) {
             let (a, b) = (first.1, last.1);
@@ -364,6 +381,99 @@ where
         );
         self.calibration = Some(cal);
         Ok(())
+    }
+
+    /// Moves the tip, raised with the focus raised alike, to each offset of
+    /// `offsets` (um) from where it stands, and finds it there; back where
+    /// it was afterwards. Returns each manipulator x, y with the tip seen
+    /// there (`None`: not found, logged).
+    ///
+    /// Raised, the tip stays sharp, it cannot touch an embryo, and the
+    /// blurred embryos cannot be mistaken for it; the x, y map does not
+    /// depend on the height.
+    #[allow(clippy::type_complexity)]
+    fn sight_raised(&mut self, offsets: &[[f64; 2]]) -> Result<Vec<([f64; 2], Option<[f64; 2]>)>, StepError> {
+        let pos = self.manip_position()?;
+        let min = self.cfg.tip_min_score;
+        let lift = self.cfg.pipette.lift_um;
+        let focus0 = self.focus_position()?;
+        let raised = self.reachable([pos[0], pos[1], pos[2] + lift]);
+        let z = if raised { pos[2] + lift } else { pos[2] };
+        if raised {
+            self.move_manip([pos[0], pos[1], z])?;
+            self.move_focus(focus0 + lift)?;
+        }
+        let mut seen = Vec::new();
+        for o in offsets {
+            let p = [pos[0] + o[0], pos[1] + o[1]];
+            self.move_manip([p[0], p[1], z])?;
+            self.grab()?;
+            let tip = self.find_tip(None, 0, min)?.map(|m| [m.tip.0, m.tip.1]);
+            if tip.is_none() {
+                self.log(
+                    Level::Warn,
+                    &format!("calibration: no tip at ({:.0}, {:.0}) um", p[0], p[1]),
+                );
+            }
+            seen.push((p, tip));
+        }
+        self.move_manip([pos[0], pos[1], z])?;
+        if raised {
+            self.move_focus(focus0)?;
+            self.move_manip(pos)?;
+        }
+        Ok(seen)
+    }
+
+    /// Checks a calibration from an earlier run at 3 fresh points (here,
+    /// and one span along each manipulator axis): the tip may have moved in
+    /// its holder since (a common offset, corrected up to `recheck_max_px`),
+    /// but the map's scale and rotation must still explain every point
+    /// within `calib_check_max_px`. Returns the calibration with the offset
+    /// corrected, or why it failed.
+    fn check_loaded(&mut self, prior: &Calibration) -> Result<Result<Calibration, String>, StepError> {
+        let s = self.cfg.calib_span_um;
+        let seen = self.sight_raised(&[[0.0, 0.0], [s, 0.0], [0.0, s]])?;
+        let mut resid = Vec::new();
+        for (p, tip) in &seen {
+            let Some(t) = tip else {
+                return Ok(Err(format!("no tip seen at ({:.0}, {:.0}) um", p[0], p[1])));
+            };
+            let q = prior.map.to_px(*p);
+            resid.push([t[0] - q[0], t[1] - q[1]]);
+        }
+        let n = resid.len() as f64;
+        let off = resid
+            .iter()
+            .fold([0.0, 0.0], |m, r| [m[0] + r[0] / n, m[1] + r[1] / n]);
+        let shift = off[0].hypot(off[1]);
+        if shift > self.cfg.recheck_max_px {
+            return Ok(Err(format!(
+                "the tip is {shift:.1} px from where the map puts it (at most {:.1} px is corrected)",
+                self.cfg.recheck_max_px
+            )));
+        }
+        let left: Vec<f64> = resid
+            .iter()
+            .map(|r| (r[0] - off[0]).hypot(r[1] - off[1]))
+            .collect();
+        let max_px = left.iter().copied().fold(0.0, f64::max);
+        if max_px > self.cfg.calib_check_max_px {
+            return Ok(Err(format!(
+                "residual {max_px:.2} px after the offset, more than the {:.2} px allowed",
+                self.cfg.calib_check_max_px
+            )));
+        }
+        let mut map = prior.map;
+        map.t[0] += off[0];
+        map.t[1] += off[1];
+        let rms_px = (left.iter().map(|r| r * r).sum::<f64>() / n).sqrt();
+        Ok(Ok(Calibration {
+            map,
+            rms_px,
+            max_px,
+            samples: seen.len(),
+        }))
     }
 
     /// Fills a skipped row.

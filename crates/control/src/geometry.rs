@@ -1,8 +1,20 @@
-//! Pure image geometry for targeting: where the approach point beside an
-//! embryo lies, the points along the insertion line, and the order in which
-//! embryos are visited.
+//! Pure image geometry for targeting: the point inside an embryo the
+//! sample goes to, where the approach point beside it lies, the points
+//! along the insertion line, and the order in which embryos are visited.
 
 use vision::Embryo;
+
+use crate::config::Target;
+
+/// The pixel of `embryo` to deposit the sample at for `target`.
+///
+/// The detector reports the chorion's ellipse; every target is aimed at
+/// its centre, which lies in the yolk of a typical embryo.
+pub fn target_point(embryo: &Embryo, target: Target) -> Option<(f64, f64)> {
+    match target {
+        Target::Yolk | Target::Cell | Target::Center => Some(embryo.center),
+    }
+}
 
 /// Distance from an ellipse's centre to its boundary in direction `theta_rad`.
 ///
@@ -23,9 +35,41 @@ pub fn ellipse_radius(axes: (f64, f64), angle_deg: f64, theta_rad: f64) -> f64 {
 /// side of the embryo (along `axis_deg`, the direction back up the pipette),
 /// so the insertion runs along the pipette's own axis.
 pub fn approach_point(embryo: &Embryo, axis_deg: f64, margin_px: f64) -> (f64, f64) {
+    approach_through(embryo, embryo.center, axis_deg, margin_px)
+}
+
+/// The approach point for an insertion that ends at `target` (inside the
+/// chorion): back from `target` along the pipette's axis `axis_deg` to
+/// `margin_px` outside the chorion's ellipse, so the tip moves straight
+/// along its own axis from there to the target.
+pub fn approach_through(embryo: &Embryo, target: (f64, f64), axis_deg: f64, margin_px: f64) -> (f64, f64) {
     let t = axis_deg.to_radians();
-    let r = ellipse_radius(embryo.axes, embryo.angle_deg, t) + margin_px;
-    (embryo.center.0 + r * t.cos(), embryo.center.1 + r * t.sin())
+    let d = (t.cos(), t.sin());
+    let s = exit_distance(embryo, target, d).unwrap_or(0.0) + margin_px;
+    (target.0 + s * d.0, target.1 + s * d.1)
+}
+
+/// How far from `p` along the unit direction `d` the ray leaves the
+/// chorion's ellipse (0 if `p` is outside and the ray never enters it).
+fn exit_distance(embryo: &Embryo, p: (f64, f64), d: (f64, f64)) -> Option<f64> {
+    let (a, b) = (embryo.axes.0 / 2.0, embryo.axes.1 / 2.0);
+    if !(a > 0.0 && b > 0.0) {
+        return None;
+    }
+    let phi = embryo.angle_deg.to_radians();
+    let (c, s) = (phi.cos(), phi.sin());
+    let (dx, dy) = (p.0 - embryo.center.0, p.1 - embryo.center.1);
+    let (u0, v0) = (dx * c + dy * s, -dx * s + dy * c);
+    let (du, dv) = (d.0 * c + d.1 * s, -d.0 * s + d.1 * c);
+    let qa = (du / a).powi(2) + (dv / b).powi(2);
+    let qb = 2.0 * (u0 * du / (a * a) + v0 * dv / (b * b));
+    let qc = (u0 / a).powi(2) + (v0 / b).powi(2) - 1.0;
+    let disc = qb * qb - 4.0 * qa * qc;
+    if qa <= 0.0 || disc < 0.0 {
+        return Some(0.0);
+    }
+    let far = (-qb + disc.sqrt()) / (2.0 * qa);
+    Some(far.max(0.0))
 }
 
 /// Points from `from` to `to` (excluding `from`, including `to`) at most
@@ -104,6 +148,22 @@ mod tests {
         assert!((p.0 - 840.0).abs() < 1e-9 && (p.1 - 400.0).abs() < 1e-9, "{p:?}");
         let q = approach_point(&e, 180.0, 30.0);
         assert!((q.0 - 160.0).abs() < 1e-6, "{q:?}");
+    }
+
+    #[test]
+    fn an_off_centre_target_is_approached_along_the_axis_through_it() {
+        // A round chorion of radius 300 px centred at (500, 400).
+        let e = embryo((500.0, 400.0), (600.0, 600.0), 0.0);
+        // 100 px above the centre, the ray to +x leaves at sqrt(300^2 - 100^2).
+        let p = approach_through(&e, (500.0, 300.0), 0.0, 30.0);
+        let want = 500.0 + (300.0f64.powi(2) - 100.0f64.powi(2)).sqrt() + 30.0;
+        assert!((p.0 - want).abs() < 1e-9 && (p.1 - 300.0).abs() < 1e-9, "{p:?}");
+        // Along a tilted axis the approach point stays on the line through the target.
+        let q = approach_through(&e, (450.0, 420.0), 30.0, 30.0);
+        let back = ((q.1 - 420.0).atan2(q.0 - 450.0)).to_degrees();
+        assert!((back - 30.0).abs() < 1e-9, "{q:?}");
+        let r = ((q.0 - 500.0).powi(2) + (q.1 - 400.0).powi(2)).sqrt();
+        assert!(r > 300.0 && r < 331.0, "30 px outside the chorion: {r}");
     }
 
     #[test]

@@ -3,6 +3,9 @@
 //! manipulator (envelope checked before asking), tracking the tip and
 //! draining the devices' wire records into the sink.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+
 use clock::{Clock, Nanos};
 use rig::{Camera, FocusDrive, Frame, Injector, Manipulator, Stage};
 use vision::{brenner, Detector, ImageView, Rect, TipFinder, TipMatch};
@@ -13,7 +16,7 @@ use crate::config::JobConfig;
 use crate::error::ControlError;
 use crate::fault::{Device, StepError};
 use crate::focusing::{drain_focus, run_autofocus};
-use crate::report::{EmbryoReport, JobReport, Outcome};
+use crate::report::{EmbryoReport, FieldSearch, JobReport, Outcome};
 use crate::sink::{Event, Level, Sink};
 use crate::state::State;
 
@@ -34,6 +37,35 @@ pub struct Rig<C, F, M, S, I, K> {
     pub clock: K,
 }
 
+/// A request from outside (a signal, the operator) to stop the job: the
+/// job notices it before its next device command, withdraws the pipette
+/// and stops; a second request stops the withdrawal too. Cheap to clone.
+#[derive(Debug, Clone, Default)]
+pub struct Cancel(Arc<AtomicUsize>);
+
+impl Cancel {
+    /// Not requested yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// Asks the job to stop (call it together with the manipulator's
+    /// [`rig::StopHandle`], which stops the move in flight).
+    pub fn request(&self) {
+        self.0.fetch_add(1, Ordering::SeqCst);
+    }
+    /// How many times the stop was asked for.
+    pub fn count(&self) -> usize {
+        self.0.load(Ordering::SeqCst)
+    }
+}
+
+/// The first and the last tip seen on one embryo, px.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Sightings {
+    pub first: Option<(f64, f64)>,
+    pub last: Option<(f64, f64)>,
+}
+
 /// The automatic job: every field, every embryo, with its sink.
 pub struct Job<'s, C, F, M, S, I, K> {
     pub(crate) rig: Rig<C, F, M, S, I, K>,
@@ -46,6 +78,15 @@ pub struct Job<'s, C, F, M, S, I, K> {
     /// Measures compute time for the table only; never used for decisions.
     pub(crate) stopwatch: Option<Box<dyn Clock>>,
     pub(crate) calibration: Option<Calibration>,
+    /// A calibration accepted by an earlier run, checked before it is used.
+    pub(crate) loaded_calibration: Option<Calibration>,
+    pub(crate) cancel: Cancel,
+    /// Set while the job withdraws after a fault or a stop: moves go ahead
+    /// unless the stop was asked for twice.
+    pub(crate) withdrawing: bool,
+    pub(crate) searched: Vec<FieldSearch>,
+    /// The tips seen on the embryo under way.
+    pub(crate) sightings: Option<Sightings>,
     /// Objective z minus manipulator z when the tip is in focus.
     pub(crate) tip_focus_offset: Option<f64>,
     /// Where the manipulator started: clear of the dish, the place to retreat to.
@@ -89,6 +130,7 @@ where
     ) -> Result<Self, ControlError> {
         cfg.validate()?;
         Ok(Self {
+            loaded_calibration: cfg.calibration,
             rig,
             cfg,
             sink,
@@ -98,6 +140,10 @@ where
             wire: Vec::new(),
             stopwatch: None,
             calibration: None,
+            cancel: Cancel::new(),
+            withdrawing: false,
+            searched: Vec::new(),
+            sightings: None,
             tip_focus_offset: None,
             home_um: [0.0; 3],
             last_tip: None,
@@ -112,6 +158,12 @@ where
     /// (a wall clock in the binary); the time never steers the sequence.
     pub fn with_stopwatch(mut self, clock: Box<dyn Clock>) -> Self {
         self.stopwatch = Some(clock);
+        self
+    }
+
+    /// Stops the job when `cancel` is requested (see [`Cancel`]).
+    pub fn with_cancel(mut self, cancel: Cancel) -> Self {
+        self.cancel = cancel;
         self
     }
 
@@ -140,6 +192,7 @@ where
             Err((state, e)) => {
                 let reason = format!("{}: {e}", state.name());
                 self.log(Level::Error, &format!("safe stop: {reason}"));
+                self.withdrawing = true;
                 self.retreat();
                 self.enter(State::SafeStop, None);
                 Some(reason)
@@ -148,8 +201,12 @@ where
         if stop.is_none() {
             self.enter(State::Done, None);
         }
+        if let Some(line) = self.nothing_found_line() {
+            self.log(Level::Error, &line);
+        }
         JobReport {
             rows: self.rows.clone(),
+            searched: self.searched.clone(),
             safe_stopped: stop.is_some(),
             stop_reason: stop,
             elapsed_ns: self.now(),
@@ -171,6 +228,28 @@ where
                 break;
             }
             self.field(field, pos)?;
+        }
+        Ok(())
+    }
+
+    fn nothing_found_line(&self) -> Option<String> {
+        let probe = JobReport {
+            rows: Vec::new(),
+            searched: self.searched.clone(),
+            safe_stopped: false,
+            stop_reason: None,
+            elapsed_ns: 0,
+            focus_curves: Vec::new(),
+        };
+        probe.nothing_found_line()
+    }
+
+    /// Refuses the next device command once a stop was asked for (and,
+    /// while withdrawing, once it was asked for twice).
+    pub(crate) fn check_cancel(&self) -> Result<(), StepError> {
+        let n = self.cancel.count();
+        if n > usize::from(self.withdrawing) {
+            return Err(StepError::Stopped);
         }
         Ok(())
     }
@@ -217,6 +296,7 @@ where
 
     /// Grabs a frame into the job's buffer and reports it.
     pub(crate) fn grab(&mut self) -> Result<(), StepError> {
+        self.check_cancel()?;
         self.rig
             .camera
             .grab(&mut self.frame)
@@ -262,6 +342,7 @@ where
                 });
             }
         }
+        self.check_cancel()?;
         let r = self.rig.manipulator.move_to_um(target);
         self.drain_manipulator();
         r.map_err(|e| StepError::device(Device::Manipulator, &e))?;
@@ -279,6 +360,7 @@ where
     }
 
     pub(crate) fn move_focus(&mut self, z: f64) -> Result<(), StepError> {
+        self.check_cancel()?;
         let r = self.rig.focus.move_z_um(z);
         drain_focus(&mut self.rig.focus, self.sink);
         r.map_err(|e| StepError::device(Device::Focus, &e))
@@ -312,6 +394,10 @@ where
         });
         if let Some(m) = &found {
             self.last_tip = Some(m.tip);
+            if let Some(s) = self.sightings.as_mut() {
+                s.first.get_or_insert(m.tip);
+                s.last = Some(m.tip);
+            }
         }
         Ok(found)
     }
@@ -344,24 +430,47 @@ where
         Ok((run.outcome, run.curve))
     }
 
-    /// Moves the pipette to a safe place: up by nothing, straight back to home.
+    /// Moves the pipette to a safe place: straight back along its axis out
+    /// of any embryo, then home (where it started, clear of the dish). A
+    /// withdrawal that cannot leave the embryo goes no further, and a
+    /// second stop request ends it where it is.
     pub(crate) fn retreat(&mut self) {
         let home = self.home_um;
         if let Ok(pos) = self.manip_position() {
-            // First straight back along the pipette axis, out of any embryo.
-            let back = self.along_axis_um(pos, self.cfg.approach_margin_px + 400.0);
+            let back = self.along_axis_um(pos, self.cfg.pipette.approach_margin_px + 400.0);
             if let Some(b) = back.filter(|b| self.reachable(*b)) {
-                let _ = self.move_manip(b);
+                if let Err(e) = self.retreat_move(b) {
+                    self.log(
+                        Level::Error,
+                        &format!("withdrawal stopped before leaving the embryo: {e}"),
+                    );
+                    return;
+                }
             }
         }
-        let _ = self.move_manip(home);
+        if let Err(e) = self.retreat_move(home) {
+            self.log(Level::Error, &format!("withdrawal stopped short of home: {e}"));
+        }
+    }
+
+    /// One move of the withdrawal. A stop that came while no move was in
+    /// flight is latched by the driver and refuses the next move once: the
+    /// withdrawal asks again, unless a second stop was asked for.
+    fn retreat_move(&mut self, to: [f64; 3]) -> Result<(), StepError> {
+        match self.move_manip(to) {
+            Err(StepError::Device {
+                kind: rig::ErrorKind::Interrupted,
+                ..
+            }) if self.cancel.count() <= 1 => self.move_manip(to),
+            other => other,
+        }
     }
 
     /// `pos` moved `dist_px` (image pixels) back along the pipette axis, in um.
     pub(crate) fn along_axis_um(&self, pos: [f64; 3], dist_px: f64) -> Option<[f64; 3]> {
         let cal = self.calibration?;
-        let a = self.cfg.pipette_axis_deg.to_radians();
-        let d = cal.map.delta_um([a.cos() * dist_px, a.sin() * dist_px])?;
+        let (ax, ay) = self.cfg.pipette.axis();
+        let d = cal.map.delta_um([ax * dist_px, ay * dist_px])?;
         Some([pos[0] + d[0], pos[1] + d[1], pos[2]])
     }
 

@@ -41,13 +41,13 @@ mod report;
 pub mod sink;
 mod state;
 
-pub use config::JobConfig;
+pub use config::{EntrySide, JobConfig, PipetteConfig, Target};
 pub use error::ControlError;
 pub use fault::{Device, StepError};
 pub use focusing::{run_autofocus, AutofocusRun};
-pub use job::{Job, Rig};
+pub use job::{Cancel, Job, Rig};
 pub use optics::Optics;
 pub use process::{image_process, ImageProcess};
-pub use report::{EmbryoReport, JobReport, Outcome};
+pub use report::{EmbryoReport, FieldSearch, JobReport, Outcome};
 pub use sink::{Event, FocusAxis, Level, MemorySink, NullSink, Sink};
 pub use state::State;

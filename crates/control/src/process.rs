@@ -6,7 +6,7 @@
 use clock::Clock;
 use vision::{DetectConfig, Detector, Embryo, ImageView, TipFinder, TipMatch, VisionError};
 
-use crate::config::JobConfig;
+use crate::config::{EntrySide, JobConfig};
 use crate::geometry::visiting_order;
 
 /// What one frame shows.
@@ -41,9 +41,15 @@ pub fn detect_timed(
 }
 
 /// Where the visiting order starts when the tip has not been seen: the
-/// middle of the frame's right edge, where the pipette comes in.
-pub fn entry_point(width: usize, height: usize) -> (f64, f64) {
-    (width as f64, height as f64 / 2.0)
+/// middle of the frame edge the pipette comes in from.
+pub fn entry_point(width: usize, height: usize, side: EntrySide) -> (f64, f64) {
+    let (w, h) = (width as f64, height as f64);
+    match side {
+        EntrySide::Right => (w, h / 2.0),
+        EntrySide::Left => (0.0, h / 2.0),
+        EntrySide::Top => (w / 2.0, 0.0),
+        EntrySide::Bottom => (w / 2.0, h),
+    }
 }
 
 /// The embryos, the tip and the first target of one frame, with the job's settings.
@@ -60,7 +66,10 @@ pub fn image_process(
     let (found, detect_ms) = detect_timed(detector, view, &cfg.detect, stopwatch);
     let embryos = found?;
     let tip = finder.find(view, cfg.tip_min_score)?;
-    let from = tip.map_or_else(|| entry_point(view.width(), view.height()), |m| m.tip);
+    let from = tip.map_or_else(
+        || entry_point(view.width(), view.height(), cfg.pipette.entry),
+        |m| m.tip,
+    );
     let first = visiting_order(&embryos, from)
         .into_iter()
         .find(|&i| !embryos[i].dead);
@@ -119,6 +128,7 @@ mod tests {
             "the embryo nearer the right edge first: {:?}",
             got.embryos[first]
         );
-        assert_eq!(entry_point(w, h), (320.0, 120.0));
+        assert_eq!(entry_point(w, h, EntrySide::Right), (320.0, 120.0));
+        assert_eq!(entry_point(w, h, EntrySide::Top), (160.0, 0.0));
     }
 }

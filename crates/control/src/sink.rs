@@ -9,6 +9,7 @@ use rig::{Frame, WireRecord};
 use vision::{Embryo, TipMatch};
 
 use crate::calibrate::Calibration;
+use crate::config::Target;
 use crate::report::EmbryoReport;
 use crate::state::State;
 
@@ -77,10 +78,13 @@ pub enum Event<'a> {
         /// x, y, z in um.
         position_um: [f64; 3],
     },
-    /// The remaining servo error after a correction.
+    /// Where the tip was seen against where the servo wanted it.
     ServoError {
         /// The embryo, 1-based.
         embryo: usize,
+        /// The servo iteration on this target, from 0 (a penetration step
+        /// is the first look at its own point: 0).
+        iteration: usize,
         /// The target in px.
         target_px: (f64, f64),
         /// The tip in px.
@@ -90,7 +94,7 @@ pub enum Event<'a> {
     },
     /// A calibration was accepted.
     Calibration(&'a Calibration),
-    /// The injector fired.
+    /// The injector was asked to fire.
     Injection {
         /// The embryo, 1-based.
         embryo: usize,
@@ -98,8 +102,15 @@ pub enum Event<'a> {
         pressure_kpa: f64,
         /// Duration, ms.
         duration_ms: f64,
-        /// Where the tip was, px.
-        tip_px: (f64, f64),
+        /// Whether the injector reported the pulse done.
+        ok: bool,
+        /// Whether the tip was seen within tolerance of the target in the
+        /// frame before the pulse (the injection counts only then).
+        tip_seen: bool,
+        /// Where the tip was seen in that frame, px (`None`: not seen).
+        tip_px: Option<(f64, f64)>,
+        /// What was aimed at.
+        target: Target,
     },
     /// The result row of one embryo (or of a field that failed before detection).
     Row(&'a EmbryoReport),
@@ -136,18 +147,47 @@ impl Sink for NullSink {
 #[derive(Debug, Clone, PartialEq)]
 #[allow(missing_docs)] // the fields mirror [`Event`]'s
 pub enum Recorded {
-    State { state: State, embryo: Option<usize> },
-    Frame { seq: u64 },
-    FocusSample { axis: FocusAxis, z_um: f64, score: f64 },
-    Detections { frame_seq: u64, embryos: Vec<Embryo> },
-    Tip { frame_seq: u64, tip: Option<TipMatch> },
+    State {
+        state: State,
+        embryo: Option<usize>,
+    },
+    Frame {
+        seq: u64,
+    },
+    FocusSample {
+        axis: FocusAxis,
+        z_um: f64,
+        score: f64,
+    },
+    Detections {
+        frame_seq: u64,
+        embryos: Vec<Embryo>,
+    },
+    Tip {
+        frame_seq: u64,
+        tip: Option<TipMatch>,
+    },
     Wire(WireRecord),
-    Manipulator { position_um: [f64; 3] },
-    ServoError { embryo: usize, error_px: f64 },
+    Manipulator {
+        position_um: [f64; 3],
+    },
+    ServoError {
+        embryo: usize,
+        iteration: usize,
+        error_px: f64,
+    },
     Calibration(Calibration),
-    Injection { embryo: usize, tip_px: (f64, f64) },
+    Injection {
+        embryo: usize,
+        ok: bool,
+        tip_seen: bool,
+        tip_px: Option<(f64, f64)>,
+    },
     Row(EmbryoReport),
-    Log { level: Level, message: String },
+    Log {
+        level: Level,
+        message: String,
+    },
 }
 
 /// A sink that keeps every event in memory, for tests.
@@ -224,9 +264,29 @@ impl Sink for MemorySink {
             },
             Event::Wire(w) => Recorded::Wire(w.clone()),
             Event::Manipulator { position_um } => Recorded::Manipulator { position_um },
-            Event::ServoError { embryo, error_px, .. } => Recorded::ServoError { embryo, error_px },
+            Event::ServoError {
+                embryo,
+                iteration,
+                error_px,
+                ..
+            } => Recorded::ServoError {
+                embryo,
+                iteration,
+                error_px,
+            },
             Event::Calibration(c) => Recorded::Calibration(*c),
-            Event::Injection { embryo, tip_px, .. } => Recorded::Injection { embryo, tip_px },
+            Event::Injection {
+                embryo,
+                ok,
+                tip_seen,
+                tip_px,
+                ..
+            } => Recorded::Injection {
+                embryo,
+                ok,
+                tip_seen,
+                tip_px,
+            },
             Event::Row(r) => Recorded::Row(r.clone()),
             Event::Log { level, message } => Recorded::Log {
                 level,

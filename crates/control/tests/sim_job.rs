@@ -2,40 +2,17 @@
 //! injected into its yolk, deterministic commands, and each fault giving
 //! its clear outcome.
 
-use control::{Job, JobConfig, MemorySink, Outcome, Rig, State};
-use sim::{Region, SimFaults, SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
-use vision::TipFinder;
+mod common;
 
-/// A tip template rendered by the synthetic microscope: the pipette in focus on a blank field.
-fn template() -> TipFinder {
-    TipFinder::new(sim::tip_template().expect("the simulated tip template renders"))
-}
-
-fn config(sim: &SimRig) -> JobConfig {
-    JobConfig {
-        um_per_px: UM_PER_PX,
-        fields_um: sim.fields_um(),
-        focus_range_um: FOCUS_RANGE_UM,
-        ..JobConfig::default()
-    }
-}
+use common::{config, run_with};
+use control::{Cancel, MemorySink, Outcome, State};
+use sim::{Region, SimFaults, SimOptions, SimRig};
 
 fn run(seed: u64, opts: &SimOptions) -> (SimRig, control::JobReport, MemorySink) {
     let mut sim = SimRig::new(seed, opts).expect("sim opens");
     let cfg = config(&sim);
     let mut sink = MemorySink::new();
-    let report = {
-        let rig = Rig {
-            camera: &mut sim.camera,
-            focus: &mut sim.focus,
-            manipulator: &mut sim.manipulator,
-            stage: &mut sim.stage,
-            injector: &mut sim.injector,
-            clock: sim.clock.clone(),
-        };
-        let mut job = Job::new(rig, cfg, template(), &mut sink).expect("valid config");
-        job.run()
-    };
+    let (report, _) = run_with(&mut sim, cfg, &mut sink, Cancel::new());
     (sim, report, sink)
 }
 
@@ -70,6 +47,7 @@ fn every_embryo_is_injected_into_its_yolk() {
         }
         for r in report.rows.iter().filter(|r| r.injected) {
             let (t, tip) = (r.target_px.expect("target"), r.tip_px.expect("tip"));
+            assert!(r.tip_seen, "{r:?}");
             assert!((t.0 - tip.0).hypot(t.1 - tip.1) <= 3.0, "{r:?}");
         }
         assert!(sink.frames() > 0);

@@ -167,12 +167,19 @@ pub struct Injection {
     pub duration_ms: f64,
     /// Whether the injector reported the pulse as done.
     pub ok: bool,
+    /// Whether the tip was seen at the target in the frame before the
+    /// pulse; only then does the injection count.
+    pub tip_seen: bool,
+    /// Where the tip was seen then, px (`null`: not seen).
+    pub tip_px: Option<[f64; 2]>,
+    /// What was aimed at: `yolk`, `cell` or `center`.
+    pub target: String,
 }
 
 impl JsonMessage for Injection {
     const SCHEMA_NAME: &'static str = "microinject.Injection";
     const TOPIC: &'static str = topics::INJECTOR;
-    const JSON_SCHEMA: &'static str = r#"{"title":"microinject.Injection","type":"object","properties":{"embryo":{"type":"integer"},"pressure_kpa":{"type":"number"},"duration_ms":{"type":"number"},"ok":{"type":"boolean"}},"required":["embryo","pressure_kpa","duration_ms","ok"]}"#;
+    const JSON_SCHEMA: &'static str = r#"{"title":"microinject.Injection","type":"object","properties":{"embryo":{"type":"integer"},"pressure_kpa":{"type":"number"},"duration_ms":{"type":"number"},"ok":{"type":"boolean"},"tip_seen":{"type":"boolean"},"tip_px":{"type":["array","null"],"items":{"type":"number"}},"target":{"type":"string"}},"required":["embryo","pressure_kpa","duration_ms","ok","tip_seen","tip_px","target"]}"#;
 }
 
 /// A state change or outcome of the sequence.

@@ -24,6 +24,9 @@ pub const INJECTOR: &str = "/injector";
 pub const EVENTS: &str = "/events";
 /// Human-readable log lines (`foxglove.Log`).
 pub const LOG: &str = "/log";
+/// The simulator's ground truth (where each shot really went): only in
+/// simulated runs, never mixed into what a device reported.
+pub const SIM_TRUTH: &str = "/sim/truth";
 
 /// The wire topic of a device: `/<device>/wire` (so "mp285" gives [`MP285_WIRE`]).
 pub fn wire(device: &str) -> String {

@@ -18,6 +18,8 @@ pub const FOCUS_SETTLE_NS: u64 = 10_000_000;
 pub const STAGE_SPEED_UM_S: f64 = 10_000.0;
 /// Stage settling time after a move, ns.
 pub const STAGE_SETTLE_NS: u64 = 50_000_000;
+/// Time from the injector command to its `OK`, ns (a few bytes at 9600 baud).
+pub const INJECTOR_REPLY_NS: u64 = 4_000_000;
 /// Largest pulse the simulated injector accepts, ms.
 pub const MAX_PULSE_MS: f64 = 10_000.0;
 /// Largest pressure the simulated injector accepts, kPa.
@@ -50,6 +52,12 @@ pub enum SimError {
         /// The value given.
         value: f64,
     },
+    /// The simulated valve box answered an error (a fault injected on purpose).
+    #[error("injector: pulse {pulse} refused: the box answered \"ERR\"")]
+    Refused {
+        /// Which pulse, from 1.
+        pulse: usize,
+    },
     /// The simulated MP-285 could not be opened.
     #[error("simulated MP-285: {source}")]
     Mp285 {
@@ -64,6 +72,7 @@ impl rig::Error for SimError {
         match self {
             SimError::OutOfRange { .. } => ErrorKind::OutOfRange,
             SimError::NotFinite { .. } => ErrorKind::InvalidInput,
+            SimError::Refused { .. } => ErrorKind::Device,
             SimError::Mp285 { .. } => ErrorKind::Device,
         }
     }
@@ -189,6 +198,8 @@ pub struct SimInjector {
     pub(crate) world: Arc<Mutex<World>>,
     pub(crate) clock: SimClock,
     pub(crate) wire: Vec<WireRecord>,
+    pub(crate) pulses: usize,
+    pub(crate) fail_on: Option<usize>,
 }
 
 impl Injector for SimInjector {
@@ -200,19 +211,48 @@ impl Injector for SimInjector {
         check("injector", "pressure kPa", pressure_kpa, (0.0, MAX_PRESSURE_KPA))?;
         check("injector", "duration ms", duration_ms, (0.0, MAX_PULSE_MS))?;
         let t = self.clock.now_ns();
-        let inj = lock(&self.world).inject(t, pressure_kpa, duration_ms);
-        let ms = duration_ms.round() as u64; // ok: checked within 0..MAX_PULSE_MS
+        let ms = (duration_ms.round() as u64).max(1); // ok: checked within 0..MAX_PULSE_MS
+        self.pulses += 1;
+        if self.fail_on == Some(self.pulses) {
+            self.wire.push(WireRecord {
+                t_ns: t,
+                device: "injector",
+                sent: true,
+                bytes: format!("P {ms}\n").into_bytes(),
+                note: format!("pulse {ms} ms"),
+            });
+            self.clock.sleep_ns(INJECTOR_REPLY_NS);
+            self.wire.push(WireRecord {
+                t_ns: self.clock.now_ns(),
+                device: "injector",
+                sent: false,
+                bytes: b"ERR\n".to_vec(),
+                note: "reply \"ERR\"".into(),
+            });
+            return Err(SimError::Refused { pulse: self.pulses });
+        }
+        // The same bytes as the real valve box's line protocol; where the
+        // sample really went is ground truth, kept by the world, never in a note.
+        lock(&self.world).inject(t, pressure_kpa, duration_ms);
         self.wire.push(WireRecord {
             t_ns: t,
             device: "injector",
             sent: true,
-            bytes: format!("P {ms}\r").into_bytes(),
+            bytes: format!("P {ms}\n").into_bytes(),
             note: format!(
-                "pulse {pressure_kpa:.0} kPa {duration_ms:.1} ms (tip in {:?})",
-                inj.site
+                "pulse {ms} ms (requested {duration_ms} ms; pressure {pressure_kpa} kPa is set on the box)"
             ),
         });
-        self.clock.sleep_ns((duration_ms * 1e6).round() as u64);
+        self.clock.sleep_ns(INJECTOR_REPLY_NS);
+        self.wire.push(WireRecord {
+            t_ns: self.clock.now_ns(),
+            device: "injector",
+            sent: false,
+            bytes: b"OK\n".to_vec(),
+            note: "reply \"OK\"".into(),
+        });
+        let end = t + (duration_ms * 1e6).round() as u64;
+        self.clock.advance_to(end);
         Ok(())
     }
 

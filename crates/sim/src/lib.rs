@@ -26,14 +26,14 @@ use clock::SimClock;
 
 pub use devices::{
     SimCamera, SimError, SimFocusDrive, SimInjector, SimStage, FOCUS_SETTLE_NS, FOCUS_SPEED_UM_S, FRAME_NS,
-    MAX_PRESSURE_KPA, MAX_PULSE_MS, STAGE_SETTLE_NS, STAGE_SPEED_UM_S,
+    INJECTOR_REPLY_NS, MAX_PRESSURE_KPA, MAX_PULSE_MS, STAGE_SETTLE_NS, STAGE_SPEED_UM_S,
 };
 pub use options::{SimFaults, SimOptions};
 pub use synth::Region;
 pub use template::{tip_template, TIP_OFFSET, TIP_TEMPLATE_SIZE};
 pub use world::{
-    Field, Injection, Mapping, TipSource, TrueEmbryo, Truth, FOCUS_RANGE_UM, HEIGHT, MAX_EMBRYOS, NA,
-    STAGE_RANGE_UM, UM_PER_PX, WIDTH,
+    Aim, Field, Injection, Mapping, Tally, TipSource, TrueEmbryo, Truth, CENTER_HIT_FRACTION, FOCUS_RANGE_UM,
+    HEIGHT, MAX_EMBRYOS, NA, STAGE_RANGE_UM, UM_PER_PX, WIDTH,
 };
 
 use devices::lock;
@@ -106,6 +106,8 @@ impl SimRig {
                 world: world.clone(),
                 clock: clock.clone(),
                 wire: Vec::new(),
+                pulses: 0,
+                fail_on: opts.faults.injector_fails_on,
             },
             clock,
             world,

@@ -61,4 +61,9 @@ pub struct SimFaults {
     /// Backlash and a non-linear distortion between the manipulator and the
     /// image: an affine calibration leaves a large residual.
     pub bad_calibration: bool,
+    /// The tip cannot be seen while it is inside a chorion (a tip lost in
+    /// dark yolk): the camera does not draw the pipette then.
+    pub tip_hidden_inside: bool,
+    /// The injector refuses this pulse (1-based), as a valve box that answers an error.
+    pub injector_fails_on: Option<usize>,
 }

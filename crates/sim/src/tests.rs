@@ -233,8 +233,24 @@ fn injecting_in_the_yolk_is_recorded_and_leaves_a_bolus() {
     );
     let mut wire = Vec::new();
     r.injector.drain_wire(&mut wire);
-    assert_eq!(wire.len(), 2);
-    assert_eq!(wire[1].bytes, b"P 50\r");
+    // The real valve box's line protocol, command and reply, for each pulse.
+    let bytes: Vec<&[u8]> = wire.iter().map(|w| w.bytes.as_slice()).collect();
+    assert_eq!(bytes, [&b"P 20\n"[..], b"OK\n", b"P 50\n", b"OK\n"]);
+    assert_eq!(wire.iter().filter(|w| w.sent).count(), 2);
+    // Where the sample went is ground truth: never in what the device says.
+    assert!(wire
+        .iter()
+        .all(|w| !w.note.contains("Yolk") && !w.note.contains("Outside")));
+    let tally = Tally::of(&t.injections, Aim::Yolk);
+    assert_eq!(
+        (tally.shots, tally.into_yolk, tally.into_target, tally.missed),
+        (2, 1, 1, 1)
+    );
+    assert_eq!(Tally::of(&t.injections, Aim::Cell).into_target, 0);
+    // The yolk centre of this embryo is near its chorion centre.
+    let near = t.injections[1].center_error_px.expect("in an embryo");
+    let off = (e.yolk_center_px[0] - e.center_px[0]).hypot(e.yolk_center_px[1] - e.center_px[1]);
+    assert!((near - off).abs() < 3.0, "{near} vs {off}");
 }
 
 #[test]
@@ -282,6 +298,7 @@ fn faults_do_what_they_say() {
             nth: 2,
         }],
         bad_calibration: true,
+        ..SimFaults::default()
     };
     let mut r = rig(
         7,
@@ -335,7 +352,9 @@ fn an_empty_dish_works_and_the_rig_can_move_to_a_worker_thread() {
         },
     );
     is_send(&r);
-    assert!(r.fields().is_empty());
+    // One field of medium: a job has somewhere to look and finds nothing.
+    assert_eq!(r.fields().len(), 1);
+    assert!(r.fields()[0].embryos.is_empty());
     let mut f = Frame::new();
     assert!(r.camera.grab(&mut f).is_ok());
     assert!(r.truth().embryos.is_empty());

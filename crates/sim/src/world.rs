@@ -121,6 +121,22 @@ pub struct TrueEmbryo {
     pub injected: bool,
 }
 
+/// What a shot was aimed at, for scoring it against the ground truth.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Aim {
+    /// The yolk (the paper's deposit site).
+    #[default]
+    Yolk,
+    /// The cell cap (blastodisc).
+    Cell,
+    /// The chorion's centre: within [`CENTER_HIT_FRACTION`] of the chorion's
+    /// diameter of it, inside the embryo proper (yolk or cell).
+    Center,
+}
+
+/// A shot at the centre hits within this fraction of the chorion's diameter.
+pub const CENTER_HIT_FRACTION: f64 = 0.1;
+
 /// One injector pulse and where the sample really went.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Injection {
@@ -140,6 +156,57 @@ pub struct Injection {
     pub pressure_kpa: f64,
     /// Pulse duration, ms.
     pub duration_ms: f64,
+    /// Distance of the tip from the true chorion centre of the embryo it
+    /// was in or against, px.
+    pub center_error_px: Option<f64>,
+    /// That embryo's chorion diameter, px.
+    pub chorion_diameter_px: Option<f64>,
+}
+
+impl Injection {
+    /// True when the sample went into the embryo proper at `aim`.
+    pub fn hit(&self, aim: Aim) -> bool {
+        match aim {
+            Aim::Yolk => self.site == Region::Yolk,
+            Aim::Cell => self.site == Region::Cap,
+            Aim::Center => {
+                matches!(self.site, Region::Yolk | Region::Cap)
+                    && matches!(
+                        (self.center_error_px, self.chorion_diameter_px),
+                        (Some(e), Some(d)) if e <= CENTER_HIT_FRACTION * d
+                    )
+            }
+        }
+    }
+}
+
+/// Every shot of a run scored against its aim: the numbers `rig-sim` prints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Tally {
+    /// Injector pulses.
+    pub shots: usize,
+    /// Into a yolk.
+    pub into_yolk: usize,
+    /// Into a cell cap.
+    pub into_cell: usize,
+    /// Into the chosen aim.
+    pub into_target: usize,
+    /// Into neither a yolk nor a cell (medium, chorion, perivitelline space).
+    pub missed: usize,
+}
+
+impl Tally {
+    /// Scores `shots` against `aim`.
+    pub fn of(shots: &[Injection], aim: Aim) -> Tally {
+        let count = |f: &dyn Fn(&Injection) -> bool| shots.iter().filter(|i| f(i)).count();
+        Tally {
+            shots: shots.len(),
+            into_yolk: count(&|i| i.site == Region::Yolk),
+            into_cell: count(&|i| i.site == Region::Cap),
+            into_target: count(&|i| i.hit(aim)),
+            missed: count(&|i| !matches!(i.site, Region::Yolk | Region::Cap)),
+        }
+    }
 }
 
 /// The ground truth of the simulated rig at one instant.
@@ -396,7 +463,7 @@ impl World {
 
     /// The scene the camera sees now, and the dish ids of its embryos in order.
     fn scene(&self, tip: &TipNow, ids: &[usize]) -> Scene {
-        let embryos = ids
+        let embryos: Vec<EmbryoSpec> = ids
             .iter()
             .map(|&i| {
                 let e = &self.embryos[i];
@@ -428,13 +495,18 @@ impl World {
                     && s.center_px.1 < HEIGHT as f64 + m
             })
             .collect();
-        let pipette = Pipette {
+        let hidden = self.faults.tip_hidden_inside && {
+            let (plane, _) = self.plane_z();
+            let h_px = (tip.z_um - plane) / UM_PER_PX;
+            embryos_inside(&embryos, (tip.px[0], tip.px[1]), h_px)
+        };
+        let pipette = (!hidden).then(|| Pipette {
             tip_px: (tip.px[0], tip.px[1]),
             angle_deg: self.pipette_angle_deg,
             tip_diameter_px: 20.0 / UM_PER_PX,
             taper_deg: 3.5,
             defocus_um: self.focus_z_um - tip.z_um,
-        };
+        });
         Scene {
             width: WIDTH,
             height: HEIGHT,
@@ -445,7 +517,7 @@ impl World {
             shadows,
             noise_sigma: self.noise_sigma,
             seed: self.seed,
-            pipette: Some(pipette),
+            pipette,
         }
     }
 
@@ -522,8 +594,11 @@ impl World {
                 e.spec.bolus_offset_px = (p.0 - (cx + yx), p.1 - (cy + yy));
             }
         }
+        let near = hit.and_then(|(id, _)| ids.iter().position(|&i| i == id).map(|k| &scene.embryos[k]));
         let inj = Injection {
             t_ns,
+            center_error_px: near.map(|e| (p.0 - e.center_px.0).hypot(p.1 - e.center_px.1)),
+            chorion_diameter_px: near.map(|e| e.chorion_diameter_px),
             embryo: hit.map(|h| h.0),
             site: hit.map(|h| h.1).unwrap_or(Region::Outside),
             tip_px: tip.px,
@@ -584,6 +659,13 @@ impl World {
             injections: self.injections.clone(),
         }
     }
+}
+
+/// True when the point `p` at `h_px` above the embryos' plane lies inside one of `embryos`.
+fn embryos_inside(embryos: &[EmbryoSpec], p: (f64, f64), h_px: f64) -> bool {
+    embryos
+        .iter()
+        .any(|e| !matches!(e.region_at(p, h_px), Region::Outside | Region::Chorion))
 }
 
 /// Bounding box (min x, min y, max x, max y) of the dish's fields, um.
@@ -710,6 +792,16 @@ fn layout(rng: &mut Rng, opts: &SimOptions) -> (Vec<DishEmbryo>, Vec<Field>) {
         let r = e.semi_axes_px().0 + e.chorion_thickness_px + 2.0;
         p.0 - r >= 0.0 && p.0 + r <= w && p.1 - r >= 0.0 && p.1 + r <= h
     };
+    if remaining == 0 {
+        // An empty dish: one field of medium, nothing in it.
+        fields.push(Field {
+            center_um: origin,
+            focal_z_um: 0.0,
+            focusable: true,
+            embryos: Vec::new(),
+        });
+        return (embryos, fields);
+    }
     while remaining > 0 {
         let i = fields.len();
         let fc = [

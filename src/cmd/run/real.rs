@@ -13,21 +13,26 @@ use std::sync::Arc;
 use anyhow::Context;
 use config::{open, RigConfig};
 use control::calibrate::Calibration;
-use control::{Job, JobReport, Rig};
+use control::{Cancel, Job, JobReport, Rig, Target};
 use devices::stage::FixedStage;
-use rig::SystemClock;
+use rig::{Manipulator, SystemClock};
 
 use super::sink::RunSink;
+use crate::signal::Watch;
 
-/// Opens every device of `cfg` and runs the job into `sink`; returns the
-/// report and the calibration the job accepted, if any.
+/// Opens every device of `cfg` and runs the job into `sink` (aiming at
+/// `target` when given); a signal caught by `watch` interrupts the MP-285
+/// at once and stops the job. Returns the report and the calibration the
+/// job accepted, if any.
 ///
 /// # Errors
 /// When a device is simulated, `[tip]` is missing, a device does not open
 /// (naming the key and port) or the job settings are refused.
 pub fn run_real<W: Write>(
     cfg: &RigConfig,
+    target: Option<Target>,
     sink: &mut RunSink<W>,
+    watch: &Watch,
 ) -> anyhow::Result<(JobReport, Option<Calibration>)> {
     // Checks that need no device come first, so a mistake costs no port.
     open::refuse_sim_kinds(cfg)?;
@@ -37,7 +42,10 @@ pub fn run_real<W: Write>(
     let clock = Arc::new(SystemClock::new());
     let epoch_ns = super::header::wall_epoch_ns();
     let devices = open::real_devices(cfg, clock.clone())?;
-    let job_cfg = cfg.job_config();
+    let mut job_cfg = cfg.job_config();
+    if let Some(t) = target {
+        job_cfg.target = t;
+    }
     let optics = serde_json::json!({
         "um_per_px": cfg.optics.um_per_px,
         "depth_of_field_um": cfg.optics.depth_of_field_um,
@@ -64,8 +72,15 @@ pub fn run_real<W: Write>(
         injector: devices.injector,
         clock: clock.clone(),
     };
+    let cancel = Cancel::new();
+    let (stop, asked) = (rig.manipulator.stop_handle(), cancel.clone());
+    watch.on_signal(move || {
+        stop.stop();
+        asked.request();
+    });
     let mut job = Job::new(rig, job_cfg, finder, sink)
         .context("job settings")?
+        .with_cancel(cancel)
         .with_stopwatch(Box::new(clock));
     let report = job.run();
     Ok((report, job.calibration().cloned()))

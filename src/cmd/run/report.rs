@@ -25,7 +25,7 @@ pub fn table(report: &JobReport) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:>3} {:>5} {:>5} {:>7} {:>7} {:>9} {:>8} {:>12} {:>12} {:>8} {:>8}  outcome",
+        "{:>3} {:>5} {:>5} {:>7} {:>7} {:>9} {:>8} {:>6} {:>12} {:>12} {:>12} {:>8} {:>8}  outcome",
         "#",
         "field",
         "focus",
@@ -33,7 +33,11 @@ pub fn table(report: &JobReport) -> String {
         "minor",
         "(b,p1)",
         "det ms",
+        "aim",
         "target px",
+        // Where the servo started (the paper's "Injection Tip Location").
+        "tip start px",
+        // The last tip actually seen.
         "tip px",
         "injected",
         // The rig's clock: simulated time on the simulator, wall time on a real rig.
@@ -46,7 +50,7 @@ pub fn table(report: &JobReport) -> String {
         };
         let _ = writeln!(
             s,
-            "{:>3} {:>5} {:>5} {:>7} {:>7} {:>9} {:>8} {:>12} {:>12} {:>8} {:>8.2}  {}",
+            "{:>3} {:>5} {:>5} {:>7} {:>7} {:>9} {:>8} {:>6} {:>12} {:>12} {:>12} {:>8} {:>8.2}  {}",
             r.index,
             r.field,
             if r.autofocus_ok { "yes" } else { "no" },
@@ -54,15 +58,25 @@ pub fn table(report: &JobReport) -> String {
             opt(r.axes_px.map(|a| a.1), 1),
             bp,
             opt(r.detect_ms, 1),
+            r.target.name(),
             pair(r.target_px),
+            pair(r.tip_start_px),
             pair(r.tip_px),
-            if r.injected { "yes" } else { "no" },
+            match (r.injected, r.fired) {
+                (true, _) => "yes",
+                // Fired with the tip unseen at the target: not counted.
+                (false, true) => "unseen",
+                (false, false) => "no",
+            },
             r.elapsed_s,
             match r.outcome.reason() {
                 ref why if why.is_empty() => r.outcome.word().to_string(),
                 why => format!("{}: {why}", r.outcome.word()),
             }
         );
+    }
+    if let Some(line) = report.nothing_found_line() {
+        let _ = writeln!(s, "{line}");
     }
     let _ = writeln!(
         s,
@@ -92,8 +106,12 @@ pub(crate) fn row_json(r: &EmbryoReport) -> serde_json::Value {
         "block": r.block,
         "param1": r.param1,
         "detect_ms": r.detect_ms,
+        "target": r.target.name(),
         "target_px": r.target_px.map(|p| [p.0, p.1]),
+        "tip_start_px": r.tip_start_px.map(|p| [p.0, p.1]),
         "tip_px": r.tip_px.map(|p| [p.0, p.1]),
+        "tip_seen": r.tip_seen,
+        "fired": r.fired,
         "injected": r.injected,
         "elapsed_s": r.elapsed_s,
         "outcome": r.outcome.word(),
@@ -106,6 +124,14 @@ pub fn json(report: &JobReport) -> serde_json::Value {
     serde_json::json!({
         "rows": report.rows.iter().map(row_json).collect::<Vec<_>>(),
         "injected": report.injected(),
+        "searched": report.searched.iter().map(|f| serde_json::json!({
+            "field": f.field,
+            "stage_um": f.stage_um,
+            "focus_z_um": f.focus.as_ref().ok(),
+            "no_focus": f.focus.as_ref().err(),
+            "embryos": f.embryos,
+        })).collect::<Vec<_>>(),
+        "no_embryos_found": report.nothing_found(),
         "safe_stopped": report.safe_stopped,
         "stop_reason": report.stop_reason,
         "elapsed_s": report.elapsed_ns as f64 * 1e-9,
@@ -126,7 +152,7 @@ fn csv_field(v: &serde_json::Value) -> String {
 
 /// The table as CSV, with a header line.
 pub fn csv(report: &JobReport) -> String {
-    const COLS: [&str; 16] = [
+    const COLS: [&str; 20] = [
         "embryo",
         "field",
         "autofocus",
@@ -137,8 +163,12 @@ pub fn csv(report: &JobReport) -> String {
         "block",
         "param1",
         "detect_ms",
+        "target",
         "target_px",
+        "tip_start_px",
         "tip_px",
+        "tip_seen",
+        "fired",
         "injected",
         "elapsed_s",
         "outcome",

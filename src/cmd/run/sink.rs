@@ -111,6 +111,14 @@ impl<W: Write> RunSink<W> {
         }
     }
 
+    /// Logs the simulator's ground truth on [`topics::SIM_TRUTH`] at `t_ns`.
+    pub fn truth(&mut self, t_ns: Nanos, truth: &serde_json::Value) {
+        if let Some(rec) = self.rec.as_mut() {
+            let r = rec.json(topics::SIM_TRUTH, t_ns, truth);
+            self.keep(r);
+        }
+    }
+
     fn keep(&mut self, r: Result<(), record::RecordError>) {
         if let (Err(e), None) = (r, &self.error) {
             self.error = Some(e.to_string());
@@ -213,16 +221,26 @@ impl<W: Write> RunSink<W> {
                 },
             ),
             Ce::ServoError {
-                target_px, tip_px, ..
+                target_px,
+                tip_px,
+                iteration,
+                ..
             } => rec.publish(
                 t_ns,
-                &ServoError::new(target_px.0 - tip_px.0, target_px.1 - tip_px.1, 0),
+                &ServoError::new(
+                    target_px.0 - tip_px.0,
+                    target_px.1 - tip_px.1,
+                    u32::try_from(iteration).unwrap_or(u32::MAX),
+                ),
             ),
             Ce::Injection {
                 embryo,
                 pressure_kpa,
                 duration_ms,
-                ..
+                ok,
+                tip_seen,
+                tip_px,
+                target,
             } => rec.publish(
                 t_ns,
                 &Injection {
@@ -230,7 +248,10 @@ impl<W: Write> RunSink<W> {
                     embryo: embryo as u32,
                     pressure_kpa,
                     duration_ms,
-                    ok: true,
+                    ok,
+                    tip_seen,
+                    tip_px: tip_px.map(|p| [p.0, p.1]),
+                    target: target.name().into(),
                 },
             ),
             Ce::Row(r) => {

@@ -85,6 +85,9 @@ pub fn write_sample<W: std::io::Write + std::io::Seek>(rec: &mut Recorder<W>) {
             pressure_kpa: 30.0,
             duration_ms: 40.0,
             ok: true,
+            tip_seen: true,
+            tip_px: Some([420.0, 510.0]),
+            target: "yolk".into(),
         },
     )
     .expect("inj");
