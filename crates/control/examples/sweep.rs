@@ -12,17 +12,35 @@ fn finder() -> Result<TipFinder, vision::VisionError> {
     Ok(TipFinder::new(sim::tip_template()?))
 }
 
-/// Counts objective focus frames per autofocus run.
+/// Counts objective focus frames per autofocus run, and rig time per state.
 #[derive(Default)]
 struct Count {
     in_af: bool,
     af_frames: Vec<usize>,
+    /// The state under way and when it began.
+    current: Option<(State, u64)>,
+    /// Rig time spent in each state, ns, in the order first seen.
+    by_state: Vec<(State, u64)>,
+}
+
+impl Count {
+    fn close(&mut self, t: u64) {
+        if let Some((s, t0)) = self.current.take() {
+            let d = t.saturating_sub(t0);
+            match self.by_state.iter_mut().find(|(k, _)| *k == s) {
+                Some((_, v)) => *v += d,
+                None => self.by_state.push((s, d)),
+            }
+        }
+    }
 }
 
 impl Sink for Count {
-    fn event(&mut self, _t: u64, e: &Event<'_>) {
+    fn event(&mut self, t: u64, e: &Event<'_>) {
         match *e {
             Event::State { state, .. } => {
+                self.close(t);
+                self.current = Some((state, t));
                 self.in_af = state == State::Autofocus;
                 if self.in_af {
                     self.af_frames.push(0);
@@ -52,6 +70,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (mut af_n, mut af_frames_max, mut af_frames_sum) = (0usize, 0usize, 0usize);
     let (mut af_err_sum, mut af_err_max) = (0.0f64, 0.0f64);
     let mut stops = 0;
+    let mut by_state: Vec<(State, u64)> = Vec::new();
     for seed in first..first + count {
         let opts = SimOptions {
             embryos,
@@ -77,6 +96,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             };
             Job::new(rig, cfg, finder()?, &mut sink)?.run()
         };
+        sink.close(report.elapsed_ns);
+        for (s, d) in &sink.by_state {
+            match by_state.iter_mut().find(|(k, _)| k == s) {
+                Some((_, v)) => *v += d,
+                None => by_state.push((*s, *d)),
+            }
+        }
         let truth = sim.truth();
         targets += embryos;
         yolk += truth.injections.iter().filter(|i| i.site == Region::Yolk).count();
@@ -138,6 +164,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "simulated time {sim_s:.1} s: {:.1} injected embryos per simulated minute",
         yolk as f64 / (sim_s / 60.0)
     );
+    let per = |ns: u64| ns as f64 * 1e-9 / yolk.max(1) as f64;
+    let total: u64 = by_state.iter().map(|(_, d)| d).sum();
+    println!(
+        "rig time per injected embryo by step ({:.2} s in all):",
+        per(total)
+    );
+    for (s, d) in &by_state {
+        println!("  {:<13} {:>6.3} s", s.name(), per(*d));
+    }
     println!("autofocus: {af_n} runs, frames mean {:.1} max {af_frames_max}, |error| vs true focal plane mean {:.1} um max {af_err_max:.1} um",
         af_frames_sum as f64 / af_n.max(1) as f64, af_err_sum / af_n.max(1) as f64);
     Ok(())
