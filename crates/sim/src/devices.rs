@@ -5,21 +5,13 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 use clock::{Clock, SimClock};
 
+use crate::timing::{
+    focus_ramp, stage_ramp, EXPOSURE_NS, FOCUS_SETTLE_NS, FRAME_NS, INJECTOR_REPLY_NS, READOUT_NS,
+    STAGE_SETTLE_NS,
+};
 use crate::world::{World, FOCUS_RANGE_UM, HEIGHT, STAGE_RANGE_UM, WIDTH};
 use rig::{Camera, ErrorKind, FocusDrive, Frame, Injector, Stage, WireRecord};
 
-/// Time between camera frames at 25 fps, ns.
-pub const FRAME_NS: u64 = 40_000_000;
-/// Focus drive speed, um/s (a motorised fine focus).
-pub const FOCUS_SPEED_UM_S: f64 = 5_000.0;
-/// Focus drive settling time after a move, ns.
-pub const FOCUS_SETTLE_NS: u64 = 10_000_000;
-/// Stage speed, um/s.
-pub const STAGE_SPEED_UM_S: f64 = 10_000.0;
-/// Stage settling time after a move, ns.
-pub const STAGE_SETTLE_NS: u64 = 50_000_000;
-/// Time from the injector command to its `OK`, ns (a few bytes at 9600 baud).
-pub const INJECTOR_REPLY_NS: u64 = 4_000_000;
 /// Largest pulse the simulated injector accepts, ms.
 pub const MAX_PULSE_MS: f64 = 10_000.0;
 /// Largest pressure the simulated injector accepts, kPa.
@@ -99,9 +91,10 @@ fn check(device: &'static str, what: &'static str, value: f64, range: (f64, f64)
     Ok(())
 }
 
-fn travel_ns(distance_um: f64, speed_um_s: f64, settle_ns: u64) -> u64 {
-    let s = (distance_um.abs() / speed_um_s * 1e9).round();
-    settle_ns + if s.is_finite() && s > 0.0 { s as u64 } else { 0 }
+/// When the exposure of the first frame requested at `now` starts: the
+/// sensor runs free at 25 fps, so it is the next frame boundary.
+pub(crate) fn next_exposure(now: u64) -> u64 {
+    now.div_ceil(FRAME_NS).saturating_mul(FRAME_NS)
 }
 
 /// The simulated camera: 1280 x 1024 mono8 at 25 fps.
@@ -119,17 +112,19 @@ impl Camera for SimCamera {
         (WIDTH, HEIGHT)
     }
 
-    /// Renders what the microscope shows now, stamps it with the time of the
-    /// exposure (the clock before the grab), then waits one frame period.
+    /// Waits for the next exposure, renders what the microscope shows then,
+    /// stamps the frame with the exposure's start, and returns once it has
+    /// been read out.
     fn grab(&mut self, frame: &mut Frame) -> Result<(), SimError> {
-        let t = self.clock.now_ns();
+        let t = next_exposure(self.clock.now_ns());
+        self.clock.advance_to(t + EXPOSURE_NS / 2);
         lock(&self.world).grab(self.seq, &mut frame.data);
         frame.width = WIDTH;
         frame.height = HEIGHT;
         frame.t_ns = t;
         frame.seq = self.seq;
         self.seq += 1;
-        self.clock.sleep_ns(FRAME_NS);
+        self.clock.advance_to(t + EXPOSURE_NS + READOUT_NS);
         Ok(())
     }
 }
@@ -157,7 +152,7 @@ impl FocusDrive for SimFocusDrive {
             from
         };
         self.clock
-            .sleep_ns(travel_ns(z - from, FOCUS_SPEED_UM_S, FOCUS_SETTLE_NS));
+            .sleep_ns(focus_ramp().duration_ns(z - from) + FOCUS_SETTLE_NS);
         Ok(())
     }
 }
@@ -186,8 +181,7 @@ impl Stage for SimStage {
             from
         };
         let d = (target[0] - from[0]).abs().max((target[1] - from[1]).abs());
-        self.clock
-            .sleep_ns(travel_ns(d, STAGE_SPEED_UM_S, STAGE_SETTLE_NS));
+        self.clock.sleep_ns(stage_ramp().duration_ns(d) + STAGE_SETTLE_NS);
         Ok(())
     }
 }

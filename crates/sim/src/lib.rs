@@ -18,6 +18,7 @@
 mod devices;
 mod options;
 mod template;
+pub mod timing;
 mod world;
 
 use std::sync::{Arc, Mutex};
@@ -25,12 +26,14 @@ use std::sync::{Arc, Mutex};
 use clock::SimClock;
 
 pub use devices::{
-    SimCamera, SimError, SimFocusDrive, SimInjector, SimStage, FOCUS_SETTLE_NS, FOCUS_SPEED_UM_S, FRAME_NS,
-    INJECTOR_REPLY_NS, MAX_PRESSURE_KPA, MAX_PULSE_MS, STAGE_SETTLE_NS, STAGE_SPEED_UM_S,
+    SimCamera, SimError, SimFocusDrive, SimInjector, SimStage, MAX_PRESSURE_KPA, MAX_PULSE_MS,
 };
 pub use options::{SimFaults, SimOptions};
 pub use synth::Region;
 pub use template::{tip_template, TIP_OFFSET, TIP_TEMPLATE_SIZE};
+pub use timing::{
+    FOCUS_SETTLE_NS, FOCUS_SPEED_UM_S, FRAME_NS, INJECTOR_REPLY_NS, STAGE_SETTLE_NS, STAGE_SPEED_UM_S,
+};
 pub use world::{
     Aim, Field, Injection, Mapping, Tally, TipSource, TrueEmbryo, Truth, CENTER_HIT_FRACTION, FOCUS_RANGE_UM,
     HEIGHT, MAX_EMBRYOS, NA, STAGE_RANGE_UM, UM_PER_PX, WIDTH,
@@ -76,7 +79,7 @@ impl SimRig {
             rng.range(-1500.0, 1500.0).round(),
             rng.range(-1000.0, 1000.0).round(),
         ];
-        let cfg = mp285::sim::SimConfig::default();
+        let cfg = timing::mp285_config();
         let div = f64::from(cfg.status.step_div.max(1));
         let start_steps = start_um.map(|v| (v * div).round() as i32); // ok: |v| <= 1500 um
         let cfg = mp285::sim::SimConfig { start_steps, ..cfg };

@@ -66,20 +66,31 @@ fn clock_moves_only_when_a_device_waits() {
     assert_eq!(r.clock.now_ns(), t0, "looking takes no time");
     let mut f = Frame::new();
     r.camera.grab(&mut f).ok();
+    // The sensor runs free at 25 fps: the exposure starts at the next frame
+    // boundary and the frame is there after its exposure and readout.
+    let slot = t0.div_ceil(FRAME_NS) * FRAME_NS;
     assert_eq!(
         (f.t_ns, f.seq, f.width, f.height, f.data.len()),
-        (t0, 0, 1280, 1024, 1280 * 1024)
+        (slot, 0, 1280, 1024, 1280 * 1024)
     );
-    assert_eq!(r.clock.now_ns(), t0 + FRAME_NS);
+    assert_eq!(r.clock.now_ns(), slot + timing::EXPOSURE_NS + timing::READOUT_NS);
     r.camera.grab(&mut f).ok();
-    assert_eq!((f.t_ns, f.seq), (t0 + FRAME_NS, 1));
+    assert_eq!(
+        (f.t_ns, f.seq),
+        (slot + FRAME_NS, 1),
+        "frames are at least a period apart"
+    );
     let z = r.focus.z_um().unwrap_or(0.0);
     let t1 = r.clock.now_ns();
     r.focus.move_z_um(z + 200.0).ok();
     assert_eq!(
         r.clock.now_ns() - t1,
-        FOCUS_SETTLE_NS + 40_000_000,
-        "200 um at 5 mm/s plus settling"
+        FOCUS_SETTLE_NS + timing::focus_ramp().duration_ns(200.0),
+        "200 um ramped at the focus drive's acceleration, plus settling"
+    );
+    assert!(
+        r.clock.now_ns() - t1 > FOCUS_SETTLE_NS + 40_000_000,
+        "slower than an instant start"
     );
     let t2 = r.clock.now_ns();
     r.injector.pulse(100.0, 80.0).ok();

@@ -11,13 +11,15 @@
 //! move is running wait until it ends, except 0x03, which stops the move at
 //! once and is answered `8` CR (an idle 0x03 is ignored). Unknown commands and
 //! commands whose terminator is not CR are answered `4` CR, after skipping to
-//! the next CR. Moves travel in a straight line at XSPEED um/s (bits 0-14) and
+//! the next CR. Moves travel in a straight line at XSPEED um/s (bits 0-14),
+//! ramping up and down at [`SimConfig::accel_um_s2`] when it is set, and
 //! stop at the travel limits.
 
 use std::collections::VecDeque;
 
 use crate::codec::{encode_position_reply, CR, INTERRUPT};
 use crate::sim::fault::{Fault, FaultKind};
+use crate::sim::ramp::Ramp;
 use crate::status::Status;
 
 /// Keep at most this many received bytes / commands for inspection.
@@ -38,6 +40,9 @@ pub struct SimConfig {
     pub latency_ns: u64,
     /// Faults armed from power-up.
     pub faults: Vec<Fault>,
+    /// Acceleration and deceleration of every move, um/s^2 (`None`: moves
+    /// start and stop at full speed).
+    pub accel_um_s2: Option<f64>,
 }
 
 impl Default for SimConfig {
@@ -49,16 +54,25 @@ impl Default for SimConfig {
             byte_ns: 1_041_667,
             latency_ns: 1_000_000,
             faults: Vec::new(),
+            accel_um_s2: None,
         }
     }
 }
 
+/// A move: from, to (microsteps), its start and end times (ns) and speed profile.
 #[derive(Debug, Clone)]
-struct Motion {
-    from: [i32; 3],
-    to: [i32; 3],
-    start: u64,
-    end: u64,
+pub struct Motion {
+    /// Where it started, microsteps.
+    pub from: [i32; 3],
+    /// Where it ends, microsteps.
+    pub to: [i32; 3],
+    /// When it started, ns.
+    pub start: u64,
+    /// When it ends (or ended), ns.
+    pub end: u64,
+    ramp: Ramp,
+    /// Straight-line length, um.
+    dist_um: f64,
     /// Stalls or disconnects at this time (halfway) instead of finishing.
     fault_at: Option<(u64, FaultKind)>,
     /// A fault for the CR sent when the move ends.
@@ -66,13 +80,14 @@ struct Motion {
 }
 
 impl Motion {
-    fn at(&self, t: u64) -> [i32; 3] {
+    /// Where the move is at `t`, microsteps.
+    pub fn at(&self, t: u64) -> [i32; 3] {
         let stop = self.fault_at.map(|(ft, _)| ft).unwrap_or(self.end);
         let t = t.min(stop).max(self.start);
         if self.end <= self.start {
             return self.to;
         }
-        let frac = (t - self.start) as f64 / (self.end - self.start) as f64;
+        let frac = self.ramp.fraction(self.dist_um, (t - self.start) as f64 * 1e-9);
         // ok: the result lies between two i32 values, so the cast is exact.
         std::array::from_fn(|i| {
             let (a, b) = (f64::from(self.from[i]), f64::from(self.to[i]));
@@ -142,6 +157,10 @@ impl Controller {
             Some(m) => m.at(now),
             None => self.pos,
         }
+    }
+    /// The move under way, if any.
+    pub fn motion(&self) -> Option<&Motion> {
+        self.motion.as_ref()
     }
     /// True while a move is running (or stalled).
     pub fn is_moving(&self) -> bool {
@@ -453,7 +472,8 @@ impl Controller {
             .sum::<f64>()
             .sqrt();
         let v = f64::from((self.status.xspeed & 0x7FFF).max(1));
-        let dur = (dist_um / v * 1e9) as u64; // ok: finite, non-negative
+        let ramp = Ramp::new(v, self.cfg.accel_um_s2);
+        let dur = ramp.duration_ns(dist_um);
         let fault_at = move_fault.map(|k| (now + dur / 2, k));
         self.stalled = false;
         self.motion = Some(Motion {
@@ -461,6 +481,8 @@ impl Controller {
             to,
             start: now,
             end: now + dur,
+            ramp,
+            dist_um,
             fault_at,
             reply_fault,
         });

@@ -168,3 +168,22 @@ fn stall_and_disconnect_happen_halfway_through_the_move() {
         "a dead link answers nothing"
     );
 }
+
+#[test]
+fn with_an_acceleration_moves_ramp_up_and_take_longer() {
+    // 200 um/s reached at 1000 um/s^2: 0.2 s and 20 um of ramp at each end.
+    let mut c = Controller::new(SimConfig {
+        accel_um_s2: Some(1000.0),
+        ..SimConfig::default()
+    });
+    c.handle_bytes(0, &Command::Move([25_000, 0, 0]).encode());
+    assert_eq!(
+        c.poll_timeout(),
+        Some(5_200 * MS),
+        "1000 um: 5 s cruise plus 0.2 s of ramps"
+    );
+    // After 0.1 s only 5 um (0.5 a t^2), not the 20 um of an instant start.
+    assert_eq!(c.position_at(100 * MS), [125, 0, 0]);
+    assert_eq!(c.position_at(2_600 * MS), [12_500, 0, 0], "halfway at half time");
+    assert!(c.motion().is_some_and(|m| m.end == 5_200 * MS));
+}
