@@ -38,7 +38,7 @@ pub use file::{
     CameraKind, CameraSection, FocusKind, FocusSection, InjectorKind, InjectorSection, LineName,
     ManipulatorKind, ManipulatorSection, PixelFormat,
 };
-pub use sections::{Entry, PipetteSection, StageKind, StageSection, TargetRegion, TargetSection};
+pub use sections::{PipetteSection, StageKind, StageSection, TargetSection};
 pub use tip::TipConfig;
 
 /// Half the MP-285's travel per axis in um (its full travel is about 25 mm).
@@ -267,21 +267,23 @@ impl RigConfig {
             calib_max_rms_px: self.servo.calibration_max_rms_px,
             servo_tol_px: self.servo.tolerance_px,
             servo_max_iter: self.servo.max_iterations,
-            penetrate_step_um: self.pipette.penetration_step_um,
-            pipette_axis_deg: self.pipette.axis_deg(),
-            approach_margin_px: self.pipette.approach_margin_um / um_per_px,
-            lift_um: self.pipette.lift_um,
-            target: match self.target.region {
-                TargetRegion::Yolk => control::Target::Yolk,
-                TargetRegion::Cell => control::Target::Cell,
-                TargetRegion::Center => control::Target::Center,
-            },
+            target: self.target.region,
             fields_um: self.stage.fields_um(),
             inject_pressure_kpa: self.injection.pressure_kpa,
             inject_duration_ms: self.injection.duration_ms,
             manipulator_speed_um_s: self.manipulator.speed_um_s,
             ..control::JobConfig::default()
         };
+        let p = &self.pipette;
+        job.pipette = control::PipetteConfig {
+            axis_deg: p.axis_deg(),
+            entry: p.entry,
+            lift_um: p.lift_um,
+            approach_margin_px: p.approach_margin_um / um_per_px,
+            penetrate_step_um: p.penetration_step_um,
+            penetrate_speed_um_s: None,
+        };
+        job.calibration = self.calibration.as_ref().map(CalibrationRecord::to_control);
         if let Some(s) = self.tip.as_ref().and_then(|t| t.min_score) {
             job.tip_min_score = s;
         }

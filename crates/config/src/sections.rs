@@ -5,42 +5,16 @@
 
 use serde::Deserialize;
 
+use control::{EntrySide, Target};
+
 use super::exact;
-
-/// The side of the image the pipette enters from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Entry {
-    /// From the right edge (the published rig).
-    #[default]
-    Right,
-    /// From the left edge.
-    Left,
-    /// From the top edge.
-    Top,
-    /// From the bottom edge.
-    Bottom,
-}
-
-impl Entry {
-    /// The direction from the tip back along a straight-in pipette, degrees
-    /// in the image (x right, y down, so 90 points to the bottom edge).
-    pub fn axis_deg(self) -> f64 {
-        match self {
-            Entry::Right => 0.0,
-            Entry::Bottom => 90.0,
-            Entry::Left => 180.0,
-            Entry::Top => 270.0,
-        }
-    }
-}
 
 /// The `[pipette]` table.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PipetteSection {
     /// The image edge the pipette comes in from.
-    pub entry: Entry,
+    pub entry: EntrySide,
     /// The shaft's angle in the image away from straight in, degrees
     /// (positive turns it clockwise on the screen).
     pub angle_deg: f64,
@@ -55,7 +29,7 @@ pub struct PipetteSection {
 impl Default for PipetteSection {
     fn default() -> Self {
         Self {
-            entry: Entry::Right,
+            entry: EntrySide::Right,
             angle_deg: 0.0,
             lift_um: 800.0,
             approach_margin_um: 60.0,
@@ -67,21 +41,9 @@ impl Default for PipetteSection {
 impl PipetteSection {
     /// The direction from the tip back along the pipette in the image, degrees.
     pub fn axis_deg(&self) -> f64 {
-        self.entry.axis_deg() + self.angle_deg
+        let (x, y) = self.entry.outward();
+        y.atan2(x).to_degrees().rem_euclid(360.0) + self.angle_deg
     }
-}
-
-/// Where the sample is deposited.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum TargetRegion {
-    /// The yolk (the published rig's deposit site).
-    #[default]
-    Yolk,
-    /// The cell (blastodisc) at the animal pole.
-    Cell,
-    /// The centre of the chorion's ellipse.
-    Center,
 }
 
 /// The `[target]` table.
@@ -89,7 +51,7 @@ pub enum TargetRegion {
 #[serde(deny_unknown_fields, default)]
 pub struct TargetSection {
     /// Where the sample goes.
-    pub region: TargetRegion,
+    pub region: Target,
 }
 
 /// What moves the dish.

@@ -49,7 +49,7 @@ fn the_committed_example_is_valid_and_says_what_it_says() {
     assert_eq!(cfg.injector.line, Some(LineName::Dtr));
     assert_eq!(cfg.stage.kind, StageKind::Fixed);
     assert_eq!(cfg.pipette, PipetteSection::default());
-    assert_eq!(cfg.target.region, TargetRegion::Yolk);
+    assert_eq!(cfg.target.region, control::Target::Yolk);
     assert!((cfg.optics.depth_of_field_um() - 63.2).abs() < 0.05);
     assert!(!cfg.is_simulated());
     let job = cfg.job_config();
@@ -407,10 +407,10 @@ fn the_pipette_target_and_stage_tables_reach_the_job() {
     )
     .expect("valid");
     let job = cfg.job_config();
-    assert_eq!(job.pipette_axis_deg, 170.0, "left is 180, turned by -10");
-    assert_eq!(job.lift_um, 600.0);
-    assert_eq!(job.approach_margin_px, 20.0, "50 um at 2.5 um/px");
-    assert_eq!(job.penetrate_step_um, 80.0);
+    assert_eq!(job.pipette.axis_deg, 170.0, "left is 180, turned by -10");
+    assert_eq!(job.pipette.lift_um, 600.0);
+    assert_eq!(job.pipette.approach_margin_px, 20.0, "50 um at 2.5 um/px");
+    assert_eq!(job.pipette.penetrate_step_um, 80.0);
     assert_eq!(job.target, control::Target::Cell);
     assert_eq!(job.fields_um, vec![[0.0, 0.0]], "a fixed stage has one field");
     job.validate().expect("job valid");

@@ -19,6 +19,7 @@ mod devices;
 pub mod hil;
 mod options;
 mod template;
+pub mod timing;
 mod world;
 
 use std::sync::{Arc, Mutex};
@@ -26,15 +27,17 @@ use std::sync::{Arc, Mutex};
 use clock::SimClock;
 
 pub use devices::{
-    SimCamera, SimError, SimFocusDrive, SimInjector, SimStage, FOCUS_SETTLE_NS, FOCUS_SPEED_UM_S, FRAME_NS,
-    MAX_PRESSURE_KPA, MAX_PULSE_MS, STAGE_SETTLE_NS, STAGE_SPEED_UM_S,
+    SimCamera, SimError, SimFocusDrive, SimInjector, SimStage, MAX_PRESSURE_KPA, MAX_PULSE_MS,
 };
 pub use options::{SimFaults, SimOptions};
 pub use synth::Region;
 pub use template::{tip_template, TIP_OFFSET, TIP_TEMPLATE_SIZE};
+pub use timing::{
+    FOCUS_SETTLE_NS, FOCUS_SPEED_UM_S, FRAME_NS, INJECTOR_REPLY_NS, STAGE_SETTLE_NS, STAGE_SPEED_UM_S,
+};
 pub use world::{
-    Field, Injection, Mapping, TipSource, TrueEmbryo, Truth, FOCUS_RANGE_UM, HEIGHT, MAX_EMBRYOS, NA,
-    STAGE_RANGE_UM, UM_PER_PX, WIDTH,
+    Aim, Field, Injection, Mapping, Tally, TipSource, TrueEmbryo, Truth, CENTER_HIT_FRACTION, FOCUS_RANGE_UM,
+    HEIGHT, MAX_EMBRYOS, NA, STAGE_RANGE_UM, UM_PER_PX, WIDTH,
 };
 
 use devices::lock;
@@ -72,7 +75,7 @@ impl SimRig {
     pub fn new(seed: u64, opts: &SimOptions) -> Result<SimRig, SimError> {
         let clock = SimClock::new();
         let start_um = hil::manipulator_start_um(seed);
-        let cfg = mp285::sim::SimConfig::default();
+        let cfg = timing::mp285_config();
         let div = f64::from(cfg.status.step_div.max(1));
         let start_steps = start_um.map(|v| (v * div).round() as i32); // ok: |v| <= 1500 um
         let cfg = mp285::sim::SimConfig { start_steps, ..cfg };
@@ -106,6 +109,8 @@ impl SimRig {
                 world: world.clone(),
                 clock: clock.clone(),
                 wire: Vec::new(),
+                pulses: 0,
+                fail_on: opts.faults.injector_fails_on,
             },
             clock,
             world,
