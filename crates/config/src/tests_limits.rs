@@ -58,7 +58,7 @@ fn steps_rates_and_counts_outside_their_range_are_refused() {
             "below 0.1 um",
         ),
         (
-            "[autofocus]\nfine_um = 63.2\n",
+            "[autofocus]\nfine_um = 63.3\n",
             "autofocus.fine_um",
             "depth of field",
         ),
@@ -127,7 +127,16 @@ fn steps_rates_and_counts_outside_their_range_are_refused() {
     ];
     for &(text, key, why) in cases {
         let err = refusal(text);
-        assert!(err.contains(&format!("rig.toml: {key}: ")), "{text}: {err}");
+        // Named at the line the key is written on.
+        let name = key.rsplit('.').next().unwrap_or(key);
+        let line = text
+            .lines()
+            .position(|l| l.starts_with(name))
+            .map_or(0, |i| i + 1);
+        assert!(
+            err.contains(&format!("rig.toml:{line}: {key}: ")),
+            "{text}: {err}"
+        );
         assert!(err.contains(why), "{text}: {err} lacks {why}");
     }
     // Zero still means one file per grab for a sequence.
