@@ -157,6 +157,15 @@ impl JobConfig {
                 return bad(format!("{name} must be a finite number >= 0, got {}", Num(v)));
             }
         }
+        // One pixel size: the detector's copy must be the job's, or the
+        // sizes it accepts and the servo's distances disagree.
+        if self.detect.um_per_px != self.um_per_px {
+            return bad(format!(
+                "detect.um_per_px {} differs from um_per_px {}: the pixel size is set once (a rig file's optics.um_per_px)",
+                Num(self.detect.um_per_px),
+                Num(self.um_per_px)
+            ));
+        }
         self.pipette.validate()?;
         if let Some(c) = &self.calibration {
             let m = &c.map;
@@ -404,6 +413,13 @@ mod tests {
                     ..JobConfig::default()
                 },
                 "focus_range_um",
+            ),
+            (
+                JobConfig {
+                    um_per_px: 2.5,
+                    ..JobConfig::default()
+                },
+                "detect.um_per_px 2 differs from um_per_px 2.5",
             ),
             (
                 JobConfig {
