@@ -201,8 +201,10 @@ where
         if stop.is_none() {
             self.enter(State::Done, None);
         }
-        if let Some(line) = self.nothing_found_line() {
-            self.log(Level::Error, &line);
+        if stop.is_none() {
+            if let Some(line) = self.nothing_found_line() {
+                self.log(Level::Error, &line);
+            }
         }
         JobReport {
             rows: self.rows.clone(),

@@ -196,9 +196,10 @@ impl JobReport {
         !self.safe_stopped && !self.nothing_found() && self.rows.iter().all(|r| !r.outcome.is_failure())
     }
 
-    /// True when no field showed an embryo: a job with nothing to do.
+    /// True when the job ran to its end and no field showed an embryo: a
+    /// job with nothing to do. A job that stopped early says why instead.
     pub fn nothing_found(&self) -> bool {
-        self.searched.iter().all(|f| f.embryos.unwrap_or(0) == 0)
+        !self.safe_stopped && self.searched.iter().all(|f| f.embryos.unwrap_or(0) == 0)
     }
 
     /// "no embryos found: searched ..." naming every field visited, when
@@ -271,6 +272,15 @@ mod tests {
         );
         assert!(line.contains("field 1 at (3000, 0) um: no focus: flat"), "{line}");
         assert!(report(vec![], vec![]).nothing_found_line().is_some());
+        // Stopped before detection (say at tip-to-focus): the stop is the
+        // story, not an empty dish.
+        let stopped = JobReport {
+            safe_stopped: true,
+            stop_reason: Some("tip-to-focus: no focus".into()),
+            ..report(empty.searched.clone(), vec![])
+        };
+        assert!(!stopped.all_ok());
+        assert!(stopped.nothing_found_line().is_none());
 
         let mut row = EmbryoReport::new(1, 0);
         row.outcome = Outcome::Injected;
