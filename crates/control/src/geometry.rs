@@ -6,13 +6,14 @@ use vision::Embryo;
 
 use crate::config::Target;
 
-/// The pixel of `embryo` to deposit the sample at for `target`.
-///
-/// The detector reports the chorion's ellipse; every target is aimed at
-/// its centre, which lies in the yolk of a typical embryo.
+/// The pixel of `embryo` to deposit the sample at for `target`: the centre
+/// of the yolk, of the cell (blastodisc) or of the chorion's ellipse, as the
+/// detector found them; `None` when this embryo shows no yolk or no cell.
 pub fn target_point(embryo: &Embryo, target: Target) -> Option<(f64, f64)> {
     match target {
-        Target::Yolk | Target::Cell | Target::Center => Some(embryo.center),
+        Target::Yolk => embryo.yolk.map(|y| y.center),
+        Target::Cell => embryo.cell.map(|c| c.center),
+        Target::Center => Some(embryo.center),
     }
 }
 
@@ -134,6 +135,28 @@ mod tests {
             cell: None,
             reproduces: true,
         }
+    }
+
+    #[test]
+    fn each_target_is_aimed_at_its_own_part_of_the_embryo() {
+        let mut e = embryo((500.0, 400.0), (620.0, 600.0), 0.0);
+        assert_eq!(target_point(&e, Target::Center), Some((500.0, 400.0)));
+        assert_eq!(
+            target_point(&e, Target::Yolk),
+            None,
+            "no yolk seen: no yolk to aim at"
+        );
+        assert_eq!(target_point(&e, Target::Cell), None);
+        let part = |center| vision::Ellipse {
+            center,
+            axes: (300.0, 280.0),
+            angle_deg: 0.0,
+        };
+        e.yolk = Some(part((480.0, 420.0)));
+        e.cell = Some(part((560.0, 300.0)));
+        assert_eq!(target_point(&e, Target::Yolk), Some((480.0, 420.0)));
+        assert_eq!(target_point(&e, Target::Cell), Some((560.0, 300.0)));
+        assert_eq!(target_point(&e, Target::Center), Some((500.0, 400.0)));
     }
 
     #[test]
