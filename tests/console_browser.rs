@@ -167,11 +167,22 @@ fn every_button_in_a_real_browser() {
     let tip = numbers(&b.text("#tip-pos"));
     assert!(tip.len() >= 2, "tip {tip:?}");
     assert!(!numbers(&b.text("#tip-score")).is_empty());
-    assert!(num(&b.js("return document.querySelectorAll('#overlay ellipse.embryo').length")) >= 1);
+    // Drawn once the processed frame itself is shown.
+    wait_for(LONG, "the overlays on the processed frame", || {
+        (num(&b.js("return document.querySelectorAll('#overlay ellipse.embryo').length")) >= 1).then_some(())
+    });
     assert_eq!(
         num(&b.js("return document.querySelectorAll('#overlay circle.tip').length")),
         1
     );
+    // The same state with the overlays put on another frame draws none of them.
+    let moved = b.js(
+        "const s = Object.assign({}, last, { embryos_frame_seq: shownSeq + 1, target_frame_seq: shownSeq + 1, \
+         tip: Object.assign({}, last.tip, { frame_seq: shownSeq + 1 }) }); drawOverlay(s); \
+         const n = document.querySelectorAll('#overlay ellipse, #overlay circle, #overlay rect, #overlay line').length; \
+         drawOverlay(last); return n",
+    );
+    assert_eq!(num(&moved), 0, "overlays of another frame were drawn");
     let dir = screenshot_dir();
     std::fs::create_dir_all(&dir).expect("screenshot dir");
     let shot = dir.join("image-process.png");
@@ -190,19 +201,36 @@ fn every_button_in_a_real_browser() {
         true,
         "no second run"
     );
+    // Every overlay drawn sits on the frame it was computed from, at every look during the run.
+    let mut looks = 0;
     wait_for(LONG, "the run to finish", || {
+        let v = b.js(
+            "return [document.querySelectorAll('#overlay ellipse.embryo').length, \
+             document.querySelectorAll('#overlay circle.tip').length, \
+             last.embryos_frame_seq, last.tip ? last.tip.frame_seq : null, shownSeq]",
+        );
+        let (ellipses, tips, shown) = (num(&v[0]), num(&v[1]), num(&v[4]));
+        if ellipses > 0 {
+            assert_eq!(num(&v[2]), shown, "ellipses drawn on frame {shown}, found in {v}");
+        }
+        if tips > 0 {
+            assert_eq!(num(&v[3]), shown, "a tip drawn on frame {shown}, found in {v}");
+        }
+        looks += 1;
         (b.js("return document.getElementById('btn-microinject').disabled") == false).then_some(())
     });
+    assert!(looks > 3, "the run was looked at {looks} times");
     let rows = num(&b.js("return document.querySelectorAll('#results tbody tr').length"));
     assert!(rows >= 1, "no results rows");
     let cells: Vec<String> = serde_json::from_value(b.js(
         "return Array.from(document.querySelectorAll('#results tbody tr:first-child td')).map(td => td.textContent)",
     ))
     .expect("cells");
-    assert_eq!(cells.len(), 11, "{cells:?}");
+    assert_eq!(cells.len(), 12, "{cells:?}");
+    assert_eq!(cells[6], "yolk", "aim column: {cells:?}");
     assert_eq!(cells[1], "yes", "autofocus column: {cells:?}");
     assert!(numbers(&cells[2])[0] > 100.0, "major axis: {cells:?}");
-    assert_eq!(cells[8], "yes", "injected: {cells:?}");
+    assert_eq!(cells[9], "yes", "injected: {cells:?}");
     std::fs::write(dir.join("after-microinject.png"), b.screenshot()).expect("write the screenshot");
 
     // Exit: the page says it closed, the process ends cleanly, the MCAP is whole.

@@ -213,7 +213,7 @@ fn rerun(
         live: &mut live,
         error: None,
     };
-    let aim = super::run::aim(job.target);
+    let aim = super::run::simrun::aim(job.target);
     run_on_sim(
         &mut sim,
         job,
@@ -223,7 +223,7 @@ fn rerun(
         control::Cancel::new(),
     )?;
     // The ground truth closes a simulated run's log, as `run` writes it.
-    super::run::log_truth(&sim, aim, checked.sink);
+    super::run::simrun::log_truth(&sim, aim, checked.sink);
     if checked.error.is_none() {
         if let Err(e) = checked.live.poll() {
             checked.error = Some(e);

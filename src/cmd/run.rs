@@ -15,7 +15,7 @@ mod real;
 pub mod template;
 
 pub use runlog::header::SimRun;
-pub use runlog::{header, report, sink};
+pub use runlog::{header, report, simrun, sink};
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -25,8 +25,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use control::calibrate::Calibration;
 use control::{Cancel, Job, JobConfig, JobReport, Rig, Sink, Target, MAX_EMBRYOS};
-use rig::{Clock, Manipulator, SystemClock};
-use sim::{Aim, SimOptions, SimRig, Tally, FOCUS_RANGE_UM, UM_PER_PX};
+use rig::{Manipulator, SystemClock};
+use sim::SimRig;
 use vision::TipFinder;
 
 use config::{now_unix_s, write_calibration, CalibrationRecord, RigConfig};
@@ -60,20 +60,11 @@ pub struct Args {
     pub config: Option<PathBuf>,
 }
 
-fn parse_target(s: &str) -> Result<Target, String> {
+pub(crate) fn parse_target(s: &str) -> Result<Target, String> {
     Target::parse(s).ok_or_else(|| {
         let names: Vec<&str> = Target::ALL.iter().map(|t| t.name()).collect();
         format!("{s:?} is not a target: use one of {}", names.join(", "))
     })
-}
-
-/// The ground truth's scoring aim for a job's target.
-pub fn aim(t: Target) -> Aim {
-    match t {
-        Target::Yolk => Aim::Yolk,
-        Target::Cell => Aim::Cell,
-        Target::Center => Aim::Center,
-    }
 }
 
 /// The simulated dish of `run`.
@@ -81,33 +72,7 @@ pub fn aim(t: Target) -> Aim {
 /// # Errors
 /// When the simulated rig cannot be built.
 pub fn sim_rig(run: SimRun) -> anyhow::Result<SimRig> {
-    let defaults = SimOptions::default();
-    let opts = SimOptions {
-        embryos: run.embryos,
-        envelope_um: run.envelope_um.unwrap_or(defaults.envelope_um),
-        ..defaults
-    };
-    SimRig::new(run.seed, &opts).map_err(|e| anyhow::anyhow!("the simulated rig: {e}"))
-}
-
-/// The job settings of a simulated run: a rig file's (`None`: the
-/// simulator's own), with the fields always from the simulated dish.
-pub fn sim_job_config(sim: &SimRig, rig_cfg: Option<&RigConfig>) -> JobConfig {
-    match rig_cfg {
-        // focus.range_um describes a real drive's travel (0-3 mm by default);
-        // the simulated drive searches its own, where the simulated dish is.
-        Some(c) => JobConfig {
-            fields_um: sim.fields_um(),
-            focus_range_um: FOCUS_RANGE_UM,
-            ..c.job_config()
-        },
-        None => JobConfig {
-            um_per_px: UM_PER_PX,
-            fields_um: sim.fields_um(),
-            focus_range_um: FOCUS_RANGE_UM,
-            ..JobConfig::default()
-        },
-    }
+    simrun::dish(run).map_err(|e| anyhow::anyhow!("the simulated rig: {e}"))
 }
 
 /// Runs the job with `cfg` on the simulated rig into `sink`; `stopwatch`
@@ -155,7 +120,7 @@ fn run_sim<W: Write>(
     watch: &Watch,
 ) -> anyhow::Result<(JobReport, Option<Calibration>)> {
     let mut sim = sim_rig(run)?;
-    let mut cfg = sim_job_config(&sim, rig_cfg);
+    let mut cfg = simrun::job_config(&sim, rig_cfg.map(RigConfig::job_config));
     if let Some(t) = target {
         cfg.target = t;
     }
@@ -174,44 +139,10 @@ fn run_sim<W: Write>(
         stop.stop();
         asked.request();
     });
-    let aim = aim(cfg.target);
+    let aim = simrun::aim(cfg.target);
     let out = run_on_sim(&mut sim, cfg, TipFinder::new(template), sink, true, cancel)?;
-    log_truth(&sim, aim, sink);
+    simrun::log_truth(&sim, aim, sink);
     Ok(out)
-}
-
-/// Logs the simulator's ground truth, scored against `aim`, at the end of a simulated run.
-pub fn log_truth<W: Write>(sim: &SimRig, aim: Aim, sink: &mut RunSink<W>) {
-    sink.truth(sim.clock.now_ns(), &truth_json(&sim.truth(), aim));
-}
-
-/// The simulator's ground truth of a run: every shot and where it went,
-/// scored against the job's target.
-pub fn truth_json(truth: &sim::Truth, aim: Aim) -> serde_json::Value {
-    let tally = Tally::of(&truth.injections, aim);
-    let shots: Vec<serde_json::Value> = truth
-        .injections
-        .iter()
-        .map(|i| {
-            serde_json::json!({
-                "t_ns": i.t_ns,
-                "embryo_id": i.embryo,
-                "site": format!("{:?}", i.site).to_lowercase(),
-                "hit": i.hit(aim),
-                "tip_px": i.tip_px,
-                "height_um": i.height_um,
-            })
-        })
-        .collect();
-    serde_json::json!({
-        "aim": format!("{aim:?}").to_lowercase(),
-        "shots": tally.shots,
-        "into_yolk": tally.into_yolk,
-        "into_cell": tally.into_cell,
-        "into_target": tally.into_target,
-        "missed": tally.missed,
-        "injections": shots,
-    })
 }
 
 /// Runs the subcommand.

@@ -55,6 +55,10 @@ pub struct Args {
     /// Seed of the simulated rig.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Where in each embryo the sample goes: yolk (the paper's site), cell or
+    /// center (default: the rig file's [target], else yolk).
+    #[arg(long, value_parser = super::run::parse_target)]
+    pub target: Option<control::Target>,
     /// Embryos in the simulated dish (1-200).
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(EMBRYOS))]
     pub embryos: u64,
@@ -140,15 +144,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let backend: Box<dyn console::backend::Backend> = match real {
         Some(c) => {
             let prompt = console::prompt::ConsolePrompt::new(shutdown.clone());
-            let b = console::real::RealBackend::open(c, &log_path, Box::new(prompt.clone()))?;
+            let b = console::real::RealBackend::open(c, args.target, &log_path, Box::new(prompt.clone()))?;
             Box::new(b.with_prompt(prompt))
         }
-        None => Box::new(console::sim::SimBackend::new(
-            args.seed,
-            args.embryos as usize,
-            args.speed,
-            &log_path,
-        )?),
+        None => {
+            let run = runlog::header::SimRun {
+                seed: args.seed,
+                embryos: args.embryos as usize,
+                envelope_um: rig_cfg.as_ref().map(|c| c.manipulator.envelope_um()),
+            };
+            let b = console::sim::SimBackend::new(run, rig_cfg.as_ref(), args.target, args.speed, &log_path)?;
+            Box::new(b)
+        }
     };
     // Motion stops first, at once; then the session ends like Exit.
     let stop = backend.stop_handle();

@@ -8,6 +8,7 @@ const SVGNS = "http://www.w3.org/2000/svg";
 let lease = sessionStorage.getItem("microinject-lease");
 let last = null;
 let shownSeq = -1;
+let shownUrl = null;
 let loading = false;
 let failures = 0;
 
@@ -17,10 +18,6 @@ function headers(json) {
   if (lease) h["X-Lease"] = lease;
   if (json) h["Content-Type"] = "application/json";
   return h;
-}
-
-function withToken(url) {
-  return token ? url + (url.includes("?") ? "&" : "?") + "token=" + encodeURIComponent(token) : url;
 }
 
 async function post(path, body) {
@@ -68,13 +65,16 @@ async function act(slug) {
   poll();
 }
 
+// Each overlay is drawn only on the frame it was computed from: after a
+// stage move, the last field's ellipses and tip never sit on the new field.
 function drawOverlay(s) {
   const o = $("overlay");
   while (o.firstChild) o.removeChild(o.firstChild);
-  if (!s.frame) return;
+  if (!s.frame || shownSeq < 0) return;
   o.setAttribute("viewBox", "0 0 " + s.frame.width + " " + s.frame.height);
   const w = Math.max(2, s.frame.width / 400);
-  for (const e of s.embryos) {
+  const embryos = s.embryos_frame_seq === shownSeq ? s.embryos : [];
+  for (const e of embryos) {
     const [cx, cy] = e.center;
     const g = svg("g", { transform: "rotate(" + e.angle_deg + " " + cx + " " + cy + ")" });
     g.appendChild(svg("ellipse", {
@@ -84,12 +84,12 @@ function drawOverlay(s) {
     o.appendChild(g);
     o.appendChild(svg("circle", { cx, cy, r: 3 * w, fill: "#e60000", class: "centre" }));
   }
-  if (s.tip) {
+  if (s.tip && s.tip.frame_seq === shownSeq) {
     const [x, y, rw, rh] = s.tip.rect;
     o.appendChild(svg("rect", { x, y, width: rw, height: rh, fill: "none", stroke: "#e60000", "stroke-width": w }));
     o.appendChild(svg("circle", { cx: s.tip.tip[0], cy: s.tip.tip[1], r: 3 * w, fill: "#00dc00", class: "tip" }));
   }
-  if (s.target) {
+  if (s.target && s.target_frame_seq === shownSeq) {
     const [x, y] = s.target;
     const k = 10 * w;
     const st = { stroke: "#ffdc00", "stroke-width": w };
@@ -152,7 +152,8 @@ function fillResults(rows) {
     const cells = [
       r.embryo, r.autofocus_ok ? "yes" : "no", fmt(r.major_px, 1), fmt(r.minor_px, 1),
       r.block === null ? "–" : "(" + r.block + ", " + fmt(r.param1, 0) + ")",
-      fmt(r.detect_s, 3), pair(r.target_px, 1), pair(r.tip_px, 1), r.injected ? "yes" : "no",
+      fmt(r.detect_s, 3), r.target, pair(r.target_px, 1), pair(r.tip_px, 1) + (r.tip_seen ? "" : " (not seen)"),
+      r.injected ? "yes" : "no",
       fmt(r.elapsed_s, 1), r.outcome,
     ];
     for (const c of cells) {
@@ -177,16 +178,29 @@ function fillList(id, items) {
   el.scrollTop = el.scrollHeight;
 }
 
-function showFrame(s) {
+// The frame is fetched (not set as an <img> source) to read which frame
+// the server sent: the overlays are matched against that number.
+async function showFrame(s) {
   const img = $("live-img");
   $("no-image").hidden = !!s.frame;
   if (!s.frame || loading || s.frame.seq === shownSeq) return;
   loading = true;
-  const seq = s.frame.seq;
-  const next = new Image();
-  next.onload = () => { img.src = next.src; img.dataset.seq = String(seq); shownSeq = seq; loading = false; };
-  next.onerror = () => { loading = false; };
-  next.src = withToken("/api/frame.jpg?seq=" + seq);
+  try {
+    const r = await fetch("/api/frame.jpg?seq=" + s.frame.seq, { headers: headers(false) });
+    const seq = Number(r.headers.get("X-Frame-Seq"));
+    if (!r.ok || !Number.isInteger(seq)) return;
+    const url = URL.createObjectURL(await r.blob());
+    await new Promise((ok, bad) => { img.onload = ok; img.onerror = bad; img.src = url; });
+    if (shownUrl) URL.revokeObjectURL(shownUrl);
+    shownUrl = url;
+    img.dataset.seq = String(seq);
+    shownSeq = seq;
+    if (last) drawOverlay(last);
+  } catch (e) {
+    // The next poll tries again.
+  } finally {
+    loading = false;
+  }
 }
 
 function render(s) {

@@ -11,6 +11,7 @@ use anyhow::Context as _;
 use config::open;
 use config::real::{RealCamera, RealFocus, RealInjector, RealManipulator, RealStage};
 use config::RigConfig;
+use control::Target;
 use devices::stage::Prompt;
 use rig::SystemClock;
 use runlog::header;
@@ -33,16 +34,25 @@ pub type RealBackend = RigBackend<
 
 impl RealBackend {
     /// Opens every device of `cfg` (a manual stage asks `prompt` before each
-    /// field) and starts the log at `log_path`.
+    /// field), aiming at `target` when given (else the file's `[target]`),
+    /// and starts the log at `log_path`.
     ///
     /// # Errors
     /// When a device is simulated or does not open (naming its key), `[tip]`
     /// is missing, or the log cannot be created.
-    pub fn open(cfg: &RigConfig, log_path: &Path, prompt: Box<dyn Prompt>) -> anyhow::Result<Self> {
+    pub fn open(
+        cfg: &RigConfig,
+        target: Option<Target>,
+        log_path: &Path,
+        prompt: Box<dyn Prompt>,
+    ) -> anyhow::Result<Self> {
         // Checks that need no device come first, so a mistake costs no port.
         open::refuse_sim_kinds(cfg)?;
         let template = open::tip_template(cfg)?;
-        let job = cfg.job_config();
+        let mut job = cfg.job_config();
+        if let Some(t) = target {
+            job.target = t;
+        }
         job.validate()?;
         let clock: WallClock = Arc::new(SystemClock::new());
         let epoch_ns = header::wall_epoch_ns();

@@ -227,6 +227,7 @@ fn sink<'a>(
         manip_um: start.manip_um,
         rows: 0,
         embryo: 0,
+        frame_seq: None,
     }
 }
 
@@ -379,11 +380,15 @@ where
         );
         let alive = embryos.iter().filter(|e| !e.dead).count();
         out.publish(Event::Detections {
+            frame_seq: seq,
             embryos: sink_embryos(embryos),
             elapsed_ms: Some(detect_ms),
         });
-        // The embryo the sequence would inject first.
-        let target = seen.first.map(|i| [embryos[i].center.0, embryos[i].center.1]);
+        // Where the sequence would inject first, by the job's own aim.
+        let target = seen
+            .first
+            .and_then(|i| control::geometry::target_point(&embryos[i], self.cfg.target))
+            .map(|p| ([p.0, p.1], seq));
         out.publish(Event::Target(target));
         Ok(format!(
             "{} embryo(s) ({} dead) in {:.0} ms; tip {}",

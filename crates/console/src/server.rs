@@ -87,7 +87,8 @@ pub fn handler(ctx: Arc<Ctx>) -> http::Handle {
 }
 
 fn secured(mut reply: Reply) -> Reply {
-    let csp = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self'; connect-src 'self'; \
+    let csp =
+        "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' blob:; connect-src 'self'; \
                frame-ancestors 'none'; base-uri 'none'; form-action 'none'";
     for (name, value) in [
         ("Cache-Control", "no-store"),
@@ -347,9 +348,11 @@ fn state_json(ctx: &Ctx, lease: Option<&str>) -> Reply {
         "um_per_px": s.um_per_px,
         "focus": { "curve": s.focus_curve, "best_z_um": s.focus_best_z, "done": s.focus_done },
         "embryos": s.embryos,
+        "embryos_frame_seq": s.embryos_frame_seq,
         "detect_ms": s.detect_ms,
         "tip": s.tip,
         "target": s.target,
+        "target_frame_seq": s.target_frame_seq,
         "progress": s.progress,
         "results": s.results,
         "saved": s.saved,
@@ -372,7 +375,7 @@ fn frame_jpeg(ctx: &Arc<Ctx>) -> Answer {
         return Answer::Now(error(404, "no frame yet: press Start Live"));
     };
     match cached {
-        Some((seq, bytes)) if seq == shot.frame.seq => Answer::Now(jpeg_reply(bytes)),
+        Some((seq, bytes)) if seq == shot.frame.seq => Answer::Now(jpeg_reply(seq, bytes)),
         // Encoding takes milliseconds: off the threads that answer STOP, and
         // outside the lock.
         _ => {
@@ -381,7 +384,7 @@ fn frame_jpeg(ctx: &Arc<Ctx>) -> Answer {
                 // An encode queued before this one may have done this frame.
                 if let Some((seq, bytes)) = ctx.shared.lock().jpeg.clone() {
                     if seq == shot.frame.seq {
-                        return jpeg_reply(bytes);
+                        return jpeg_reply(seq, bytes);
                     }
                 }
                 let mut out = Vec::new();
@@ -392,14 +395,20 @@ fn frame_jpeg(ctx: &Arc<Ctx>) -> Answer {
                 }
                 let bytes = Arc::new(out);
                 ctx.shared.lock().jpeg = Some((shot.frame.seq, bytes.clone()));
-                jpeg_reply(bytes)
+                jpeg_reply(shot.frame.seq, bytes)
             }))
         }
     }
 }
 
-fn jpeg_reply(bytes: Arc<Vec<u8>>) -> Reply {
-    Reply::new(200, "image/jpeg", Bytes::from_owner(Jpeg(bytes)))
+/// The header naming the frame a JPEG shows: the page draws an overlay
+/// only on the frame it was computed from.
+pub const FRAME_SEQ_HEADER: &str = "X-Frame-Seq";
+
+fn jpeg_reply(seq: u64, bytes: Arc<Vec<u8>>) -> Reply {
+    let mut reply = Reply::new(200, "image/jpeg", Bytes::from_owner(Jpeg(bytes)));
+    reply.headers.push((FRAME_SEQ_HEADER, seq.to_string()));
+    reply
 }
 
 /// The cached JPEG, sent without a copy.

@@ -10,7 +10,7 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use control::{Event as Ce, FocusAxis, Sink, State};
+use control::{Event as Ce, FocusAxis, Level, Sink, State};
 use rig::Nanos;
 
 use super::backend::{Finish, Publish};
@@ -78,6 +78,8 @@ pub struct ConsoleSink<'a> {
     pub rows: usize,
     /// The current embryo, from 1.
     pub embryo: usize,
+    /// The latest frame grabbed, the one the next overlays belong to.
+    pub frame_seq: Option<u64>,
 }
 
 impl std::fmt::Debug for ConsoleSink<'_> {
@@ -123,6 +125,7 @@ impl Sink for ConsoleSink<'_> {
             }
             Ce::Frame(frame) => {
                 self.pace.wait(t_ns);
+                self.frame_seq = Some(frame.seq);
                 self.out.publish(Event::Frame(Box::new(Shot {
                     frame: frame.clone(),
                     z_um: self.z_um,
@@ -138,7 +141,7 @@ impl Sink for ConsoleSink<'_> {
                 self.z_um = Some(z_um);
                 self.out.publish(Event::FocusSample { z_um, score });
             }
-            Ce::Detections { embryos, .. } => {
+            Ce::Detections { frame_seq, embryos } => {
                 let embryos = embryos
                     .iter()
                     .map(|e| EmbryoInfo {
@@ -151,16 +154,18 @@ impl Sink for ConsoleSink<'_> {
                     })
                     .collect();
                 self.out.publish(Event::Detections {
+                    frame_seq,
                     embryos,
                     elapsed_ms: None,
                 });
             }
-            Ce::Tip { tip, .. } => {
+            Ce::Tip { frame_seq, tip } => {
                 let (w, h) = self.template_px;
                 self.out.publish(Event::Tip(tip.map(|m| TipInfo {
                     tip: pair(m.tip),
                     rect: [m.top_left.0, m.top_left.1, w, h],
                     score: m.score,
+                    frame_seq,
                 })));
             }
             Ce::Manipulator { position_um } => {
@@ -170,7 +175,12 @@ impl Sink for ConsoleSink<'_> {
                     manip_um: Some(position_um),
                 });
             }
-            Ce::ServoError { target_px, .. } => self.out.publish(Event::Target(Some(pair(target_px)))),
+            // The servo aims at its target in the frame its tip was just seen in.
+            Ce::ServoError { target_px, .. } => {
+                if let Some(seq) = self.frame_seq {
+                    self.out.publish(Event::Target(Some((pair(target_px), seq))));
+                }
+            }
             Ce::Injection {
                 embryo,
                 tip_px,
@@ -206,15 +216,116 @@ impl Sink for ConsoleSink<'_> {
                     block: r.block,
                     param1: r.param1,
                     detect_s: r.detect_ms.map(|ms| ms * 1e-3),
+                    target: r.target.name(),
                     target_px: r.target_px.map(pair),
+                    tip_start_px: r.tip_start_px.map(pair),
                     tip_px: r.tip_px.map(pair),
+                    tip_seen: r.tip_seen,
                     injected: r.injected,
                     elapsed_s: r.elapsed_s,
                     outcome,
                 }));
             }
-            Ce::Log { message, .. } => self.out.publish(Event::Status(message.to_string())),
+            // The page shows a fallback or a failure as what it is, as the log's level does.
+            Ce::Log { level, message } => self.out.publish(Event::Status(match level {
+                Level::Info => message.to_string(),
+                Level::Warn => format!("WARNING: {message}"),
+                Level::Error => format!("ERROR: {message}"),
+            })),
             _ => {}
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::state::Shared;
+
+    fn frame(seq: u64) -> rig::Frame {
+        let mut f = rig::Frame::new();
+        f.reshape(8, 4);
+        f.seq = seq;
+        f
+    }
+
+    #[test]
+    fn overlays_carry_their_frame_and_warnings_say_so() {
+        let shared = Shared::new("d".into(), "d/l.mcap".into(), 2.0);
+        let mut log = control::NullSink;
+        let finish = Finish::new();
+        let mut sink = ConsoleSink {
+            out: &shared,
+            log: &mut log,
+            pace: Pace::new(0.0),
+            finish: &finish,
+            flags: Arc::new(Flags::default()),
+            template_px: (4.0, 2.0),
+            of: 1,
+            z_um: None,
+            manip_um: None,
+            rows: 0,
+            embryo: 0,
+            frame_seq: None,
+        };
+        let embryo = vision::Embryo {
+            center: (4.0, 2.0),
+            axes: (3.0, 2.0),
+            angle_deg: 0.0,
+            block: 7,
+            param1: 5.0,
+            confidence: 0.9,
+            dead: false,
+            yolk: None,
+            cell: None,
+            reproduces: true,
+        };
+        // A servo error before any frame names no frame, so no target is shown.
+        let servo = Ce::ServoError {
+            embryo: 1,
+            iteration: 0,
+            target_px: (4.0, 2.0),
+            tip_px: (5.0, 2.0),
+            error_px: 1.0,
+        };
+        sink.event(0, &servo);
+        assert_eq!(shared.lock().target, None);
+        sink.event(1, &Ce::Frame(&frame(5)));
+        sink.event(
+            2,
+            &Ce::Detections {
+                frame_seq: 5,
+                embryos: std::slice::from_ref(&embryo),
+            },
+        );
+        sink.event(3, &Ce::Frame(&frame(6)));
+        let tip = vision::TipMatch {
+            tip: (5.0, 2.0),
+            top_left: (1.0, 1.0),
+            peak: (1, 1),
+            score: 0.9,
+            rival: None,
+        };
+        sink.event(
+            4,
+            &Ce::Tip {
+                frame_seq: 6,
+                tip: Some(&tip),
+            },
+        );
+        sink.event(5, &servo);
+        let warn = Ce::Log {
+            level: Level::Warn,
+            message: "embryo 1: approach point out of view, placed by the map",
+        };
+        sink.event(6, &warn);
+        let s = shared.lock();
+        assert_eq!(s.embryos_frame_seq, Some(5));
+        assert_eq!(s.tip.as_ref().map(|t| t.frame_seq), Some(6));
+        assert_eq!((s.target, s.target_frame_seq), (Some([4.0, 2.0]), Some(6)));
+        assert_eq!(
+            s.messages.back().map(String::as_str),
+            Some("WARNING: embryo 1: approach point out of view, placed by the map")
+        );
     }
 }

@@ -133,6 +133,8 @@ pub struct TipInfo {
     pub rect: [f64; 4],
     /// Normalised cross-correlation score.
     pub score: f64,
+    /// The frame it was found in (drawn on that frame only).
+    pub frame_seq: u64,
 }
 
 /// Where the sequence is: which embryo, which step.
@@ -167,10 +169,16 @@ pub struct ResultRow {
     pub param1: Option<f64>,
     /// Detection time, s.
     pub detect_s: Option<f64>,
+    /// What was aimed at: "yolk", "cell" or "center".
+    pub target: &'static str,
     /// Target (x, y) px.
     pub target_px: Option<[f64; 2]>,
-    /// Tip (x, y) px.
+    /// Where the servo started the tip from (x, y) px.
+    pub tip_start_px: Option<[f64; 2]>,
+    /// The last tip actually seen (x, y) px.
     pub tip_px: Option<[f64; 2]>,
+    /// Whether the tip was seen at the target before the pulse.
+    pub tip_seen: bool,
     /// Injected.
     pub injected: bool,
     /// Elapsed simulated (or real) time for this embryo, s.
@@ -216,6 +224,8 @@ pub enum Event {
     },
     /// Embryo detections, with the time they took.
     Detections {
+        /// The frame they were found in.
+        frame_seq: u64,
         /// Embryos found.
         embryos: Vec<EmbryoInfo>,
         /// Detection compute time, ms, when it was measured.
@@ -223,8 +233,8 @@ pub enum Event {
     },
     /// The tip, or lost.
     Tip(Option<TipInfo>),
-    /// The current target (x, y) px.
-    Target(Option<[f64; 2]>),
+    /// The current target (x, y) px and the frame it belongs to.
+    Target(Option<([f64; 2], u64)>),
     /// Sequence progress.
     Progress(Progress),
     /// A finished results row.
@@ -264,12 +274,16 @@ pub struct ConsoleState {
     pub focus_done: bool,
     /// Latest detections.
     pub embryos: Vec<EmbryoInfo>,
+    /// The frame the latest detections were found in.
+    pub embryos_frame_seq: Option<u64>,
     /// Latest detection time, ms.
     pub detect_ms: Option<f64>,
     /// Latest tip.
     pub tip: Option<TipInfo>,
     /// Latest target.
     pub target: Option<[f64; 2]>,
+    /// The frame the latest target was aimed at in.
+    pub target_frame_seq: Option<u64>,
     /// Sequence progress.
     pub progress: Option<Progress>,
     /// Results rows so far.
@@ -362,12 +376,20 @@ impl ConsoleState {
                 self.focus_best_z = best_z_um;
                 self.focus_done = true;
             }
-            Event::Detections { embryos, elapsed_ms } => {
+            Event::Detections {
+                frame_seq,
+                embryos,
+                elapsed_ms,
+            } => {
                 self.embryos = embryos;
+                self.embryos_frame_seq = Some(frame_seq);
                 self.detect_ms = elapsed_ms;
             }
             Event::Tip(t) => self.tip = t,
-            Event::Target(t) => self.target = t,
+            Event::Target(t) => {
+                self.target = t.map(|(at, _)| at);
+                self.target_frame_seq = t.map(|(_, seq)| seq);
+            }
             Event::Progress(p) => {
                 self.status = format!("embryo {}/{}: {}", p.embryo, p.of, p.step);
                 self.progress = Some(p);

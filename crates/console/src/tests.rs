@@ -74,6 +74,7 @@ impl Backend for Fake {
             dead: false,
         };
         out.publish(Event::Detections {
+            frame_seq: 0,
             embryos: vec![e],
             elapsed_ms: Some(1.0),
         });

@@ -109,11 +109,19 @@ fn handle(backend: &mut dyn Backend, shared: &Shared, action: Action, finish: &F
             if !shared.lock().exiting {
                 finish.reset();
             }
+            // Overlays are drawn only on the frame they were computed from,
+            // so the live view pauses on the processed frame.
+            let paused = action == Action::ImageProcess && std::mem::take(&mut shared.lock().live);
             let outcome = match action {
                 Action::Autofocus => backend.autofocus(shared, finish),
                 Action::ImageProcess => backend.image_process(shared),
                 _ => backend.microinject(shared, finish),
             };
+            if paused {
+                shared.publish(Event::Status(
+                    "live video paused on the processed frame; Start Live resumes".into(),
+                ));
+            }
             let stopped = shared.lock().stopped;
             let line = match outcome {
                 Ok(summary) => format!("{}: {summary}", action.label()),

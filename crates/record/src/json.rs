@@ -232,6 +232,23 @@ pub struct Detection {
     pub confidence: f64,
     /// True for an opaque (dead) embryo.
     pub dead: bool,
+    /// The yolk's ellipse inside the chorion (`null`: not found, as in a dead embryo).
+    #[serde(default)]
+    pub yolk: Option<Region>,
+    /// The cell cap (blastodisc) at the animal pole (`null`: not found).
+    #[serde(default)]
+    pub cell: Option<Region>,
+}
+
+/// An ellipse inside an embryo (its yolk or its cell cap), px.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Region {
+    /// Centre (x, y) px.
+    pub center_px: [f64; 2],
+    /// Full axis lengths (major, minor), px.
+    pub axes_px: [f64; 2],
+    /// Angle of the major axis from +x towards +y, degrees.
+    pub angle_deg: f64,
 }
 
 /// The embryos detected in one frame.
@@ -246,7 +263,7 @@ pub struct Detections {
 impl JsonMessage for Detections {
     const SCHEMA_NAME: &'static str = "microinject.Detections";
     const TOPIC: &'static str = topics::VISION_DETECTIONS;
-    const JSON_SCHEMA: &'static str = r#"{"title":"microinject.Detections","type":"object","properties":{"frame_seq":{"type":"integer"},"embryos":{"type":"array","items":{"type":"object","properties":{"center_px":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2},"axes_px":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2},"angle_deg":{"type":"number"},"block":{"type":"integer"},"param1":{"type":"number"},"confidence":{"type":"number"},"dead":{"type":"boolean"}},"required":["center_px","axes_px","angle_deg","block","param1","confidence","dead"]}}},"required":["frame_seq","embryos"]}"#;
+    const JSON_SCHEMA: &'static str = r#"{"title":"microinject.Detections","type":"object","properties":{"frame_seq":{"type":"integer"},"embryos":{"type":"array","items":{"type":"object","properties":{"center_px":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2},"axes_px":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2},"angle_deg":{"type":"number"},"block":{"type":"integer"},"param1":{"type":"number"},"confidence":{"type":"number"},"dead":{"type":"boolean"},"yolk":{"type":["object","null"],"properties":{"center_px":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2},"axes_px":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2},"angle_deg":{"type":"number"}},"required":["center_px","axes_px","angle_deg"]},"cell":{"type":["object","null"],"properties":{"center_px":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2},"axes_px":{"type":"array","items":{"type":"number"},"minItems":2,"maxItems":2},"angle_deg":{"type":"number"}},"required":["center_px","axes_px","angle_deg"]}},"required":["center_px","axes_px","angle_deg","block","param1","confidence","dead","yolk","cell"]}}},"required":["frame_seq","embryos"]}"#;
 }
 
 /// The simulated dish a run was made on.
@@ -360,6 +377,13 @@ mod tests {
         assert_eq!(fields, required, "{}", T::SCHEMA_NAME);
     }
 
+    /// The keys of a JSON object, sorted.
+    fn keys(v: &serde_json::Value) -> Vec<String> {
+        let mut k: Vec<String> = v.as_object().expect("an object").keys().cloned().collect();
+        k.sort();
+        k
+    }
+
     #[test]
     fn schema_properties_match_serialized_fields() {
         fields_match(&Wire::new("mp285", true, b"c\r", "status"));
@@ -373,28 +397,30 @@ mod tests {
             param1: 5.0,
             confidence: 0.9,
             dead: false,
+            yolk: Some(Region {
+                center_px: [1.0, 2.5],
+                axes_px: [2.0, 1.5],
+                angle_deg: 10.0,
+            }),
+            cell: None,
         };
         fields_match(&Detections {
             frame_seq: 3,
             embryos: vec![d.clone()],
         });
         let item: serde_json::Value = serde_json::from_str(Detections::JSON_SCHEMA).expect("parses");
-        let mut item_props: Vec<_> = item["properties"]["embryos"]["items"]["properties"]
-            .as_object()
-            .expect("object")
-            .keys()
-            .cloned()
-            .collect();
-        let mut d_fields: Vec<_> = serde_json::to_value(&d)
-            .expect("serializes")
-            .as_object()
-            .expect("object")
-            .keys()
-            .cloned()
-            .collect();
-        item_props.sort();
-        d_fields.sort();
-        assert_eq!(item_props, d_fields);
+        let item_schema = &item["properties"]["embryos"]["items"];
+        let d_value = serde_json::to_value(&d).expect("serializes");
+        assert_eq!(keys(&item_schema["properties"]), keys(&d_value));
+        // The yolk's and the cell's schema name exactly a region's fields, and allow null.
+        for key in ["yolk", "cell"] {
+            let r = &item_schema["properties"][key];
+            assert_eq!(keys(&r["properties"]), keys(&d_value["yolk"]), "{key}");
+            assert_eq!(r["type"], serde_json::json!(["object", "null"]), "{key}");
+        }
+        let back: Detection =
+            serde_json::from_value(serde_json::to_value(&d).expect("serializes")).expect("reads back");
+        assert_eq!(back, d);
         fields_match(&RunConfig {
             version: "0".into(),
             command: "run".into(),

@@ -7,12 +7,14 @@
 //!   (`record::json::RunConfig`), so `replay` re-runs a log with its own settings;
 //! - [`report`]: the results table as text (the paper's Table 4), CSV and
 //!   JSON, the focus curves as SVG, the per-embryo pictures;
-//! - [`annotate`]: drawing detections on a grey frame for people.
+//! - [`annotate`]: drawing detections on a grey frame for people;
+//! - [`simrun`]: a simulated run's dish, settings and scored ground truth.
 #![warn(missing_docs)]
 
 pub mod annotate;
 pub mod header;
 pub mod report;
+pub mod simrun;
 pub mod sink;
 
 use std::path::{Path, PathBuf};

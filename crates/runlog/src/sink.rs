@@ -14,7 +14,7 @@ use std::path::PathBuf;
 
 use control::{EmbryoReport, Event as Ce, FocusAxis, Sink};
 use record::json::{
-    Detection, Detections, Event as LogEvent, FocusScore, Injection, Position, RunConfig, ServoError,
+    Detection, Detections, Event as LogEvent, FocusScore, Injection, Position, Region, RunConfig, ServoError,
 };
 use record::{palette, topics, Annotations, Level, Recorder};
 use rig::{Frame, Nanos};
@@ -73,8 +73,19 @@ pub fn detections(frame_seq: u64, embryos: &[Embryo]) -> Detections {
                 param1: e.param1,
                 confidence: e.confidence,
                 dead: e.dead,
+                yolk: e.yolk.as_ref().map(region),
+                cell: e.cell.as_ref().map(region),
             })
             .collect(),
+    }
+}
+
+/// An ellipse inside an embryo as logged.
+fn region(e: &vision::Ellipse) -> Region {
+    Region {
+        center_px: [e.center.0, e.center.1],
+        axes_px: [e.axes.0, e.axes.1],
+        angle_deg: e.angle_deg,
     }
 }
 
@@ -418,7 +429,11 @@ mod tests {
             param1: 5.0,
             confidence: 0.9,
             dead: false,
-            yolk: None,
+            yolk: Some(vision::Ellipse {
+                center: (31.0, 22.0),
+                axes: (12.0, 9.0),
+                angle_deg: 15.0,
+            }),
             cell: None,
             reproduces: true,
         };
@@ -455,6 +470,12 @@ mod tests {
             .expect("parse");
         assert_eq!(d.frame_seq, u64::from(f.seq));
         assert_eq!(d.embryos[0].center_px, [30.0, 20.0]);
+        let yolk = d.embryos[0].yolk.expect("the yolk is logged");
+        assert_eq!(
+            (yolk.center_px, yolk.axes_px, yolk.angle_deg),
+            ([31.0, 22.0], [12.0, 9.0], 15.0)
+        );
+        assert_eq!(d.embryos[0].cell, None, "no cell found: null");
     }
 
     #[test]

@@ -1,0 +1,90 @@
+//! A simulated run's dish and settings, shared by `run`, `replay` and the
+//! console on the simulated rig: the dish built from its [`SimRun`], the
+//! job settings (a rig file's, with the fields and focus range always the
+//! simulated dish's), and the ground truth scored against the job's target.
+
+use std::io::Write;
+
+use control::{JobConfig, Target};
+use rig::Clock as _;
+use sim::{Aim, SimOptions, SimRig, Tally, FOCUS_RANGE_UM, UM_PER_PX};
+
+use crate::header::SimRun;
+use crate::sink::RunSink;
+
+/// The simulated dish of `run`.
+///
+/// # Errors
+/// When the simulator refuses the options (an envelope it cannot keep).
+pub fn dish(run: SimRun) -> Result<SimRig, sim::SimError> {
+    let defaults = SimOptions::default();
+    let opts = SimOptions {
+        embryos: run.embryos,
+        envelope_um: run.envelope_um.unwrap_or(defaults.envelope_um),
+        ..defaults
+    };
+    SimRig::new(run.seed, &opts)
+}
+
+/// The job settings of a simulated run: `base` (a rig file's; `None`: the
+/// simulator's own), with the fields always from the simulated dish.
+pub fn job_config(sim: &SimRig, base: Option<JobConfig>) -> JobConfig {
+    match base {
+        // A rig file's focus range describes a real drive's travel (0-3 mm
+        // by default); the simulated drive searches its own, where the dish is.
+        Some(c) => JobConfig {
+            fields_um: sim.fields_um(),
+            focus_range_um: FOCUS_RANGE_UM,
+            ..c
+        },
+        None => JobConfig {
+            um_per_px: UM_PER_PX,
+            fields_um: sim.fields_um(),
+            focus_range_um: FOCUS_RANGE_UM,
+            ..JobConfig::default()
+        },
+    }
+}
+
+/// The ground truth's scoring aim for a job's target.
+pub fn aim(t: Target) -> Aim {
+    match t {
+        Target::Yolk => Aim::Yolk,
+        Target::Cell => Aim::Cell,
+        Target::Center => Aim::Center,
+    }
+}
+
+/// Logs the simulator's ground truth, scored against `aim`, at the end of a simulated run.
+pub fn log_truth<W: Write>(sim: &SimRig, aim: Aim, sink: &mut RunSink<W>) {
+    sink.truth(sim.clock.now_ns(), &truth_json(&sim.truth(), aim));
+}
+
+/// The simulator's ground truth of a run: every shot and where it went,
+/// scored against the job's target.
+pub fn truth_json(truth: &sim::Truth, aim: Aim) -> serde_json::Value {
+    let tally = Tally::of(&truth.injections, aim);
+    let shots: Vec<serde_json::Value> = truth
+        .injections
+        .iter()
+        .map(|i| {
+            serde_json::json!({
+                "t_ns": i.t_ns,
+                "embryo_id": i.embryo,
+                "site": format!("{:?}", i.site).to_lowercase(),
+                "hit": i.hit(aim),
+                "tip_px": i.tip_px,
+                "height_um": i.height_um,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "aim": format!("{aim:?}").to_lowercase(),
+        "shots": tally.shots,
+        "into_yolk": tally.into_yolk,
+        "into_cell": tally.into_cell,
+        "into_target": tally.into_target,
+        "missed": tally.missed,
+        "injections": shots,
+    })
+}
