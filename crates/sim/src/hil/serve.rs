@@ -110,11 +110,18 @@ impl std::fmt::Debug for HilRig {
 
 /// An MP-285 simulator on a pseudo-terminal, powered up at `start_um`.
 fn controller(start_um: [f64; 3]) -> io::Result<PtySim> {
-    let cfg = SimConfig::default();
+    PtySim::start(controller_config(start_um))
+}
+
+/// The controller of the in-process simulated rig (the timing table's
+/// serial timing and acceleration ramp, which the pty's wall clock keeps),
+/// powered up at `start_um`.
+fn controller_config(start_um: [f64; 3]) -> SimConfig {
+    let cfg = crate::timing::mp285_config();
     let div = f64::from(cfg.status.step_div.max(1));
     // ok: every start lies within the controller's +-12.5 mm, far inside i32 microsteps.
     let start_steps = start_um.map(|v| (v * div).round() as i32);
-    PtySim::start(SimConfig { start_steps, ..cfg })
+    SimConfig { start_steps, ..cfg }
 }
 
 impl HilRig {
@@ -358,4 +365,20 @@ fn pulse(line: &[u8], shared: &Shared) -> String {
     shared.world_now().inject(t, BOX_PRESSURE_KPA, ms);
     std::thread::sleep(Duration::from_secs_f64(ms / 1000.0));
     "OK\r\n".into()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_hil_controllers_move_with_the_in_process_simulators_physics() {
+        let hil = controller_config([100.0, -50.0, 0.0]);
+        let table = crate::timing::mp285_config();
+        assert_eq!(hil.accel_um_s2, table.accel_um_s2);
+        assert!(hil.accel_um_s2.is_some(), "the moves ramp");
+        assert_eq!((hil.byte_ns, hil.latency_ns), (table.byte_ns, table.latency_ns));
+        let div = i32::from(table.status.step_div);
+        assert_eq!(hil.start_steps, [100 * div, -50 * div, 0]);
+    }
 }
