@@ -11,7 +11,7 @@ mod console_support;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use console_support::{wait_for, Browser, Console};
+use console_support::{numbers, wait_for, Browser, Console};
 
 const TOKEN: &str = "browser-test-token-42";
 const LONG: Duration = Duration::from_secs(240);
@@ -37,13 +37,6 @@ fn screenshot_dir() -> PathBuf {
 
 fn num(v: &serde_json::Value) -> i64 {
     v.as_i64().unwrap_or(-1)
-}
-
-/// Numbers in a text such as "(512.3, 480.9) px".
-fn numbers(text: &str) -> Vec<f64> {
-    text.split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-'))
-        .filter_map(|t| t.parse().ok())
-        .collect()
 }
 
 #[test]

@@ -411,3 +411,10 @@ impl Drop for Browser {
         let _ = self.driver.wait();
     }
 }
+
+/// The numbers in a text such as "(512.3, 480.9) px".
+pub fn numbers(text: &str) -> Vec<f64> {
+    text.split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-'))
+        .filter_map(|t| t.parse().ok())
+        .collect()
+}
