@@ -96,6 +96,9 @@ fn the_console_injects_the_hil_rig_through_the_real_drivers_and_sigterm_ends_it_
     )
     .expect("JSON");
     assert_eq!(report["runs"][0]["injected"], embryos, "{report}");
+    for r in report["runs"][0]["rows"].as_array().expect("rows") {
+        assert_eq!(r["target"], "yolk", "the rig file's default target: {r}");
+    }
     let log = record::LogReader::open(c.run_dir.join("console.mcap")).expect("log");
     assert!(log.is_complete(), "the log was closed with its summary");
     let mut last = (0, String::new());
