@@ -20,6 +20,17 @@ type Fatal = (State, StepError);
 /// Extra frames grabbed at the target when the tip is not seen in the first.
 const UNSEEN_LOOKS: usize = 2;
 
+/// The share of the seen error the next correction takes out. An error
+/// that flips side after a full correction is a limit cycle (the match's
+/// bias changes with where the tip sits, as inside the yolk): the
+/// correction is halved so the tip settles instead of jumping across.
+fn servo_gain(last: Option<(f64, f64)>, now: (f64, f64)) -> f64 {
+    match last {
+        Some(d) if d.0 * now.0 + d.1 * now.1 < 0.0 => 0.5,
+        _ => 1.0,
+    }
+}
+
 /// How closely the servo must bring the tip to a point.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Accuracy {
@@ -348,6 +359,7 @@ where
     ) -> Result<Option<(f64, f64)>, StepError> {
         let tol = self.cfg.servo_tol_px;
         let mut last_err = f64::INFINITY;
+        let mut last_dir: Option<(f64, f64)> = None;
         for it in 0..=self.cfg.servo_max_iter {
             let mut tip = self.servo_step(index, it, p, z)?;
             if tip.is_none() && acc == Accuracy::ClosedOrMapped && it == 0 {
@@ -380,7 +392,9 @@ where
             if last_err <= tol {
                 return Ok(Some(tip));
             }
-            self.correct_offset(p, tip);
+            let dir = (tip.0 - p.0, tip.1 - p.1);
+            self.correct_offset(p, tip, servo_gain(last_dir, dir));
+            last_dir = Some(dir);
         }
         Err(StepError::NotConverged {
             iterations: self.cfg.servo_max_iter,
@@ -389,11 +403,12 @@ where
         })
     }
 
-    /// The tip seen at `tip` where the map put `target`: shift the map's offset.
-    fn correct_offset(&mut self, target: (f64, f64), tip: (f64, f64)) {
+    /// The tip seen at `tip` where the map put `target`: shift the map's
+    /// offset by `gain` of the difference.
+    fn correct_offset(&mut self, target: (f64, f64), tip: (f64, f64), gain: f64) {
         if let Some(c) = self.calibration.as_mut() {
-            c.map.t[0] += tip.0 - target.0;
-            c.map.t[1] += tip.1 - target.1;
+            c.map.t[0] += gain * (tip.0 - target.0);
+            c.map.t[1] += gain * (tip.1 - target.1);
         }
     }
 
@@ -436,5 +451,44 @@ where
             self.move_manip(high)?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::servo_gain;
+
+    /// A servo on a 1-D model that is not the simulator's: the tip moves
+    /// exactly as commanded, but near the target its match slides twice as
+    /// far as the tip does (as a match riding on a yolk feature can; seen in
+    /// runs as 4 px moves that shifted the match by 8 px), with a tolerance
+    /// of 3 px.
+    fn settles(damped: bool) -> bool {
+        let tol = 3.0;
+        let mut tip: f64 = 2.0;
+        let mut last = None;
+        for _ in 0..7 {
+            let seen = 2.0 * tip;
+            if seen.abs() <= tol {
+                return true;
+            }
+            let gain = if damped {
+                servo_gain(last, (seen, 0.0))
+            } else {
+                1.0
+            };
+            tip -= gain * seen;
+            last = Some((seen, 0.0));
+        }
+        false
+    }
+
+    #[test]
+    fn an_error_that_flips_side_is_corrected_by_half() {
+        assert_eq!(servo_gain(None, (4.0, 1.0)), 1.0);
+        assert_eq!(servo_gain(Some((4.0, 1.0)), (3.0, 0.5)), 1.0, "same side: full");
+        assert_eq!(servo_gain(Some((4.0, 1.0)), (-4.0, -1.0)), 0.5, "flipped: half");
+        assert!(!settles(false), "full corrections cycle across the target");
+        assert!(settles(true), "halved corrections settle within tolerance");
     }
 }
