@@ -17,6 +17,15 @@ use crate::report::{EmbryoReport, FieldSearch, Outcome};
 use crate::sink::{Event, FocusAxis, Level};
 use crate::state::State;
 
+/// What a frame is scored by while the tip is brought into focus.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum TipFocusScore {
+    /// Brenner over the region.
+    Sharpness,
+    /// The best match of the tip's template in the region.
+    Match,
+}
+
 /// What the field's autofocus found, copied into each embryo's row.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct FieldFocus {
@@ -232,40 +241,24 @@ where
         let roi = Some(tip.map_or_else(|| self.side_roi(), |t| self.tip_roi(t)));
         let (down, up) = self.cfg.tip_search_um;
         let env = self.rig.manipulator.envelope_um()[2];
-        let (zlo, zhi) = ((pos[2] - down).max(env.0), (pos[2] + up).min(env.1));
-        let mut cfg = AutofocusConfig::new(-zhi, -zlo);
-        cfg.start_um = -pos[2];
-        cfg.coarse_um = self.cfg.tip_coarse_um;
-        cfg.fine_um = self.cfg.tip_fine_um;
-        cfg.frame_budget = self.cfg.focus_frame_budget;
-        // The background adds a constant to the score (the thin tip is a small
-        // part of its region): a smaller rise than the objective's still means the tip.
-        cfg.min_rise = 0.02;
-        let mut search = AutofocusSearch::new(cfg).map_err(|e| StepError::Config {
-            reason: e.to_string(),
-        })?;
-        while let Some(w) = search.next_z() {
-            self.move_manip([pos[0], pos[1], -w])?;
-            self.grab()?;
-            let score = self.score(roi)?;
-            let seq = self.frame.seq;
-            self.emit(&Event::FocusSample {
-                axis: FocusAxis::Pipette,
-                z_um: -w,
-                score,
-                frame_seq: seq,
-            });
-            search.feed(score);
-        }
-        let z = match search.outcome() {
-            Some(AutofocusOutcome::Focused { z_um, .. }) => -*z_um,
-            Some(AutofocusOutcome::NoFocus { reason, .. }) => {
-                return Err(StepError::NoFocus { reason: *reason })
-            }
-            None => {
-                return Err(StepError::NoFocus {
-                    reason: NoFocusReason::BudgetSpent,
-                })
+        let window = ((pos[2] - down).max(env.0), (pos[2] + up).min(env.1));
+        let z = match self.tip_focus_search(pos, window, roi, TipFocusScore::Sharpness)? {
+            Ok(z) => z,
+            // Over a textured embryo the region's sharpness hardly follows
+            // the thin tip (and a blurred tip may have been matched on the
+            // embryo instead). The tip's template match does follow it: the
+            // match with the sharp tip the template shows peaks where the tip
+            // is in focus, whatever lies beneath it, anywhere in the frame.
+            Err(reason) => {
+                self.log(
+                    Level::Warn,
+                    &format!(
+                        "tip-to-focus: the sharpness of the pipette's region gave no focus ({}): searching again by the tip's template match",
+                        reason.describe()
+                    ),
+                );
+                self.tip_focus_search(pos, window, None, TipFocusScore::Match)?
+                    .map_err(|reason| StepError::NoFocus { reason })?
             }
         };
         self.move_manip([pos[0], pos[1], z])?;
@@ -283,6 +276,63 @@ where
             &format!("pipette tip in focus at manipulator z {z:.1} um"),
         );
         Ok(())
+    }
+
+    /// One two-phase search of manipulator z over `window` (um, from
+    /// `pos`), each frame scored by `by` over `roi`: the z of the tip's
+    /// focus, or why there is none.
+    fn tip_focus_search(
+        &mut self,
+        pos: [f64; 3],
+        window: (f64, f64),
+        roi: Option<Rect>,
+        by: TipFocusScore,
+    ) -> Result<Result<f64, NoFocusReason>, StepError> {
+        // The pipette is lowered from its start, so the search runs on -z.
+        let mut cfg = AutofocusConfig::new(-window.1, -window.0);
+        cfg.start_um = -pos[2];
+        cfg.coarse_um = self.cfg.tip_coarse_um;
+        cfg.fine_um = self.cfg.tip_fine_um;
+        cfg.frame_budget = self.cfg.focus_frame_budget;
+        // The background adds a constant to the score (the thin tip is a small
+        // part of its region): a smaller rise than the objective's still means the tip.
+        cfg.min_rise = 0.02;
+        let mut search = AutofocusSearch::new(cfg).map_err(|e| StepError::Config {
+            reason: e.to_string(),
+        })?;
+        while let Some(w) = search.next_z() {
+            self.move_manip([pos[0], pos[1], -w])?;
+            self.grab()?;
+            let score = match by {
+                TipFocusScore::Sharpness => self.score(roi)?,
+                TipFocusScore::Match => self.match_score(roi)?,
+            };
+            let seq = self.frame.seq;
+            self.emit(&Event::FocusSample {
+                axis: FocusAxis::Pipette,
+                z_um: -w,
+                score,
+                frame_seq: seq,
+            });
+            search.feed(score);
+        }
+        Ok(match search.outcome() {
+            Some(AutofocusOutcome::Focused { z_um, .. }) => Ok(-*z_um),
+            Some(AutofocusOutcome::NoFocus { reason, .. }) => Err(*reason),
+            None => Err(NoFocusReason::BudgetSpent),
+        })
+    }
+
+    /// The best tip-template match over `roi` of the current frame, as
+    /// (1 + NCC) / 2 so that it stays positive as a focus score does.
+    fn match_score(&mut self, roi: Option<Rect>) -> Result<f64, StepError> {
+        let view = self.frame.view()?;
+        let v = match roi {
+            Some(r) => view.clipped(r),
+            None => view,
+        };
+        let best = self.finder.find(&v, -1.0)?;
+        Ok(best.map_or(0.0, |m| (1.0 + m.score) / 2.0))
     }
 
     /// The part of the frame on the pipette's side (the 45 % nearest its entry edge).
