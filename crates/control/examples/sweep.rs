@@ -97,6 +97,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (mut af_n, mut af_frames_max, mut af_frames_sum) = (0usize, 0usize, 0usize);
     let (mut af_err_sum, mut af_err_max) = (0.0f64, 0.0f64);
     let mut stops = 0;
+    // Fields focused by the map's check, by the full search, by the search after a failed check.
+    let mut focus_by: Vec<(&'static str, usize)> = Vec::new();
     let mut by_state: Vec<(State, u64)> = Vec::new();
     for seed in first..first + count {
         let opts = SimOptions {
@@ -124,6 +126,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Job::new(rig, cfg, finder()?, &mut sink)?.run()
         };
         sink.close(report.elapsed_ns);
+        for f in &report.searched {
+            if let Some(control::FocusSource::SearchAfterCheck { predicted_um, why }) = &f.focus_source {
+                let truth = fields.get(f.field).map_or(f64::NAN, |t| t.focal_z_um);
+                eprintln!(
+                    "seed {seed}: field {}: check of z {predicted_um:.1} um failed (true focus {truth:.1} um): {why}",
+                    f.field
+                );
+            }
+            let word = f.focus_source.as_ref().map_or("not focused", |s| s.word());
+            match focus_by.iter_mut().find(|(k, _)| *k == word) {
+                Some((_, n)) => *n += 1,
+                None => focus_by.push((word, 1)),
+            }
+        }
         for (s, d) in &sink.by_state {
             match by_state.iter_mut().find(|(k, _)| k == s) {
                 Some((_, v)) => *v += d,
@@ -200,6 +216,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (s, d) in &by_state {
         println!("  {:<13} {:>6.3} s", s.name(), per(*d));
     }
+    let by: Vec<String> = focus_by.iter().map(|(k, n)| format!("{k} {n}")).collect();
+    println!("fields focused by: {}", by.join(", "));
     println!("autofocus: {af_n} runs, frames mean {:.1} max {af_frames_max}, |error| vs true focal plane mean {:.1} um max {af_err_max:.1} um",
         af_frames_sum as f64 / af_n.max(1) as f64, af_err_sum / af_n.max(1) as f64);
     Ok(())

@@ -38,6 +38,11 @@ pub struct JobConfig {
     pub fine_um: f64,
     /// Autofocus frame budget.
     pub focus_frame_budget: usize,
+    /// Predict each new field's focus from the dish's focus plane (fitted
+    /// to the fields focused so far) and check it with 3 frames one fine
+    /// step apart; the full search runs only when the check fails.
+    #[serde(default = "yes")]
+    pub focus_map: bool,
     /// Pipette-focus coarse step along manipulator z, um.
     pub tip_coarse_um: f64,
     /// Pipette-focus fine step, um.
@@ -84,6 +89,10 @@ pub struct JobConfig {
     pub max_embryos: Option<usize>,
 }
 
+fn yes() -> bool {
+    true
+}
+
 impl Default for JobConfig {
     fn default() -> Self {
         Self {
@@ -95,6 +104,7 @@ impl Default for JobConfig {
             coarse_um: 200.0,
             fine_um: 50.0,
             focus_frame_budget: 20,
+            focus_map: true,
             tip_coarse_um: 200.0,
             tip_fine_um: 50.0,
             tip_search_um: (1500.0, 500.0),

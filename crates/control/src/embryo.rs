@@ -46,7 +46,7 @@ where
         index: usize,
         field: usize,
         e: &Embryo,
-        focus: FieldFocus,
+        focus: &FieldFocus,
         detect_ms: Option<f64>,
     ) -> Result<(), Fatal> {
         let t0 = self.now();

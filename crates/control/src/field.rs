@@ -10,19 +10,27 @@ use crate::autofocus::{AutofocusConfig, AutofocusOutcome, AutofocusSearch, NoFoc
 use crate::calibrate::Calibration;
 use crate::calibrate::{calibration_pattern, fit_affine_robust};
 use crate::fault::{Device, StepError};
+use crate::focus_map::{CheckFailure, CheckOutcome, FocusCheck};
+use crate::focusing::{drive_plan, Scope};
 use crate::geometry::visiting_order;
 use crate::job::Job;
 use crate::process::{detect_timed, entry_point};
-use crate::report::{EmbryoReport, FieldSearch, Outcome};
+use crate::report::{EmbryoReport, FieldSearch, FocusSource, Outcome};
 use crate::sink::{Event, FocusAxis, Level};
 use crate::state::State;
 
 /// What the field's autofocus found, copied into each embryo's row.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub(crate) struct FieldFocus {
     pub z_um: f64,
     pub frames: usize,
+    pub source: FocusSource,
 }
+
+/// The outer planes of a focus check must score this much lower than the
+/// middle one, together, as a fraction of it: the autofocus's own flatness
+/// threshold, so a check never accepts a curve the search would call flat.
+const CHECK_MIN_FALL: f64 = 0.05;
 
 type Fatal = (State, StepError);
 
@@ -51,12 +59,13 @@ where
             field,
             stage_um: pos,
             focus: Err("not focused (the job stopped first)".into()),
+            focus_source: None,
             embryos: None,
         });
 
         self.enter(State::Autofocus, None);
         self.park().map_err(|e| (State::Autofocus, e))?;
-        let af = self.field_autofocus().map_err(|e| (State::Autofocus, e))?;
+        let af = self.field_autofocus(pos).map_err(|e| (State::Autofocus, e))?;
         let focus = match af {
             Ok(f) => f,
             Err((reason, frames)) => {
@@ -70,7 +79,11 @@ where
             }
         };
 
-        self.note_search(|f| f.focus = Ok(focus.z_um));
+        let source = focus.source.clone();
+        self.note_search(|f| {
+            f.focus = Ok(focus.z_um);
+            f.focus_source = Some(source);
+        });
         if self.tip_focus_offset.is_none() {
             self.enter(State::TipToFocus, None);
             self.tip_to_focus(focus.z_um)
@@ -120,7 +133,7 @@ where
                 break;
             }
             let index = self.rows.len() + 1;
-            self.embryo(index, field, &embryos[i], focus, detect_ms)?;
+            self.embryo(index, field, &embryos[i], &focus, detect_ms)?;
         }
         Ok(())
     }
@@ -132,43 +145,129 @@ where
         }
     }
 
-    /// The autofocus of a field: the whole range first, then from just below the last focus.
+    /// The autofocus of the field at stage position `pos`: the focus
+    /// plane's prediction checked with 3 frames when there is one, else (or
+    /// when the check fails) the two-phase search, over the whole range
+    /// first, then from just below the last focus or the prediction.
     #[allow(clippy::type_complexity)]
-    fn field_autofocus(&mut self) -> Result<Result<FieldFocus, (NoFocusReason, usize)>, StepError> {
+    fn field_autofocus(
+        &mut self,
+        pos: [f64; 2],
+    ) -> Result<Result<FieldFocus, (NoFocusReason, usize)>, StepError> {
         let (lo, hi) = self.cfg.focus_range_um;
+        let predicted = if self.cfg.focus_map {
+            self.focus_map.predict(pos)
+        } else {
+            None
+        };
+        let mut check_frames = 0;
+        let mut source = FocusSource::Search;
+        if let Some(p) = predicted {
+            let (checked, curve) = self.check_focus(p)?;
+            check_frames = curve.len();
+            match checked {
+                Ok(z_um) => {
+                    self.curves.push(curve);
+                    self.log(
+                        Level::Info,
+                        &format!(
+                            "focus from the dish's plane: predicted z {p:.1} um, checked with {check_frames} frames, \
+                             focused at z {z_um:.1} um"
+                        ),
+                    );
+                    let source = FocusSource::Map { predicted_um: p };
+                    return self.focused(pos, z_um, check_frames, source).map(Ok);
+                }
+                Err(why) => {
+                    let why = why.describe();
+                    self.log(
+                        Level::Info,
+                        &format!("focus check of the predicted z {p:.1} um failed ({why}): full search"),
+                    );
+                    source = FocusSource::SearchAfterCheck { predicted_um: p, why };
+                }
+            }
+        }
         let mut cfg = AutofocusConfig::new(lo, hi);
         cfg.coarse_um = self.cfg.coarse_um;
         cfg.fine_um = self.cfg.fine_um;
         cfg.frame_budget = self.cfg.focus_frame_budget;
         // Upward from where the drive is (the operator left it below the
-        // dish), or from just below the last field's focus: the dish's tilt
-        // moves the focus little from field to field.
+        // dish), or from just below the predicted or the last field's
+        // focus: the dish's tilt moves the focus little from field to field.
         let here = self.focus_position()?;
-        let start = self.focus_z.map_or(here, |z| z - self.cfg.refocus_below_um);
+        let start = predicted
+            .or(self.focus_z)
+            .map_or(here, |z| z - self.cfg.refocus_below_um);
         cfg.start_um = start.clamp(lo, hi);
         let (outcome, curve) = self.autofocus_objective(cfg, None)?;
         self.curves.push(curve);
         match outcome {
             AutofocusOutcome::Focused { z_um, frames, .. } => {
-                self.move_focus(z_um)?;
-                let shift = self.focus_z.map(|old| z_um - old);
-                self.focus_z = Some(z_um);
                 self.log(
                     Level::Info,
                     &format!("focused at z {z_um:.1} um in {frames} frames"),
                 );
-                // The tip follows the focal plane: its offset is known after the first field.
-                if let (Some(offset), Some(_)) = (self.tip_focus_offset, shift) {
-                    let pos = self.manip_position()?;
-                    self.move_manip([pos[0], pos[1], z_um - offset + self.cfg.pipette.lift_um])?;
-                }
-                Ok(Ok(FieldFocus { z_um, frames }))
+                self.focused(pos, z_um, check_frames + frames, source).map(Ok)
             }
             AutofocusOutcome::NoFocus { reason, frames } => {
                 self.log(Level::Warn, &format!("no focus: {}", reason.describe()));
-                Ok(Err((reason, frames)))
+                Ok(Err((reason, check_frames + frames)))
             }
         }
+    }
+
+    /// The field at `pos` is in focus at `z_um`: the drive goes there, the
+    /// focus map learns it, and the raised tip follows the focal plane.
+    fn focused(
+        &mut self,
+        pos: [f64; 2],
+        z_um: f64,
+        frames: usize,
+        source: FocusSource,
+    ) -> Result<FieldFocus, StepError> {
+        self.move_focus(z_um)?;
+        let shift = self.focus_z.map(|old| z_um - old);
+        self.focus_z = Some(z_um);
+        self.focus_map.add(pos, z_um);
+        // The tip follows the focal plane: its offset is known after the first field.
+        if let (Some(offset), Some(_)) = (self.tip_focus_offset, shift) {
+            let at = self.manip_position()?;
+            self.move_manip([at[0], at[1], z_um - offset + self.cfg.pipette.lift_um])?;
+        }
+        Ok(FieldFocus { z_um, frames, source })
+    }
+
+    /// Images the predicted z and one fine step below and above it.
+    /// Returns the refined z or why the check failed, and its samples.
+    #[allow(clippy::type_complexity)]
+    fn check_focus(
+        &mut self,
+        predicted: f64,
+    ) -> Result<(Result<f64, CheckFailure>, Vec<(f64, f64)>), StepError> {
+        let mut check = match FocusCheck::new(
+            predicted,
+            self.cfg.fine_um,
+            self.cfg.focus_range_um,
+            CHECK_MIN_FALL,
+        ) {
+            Ok(c) => c,
+            Err(why) => return Ok((Err(why), Vec::new())),
+        };
+        let mut scope = Scope {
+            camera: &mut self.rig.camera,
+            focus: &mut self.rig.focus,
+            clock: &self.rig.clock,
+            frame: &mut self.frame,
+            sink: &mut *self.sink,
+        };
+        drive_plan(&mut scope, &mut check, None)?;
+        let verdict = match check.outcome() {
+            Some(CheckOutcome::Confirmed { z_um }) => Ok(*z_um),
+            Some(CheckOutcome::Failed(why)) => Err(*why),
+            None => Err(CheckFailure::NoVertex),
+        };
+        Ok((verdict, check.curve()))
     }
 
     /// Moves the raised tip out of the view (calibrated rigs only), so the

@@ -9,6 +9,7 @@ use vision::{brenner, Rect};
 
 use crate::autofocus::{AutofocusConfig, AutofocusOutcome, AutofocusSearch, NoFocusReason};
 use crate::fault::{Device, StepError};
+use crate::focus_map::FocusCheck;
 use crate::sink::{Event, FocusAxis, Sink};
 
 /// The result of [`run_autofocus`].
@@ -45,6 +46,83 @@ pub(crate) fn drain_focus<F: FocusDrive>(focus: &mut F, sink: &mut dyn Sink) {
     }
 }
 
+/// A focus plan driven over the devices: which z to image next and the
+/// score measured there (the full search and the focus map's check).
+pub trait FocusPlan {
+    /// The z to image next, `None` when the plan is over.
+    fn next_z(&self) -> Option<f64>;
+    /// Takes the score measured at the last `next_z`.
+    fn feed(&mut self, score: f64);
+}
+
+impl FocusPlan for AutofocusSearch {
+    fn next_z(&self) -> Option<f64> {
+        AutofocusSearch::next_z(self)
+    }
+    fn feed(&mut self, score: f64) {
+        AutofocusSearch::feed(self, score)
+    }
+}
+
+impl FocusPlan for FocusCheck {
+    fn next_z(&self) -> Option<f64> {
+        FocusCheck::next_z(self)
+    }
+    fn feed(&mut self, score: f64) {
+        FocusCheck::feed(self, score)
+    }
+}
+
+/// The devices and the record a focus plan runs over.
+pub(crate) struct Scope<'a, C, F> {
+    pub camera: &'a mut C,
+    pub focus: &'a mut F,
+    pub clock: &'a dyn Clock,
+    pub frame: &'a mut Frame,
+    pub sink: &'a mut dyn Sink,
+}
+
+/// Images every z `plan` asks for on the objective's focus drive and feeds
+/// it the Brenner score over `roi`; every frame and sample goes to the sink.
+///
+/// # Errors
+/// A device error, or a `roi` outside the frame.
+pub(crate) fn drive_plan<C: Camera, F: FocusDrive, P: FocusPlan>(
+    o: &mut Scope<'_, C, F>,
+    plan: &mut P,
+    roi: Option<Rect>,
+) -> Result<(), StepError> {
+    while let Some(z) = plan.next_z() {
+        let moved = o.focus.move_z_um(z);
+        drain_focus(o.focus, o.sink);
+        moved.map_err(|e| StepError::device(Device::Focus, &e))?;
+        o.camera
+            .grab(o.frame)
+            .map_err(|e| StepError::device(Device::Camera, &e))?;
+        o.sink.event(o.clock.now_ns(), &Event::Frame(o.frame));
+        let score = frame_score(o.frame, roi)?;
+        let frame_seq = o.frame.seq;
+        o.sink.event(
+            o.clock.now_ns(),
+            &Event::FocusSample {
+                axis: FocusAxis::Objective,
+                z_um: z,
+                score,
+                frame_seq,
+            },
+        );
+        plan.feed(score);
+    }
+    Ok(())
+}
+
+/// Moves the objective's focus drive to `z`, its wire records logged.
+pub(crate) fn focus_to<F: FocusDrive>(focus: &mut F, sink: &mut dyn Sink, z: f64) -> Result<(), StepError> {
+    let moved = focus.move_z_um(z);
+    drain_focus(focus, sink);
+    moved.map_err(|e| StepError::device(Device::Focus, &e))
+}
+
 /// Runs the two-phase search on the objective's focus drive; every frame
 /// and focus sample goes to `sink`, timed by `clock`. When a focus is
 /// found the drive is left there.
@@ -63,35 +141,20 @@ pub fn run_autofocus<C: Camera, F: FocusDrive>(
     let mut search = AutofocusSearch::new(cfg).map_err(|e| StepError::Config {
         reason: e.to_string(),
     })?;
-    while let Some(z) = search.next_z() {
-        let moved = focus.move_z_um(z);
-        drain_focus(focus, sink);
-        moved.map_err(|e| StepError::device(Device::Focus, &e))?;
-        camera
-            .grab(frame)
-            .map_err(|e| StepError::device(Device::Camera, &e))?;
-        sink.event(clock.now_ns(), &Event::Frame(frame));
-        let score = frame_score(frame, roi)?;
-        let frame_seq = frame.seq;
-        sink.event(
-            clock.now_ns(),
-            &Event::FocusSample {
-                axis: FocusAxis::Objective,
-                z_um: z,
-                score,
-                frame_seq,
-            },
-        );
-        search.feed(score);
-    }
+    let mut o = Scope {
+        camera,
+        focus,
+        clock,
+        frame,
+        sink,
+    };
+    drive_plan(&mut o, &mut search, roi)?;
     let outcome = search.outcome().cloned().unwrap_or(AutofocusOutcome::NoFocus {
         reason: NoFocusReason::BudgetSpent,
         frames: search.frames(),
     });
     if let Some(z) = outcome.z_um() {
-        let moved = focus.move_z_um(z);
-        drain_focus(focus, sink);
-        moved.map_err(|e| StepError::device(Device::Focus, &e))?;
+        focus_to(o.focus, o.sink, z)?;
     }
     Ok(AutofocusRun {
         outcome,

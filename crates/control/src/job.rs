@@ -15,6 +15,7 @@ use crate::calibrate::Calibration;
 use crate::config::JobConfig;
 use crate::error::ControlError;
 use crate::fault::{Device, StepError};
+use crate::focus_map::FocusMap;
 use crate::focusing::{drain_focus, run_autofocus};
 use crate::report::{EmbryoReport, FieldSearch, JobReport, Outcome};
 use crate::sink::{Event, Level, Sink};
@@ -94,6 +95,8 @@ pub struct Job<'s, C, F, M, S, I, K> {
     /// The last tip seen, px.
     pub(crate) last_tip: Option<(f64, f64)>,
     pub(crate) focus_z: Option<f64>,
+    /// The fields focused so far: the dish's focus plane.
+    pub(crate) focus_map: FocusMap,
     pub(crate) rows: Vec<EmbryoReport>,
     pub(crate) curves: Vec<Vec<(f64, f64)>>,
     pub(crate) tip_lost_in_a_row: usize,
@@ -131,6 +134,7 @@ where
         cfg.validate()?;
         Ok(Self {
             loaded_calibration: cfg.calibration,
+            focus_map: FocusMap::with_outliers_beyond(cfg.fine_um),
             rig,
             cfg,
             sink,

@@ -10,6 +10,8 @@
 //!
 //! - [`autofocus::AutofocusSearch`]: the two-phase focus search as a pure
 //!   state machine (`next_z` / `feed`), also used on z-stacks on disk;
+//! - [`focus_map::FocusMap`]: the dish's focus plane, and the 3-frame
+//!   [`focus_map::FocusCheck`] of its prediction in a new field;
 //! - [`calibrate::fit_affine`]: the least-squares image <-> manipulator map;
 //! - [`Job`]: the whole sequence over a [`Rig`], one [`EmbryoReport`] per embryo.
 //!
@@ -32,6 +34,7 @@ mod embryo;
 mod error;
 mod fault;
 mod field;
+pub mod focus_map;
 pub mod focusing;
 pub mod geometry;
 mod job;
@@ -48,6 +51,6 @@ pub use focusing::{run_autofocus, AutofocusRun};
 pub use job::{Cancel, Job, Rig};
 pub use optics::Optics;
 pub use process::{image_process, ImageProcess};
-pub use report::{EmbryoReport, FieldSearch, JobReport, Outcome};
+pub use report::{EmbryoReport, FieldSearch, FocusSource, JobReport, Outcome};
 pub use sink::{Event, FocusAxis, Level, MemorySink, NullSink, Sink};
 pub use state::State;

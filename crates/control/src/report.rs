@@ -150,8 +150,48 @@ pub struct FieldSearch {
     pub stage_um: [f64; 2],
     /// The focus z, or why there was none.
     pub focus: Result<f64, String>,
+    /// How the focus was found (`None` before it was).
+    pub focus_source: Option<FocusSource>,
     /// Embryos the detector reported (live and dead), once it ran.
     pub embryos: Option<usize>,
+}
+
+/// How a field's focus was found.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FocusSource {
+    /// The full two-phase search (no prediction yet, or the focus map is off).
+    Search,
+    /// The dish's focus plane, confirmed by the 3-frame check.
+    Map {
+        /// The z the plane predicted, um.
+        predicted_um: f64,
+    },
+    /// The plane's prediction failed its check; the full search ran.
+    SearchAfterCheck {
+        /// The z the plane predicted, um.
+        predicted_um: f64,
+        /// Why the check failed.
+        why: String,
+    },
+}
+
+impl FocusSource {
+    /// A short word for tables: search, map, search-after-check.
+    pub fn word(&self) -> &'static str {
+        match self {
+            Self::Search => "search",
+            Self::Map { .. } => "map",
+            Self::SearchAfterCheck { .. } => "search-after-check",
+        }
+    }
+
+    /// The plane's prediction, when there was one.
+    pub fn predicted_um(&self) -> Option<f64> {
+        match self {
+            Self::Search => None,
+            Self::Map { predicted_um } | Self::SearchAfterCheck { predicted_um, .. } => Some(*predicted_um),
+        }
+    }
 }
 
 impl FieldSearch {
@@ -248,12 +288,14 @@ mod tests {
                     field: 0,
                     stage_um: [0.0, 0.0],
                     focus: Ok(4012.34),
+                    focus_source: Some(FocusSource::Search),
                     embryos: Some(0),
                 },
                 FieldSearch {
                     field: 1,
                     stage_um: [3000.0, 0.0],
                     focus: Err("no focus: flat".into()),
+                    focus_source: None,
                     embryos: None,
                 },
             ],
@@ -280,6 +322,7 @@ mod tests {
                 field: 0,
                 stage_um: [0.0, 0.0],
                 focus: Ok(1.0),
+                focus_source: Some(FocusSource::Search),
                 embryos: Some(1),
             }],
             vec![row.clone()],

@@ -137,15 +137,27 @@ fn an_mp285_timeout_mid_servo_withdraws_and_stops_safely() {
 
 #[test]
 fn a_tip_lost_from_view_fails_its_embryo_without_injecting_blind() {
-    let opts = SimOptions {
+    let mut opts = SimOptions {
         embryos: 3,
         two_per_field: 0.0,
-        faults: SimFaults {
-            tip_lost_after_frame: Some(70),
-            ..SimFaults::default()
-        },
         ..SimOptions::default()
     };
+    // The tip slips a few frames after the first embryo is done, however
+    // many frames the job takes to get there.
+    let (_, _, clean) = run(6, &opts);
+    let first_done = clean
+        .events
+        .iter()
+        .scan(0, |seq, (_, e)| {
+            if let control::sink::Recorded::Frame { seq: s } = e {
+                *seq = *s;
+            }
+            Some((*seq, matches!(e, control::sink::Recorded::Row(_))))
+        })
+        .find(|(_, row)| *row)
+        .map(|(seq, _)| seq)
+        .expect("the clean run finishes an embryo");
+    opts.faults.tip_lost_after_frame = Some(first_done + 5);
     let (sim, report, _) = run(6, &opts);
     let lost: Vec<_> = report
         .rows

@@ -129,6 +129,8 @@ pub fn json(report: &JobReport) -> serde_json::Value {
             "stage_um": f.stage_um,
             "focus_z_um": f.focus.as_ref().ok(),
             "no_focus": f.focus.as_ref().err(),
+            "focus_by": f.focus_source.as_ref().map(|s| s.word()),
+            "focus_predicted_um": f.focus_source.as_ref().and_then(|s| s.predicted_um()),
             "embryos": f.embryos,
         })).collect::<Vec<_>>(),
         "no_embryos_found": report.nothing_found(),
