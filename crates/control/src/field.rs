@@ -128,7 +128,8 @@ where
         let tip = self
             .last_tip
             .unwrap_or_else(|| entry_point(w, h, self.cfg.pipette.entry));
-        for i in visiting_order(&embryos, tip) {
+        let (axis, margin) = (self.cfg.pipette.axis(), self.cfg.pipette.approach_margin_px);
+        for i in visiting_order(&embryos, tip, axis, margin) {
             if self.done_enough() {
                 break;
             }

@@ -103,18 +103,135 @@ pub fn dist(a: (f64, f64), b: (f64, f64)) -> f64 {
     ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt()
 }
 
-/// Indices of `embryos` in visiting order: nearest the tip first, ties by
-/// position (a deterministic order whatever the detector's order).
-pub fn visiting_order(embryos: &[Embryo], tip: (f64, f64)) -> Vec<usize> {
-    let mut idx: Vec<usize> = (0..embryos.len()).collect();
-    idx.sort_by(|&i, &j| {
-        let (a, b) = (&embryos[i], &embryos[j]);
-        dist(a.center, tip)
-            .total_cmp(&dist(b.center, tip))
-            .then(a.center.0.total_cmp(&b.center.0))
-            .then(a.center.1.total_cmp(&b.center.1))
+/// Indices of `embryos` in visiting order: from `tip`, each time the
+/// nearest embryo that lies in no other remaining embryo's way (ties by
+/// position, a deterministic order whatever the detector's order).
+///
+/// An embryo lies in another's way when the pipette, coming in along its
+/// `axis` (the unit direction from the tip back up the shaft), would pass
+/// within `margin_px` of its chorion on the way to the other's centre: it
+/// is injected after that one, so no approach runs over an embryo already
+/// pierced. When every remaining embryo is in some other's way (they block
+/// each other), the nearest goes first.
+pub fn visiting_order(embryos: &[Embryo], tip: (f64, f64), axis: (f64, f64), margin_px: f64) -> Vec<usize> {
+    let mut left: Vec<usize> = (0..embryos.len()).collect();
+    left.sort_by(|&i, &j| {
+        let (a, b) = (embryos[i].center, embryos[j].center);
+        a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1))
     });
-    idx
+    let mut at = tip;
+    let mut order = Vec::with_capacity(left.len());
+    while !left.is_empty() {
+        let free = |i: usize| {
+            !left
+                .iter()
+                .any(|&j| j != i && in_the_way(&embryos[i], &embryos[j], axis, margin_px))
+        };
+        let pick = |only_free: bool| {
+            left.iter()
+                .enumerate()
+                .filter(|&(_, &i)| !only_free || free(i))
+                .map(|(k, &i)| (k, dist(at, embryos[i].center)))
+                .fold(None, |best: Option<(usize, f64)>, c| match best {
+                    Some(b) if b.1 <= c.1 => Some(b),
+                    _ => Some(c),
+                })
+        };
+        let Some((k, _)) = pick(true).or_else(|| pick(false)) else {
+            break;
+        };
+        let i = left.remove(k);
+        at = embryos[i].center;
+        order.push(i);
+    }
+    order
+}
+
+/// True when `blocker` lies in the way of the pipette coming along `axis`
+/// to the centre of `target`: the ray from that centre back along the axis
+/// passes within the blocker's major semi-axis plus `margin_px` of its centre.
+pub fn in_the_way(blocker: &Embryo, target: &Embryo, axis: (f64, f64), margin_px: f64) -> bool {
+    let (dx, dy) = (
+        blocker.center.0 - target.center.0,
+        blocker.center.1 - target.center.1,
+    );
+    let along = dx * axis.0 + dy * axis.1;
+    let across = (dx * axis.1 - dy * axis.0).abs();
+    let reach = 0.5 * blocker.axes.0.max(blocker.axes.1) + margin_px;
+    // Behind the target (the pipette's side), or beside the ray but near its start.
+    let nearest = if along > 0.0 { across } else { dx.hypot(dy) };
+    nearest < reach
+}
+
+/// The order in which to visit the fields of `fields_um` (stage x, y um):
+/// the first field first (the stage and the pipette start there), then a
+/// short path through the others, measured as a stage move takes: the
+/// axes move together, so the longer one sets the time.
+pub fn field_order(fields_um: &[[f64; 2]]) -> Vec<usize> {
+    let Some((first, rest)) = fields_um.split_first() else {
+        return Vec::new();
+    };
+    let points: Vec<(f64, f64)> = rest.iter().map(|p| (p[0], p[1])).collect();
+    let chebyshev = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).abs().max((a.1 - b.1).abs());
+    let mut order = vec![0];
+    order.extend(
+        tour(&points, (first[0], first[1]), chebyshev)
+            .into_iter()
+            .map(|k| k + 1),
+    );
+    order
+}
+
+/// A short open path from `start` through every point of `points`: nearest
+/// neighbour first (ties to the lower index), then 2-opt (reversing any
+/// stretch of the path that makes it shorter under `d`) until no reversal
+/// helps. Returns the indices of `points` in path order. Deterministic.
+pub fn tour(
+    points: &[(f64, f64)],
+    start: (f64, f64),
+    d: impl Fn((f64, f64), (f64, f64)) -> f64,
+) -> Vec<usize> {
+    let n = points.len();
+    let mut left: Vec<usize> = (0..n).collect();
+    let mut path = Vec::with_capacity(n);
+    let mut at = start;
+    while !left.is_empty() {
+        let (k, _) = left
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| (k, d(at, points[i])))
+            .fold((0, f64::INFINITY), |best, c| if c.1 < best.1 { c } else { best });
+        let i = left.remove(k);
+        at = points[i];
+        path.push(i);
+    }
+    // 2-opt on the open path start -> path[0] -> ... -> path[n-1]: reversing
+    // path[i..=j] changes only the edge into path[i] and the one out of path[j].
+    let node = |path: &[usize], k: Option<usize>| k.map_or(start, |k| points[path[k]]);
+    // Each pass only shortens the path: a bounded number of passes ends it
+    // even when rounding would make two reversals undo each other.
+    for _ in 0..n.max(1) * 4 {
+        let mut improved = false;
+        for i in 0..n {
+            for j in i + 1..n {
+                let before = node(&path, i.checked_sub(1));
+                let (a, b) = (points[path[i]], points[path[j]]);
+                let mut delta = d(before, b) - d(before, a);
+                if j + 1 < n {
+                    let after = points[path[j + 1]];
+                    delta += d(a, after) - d(b, after);
+                }
+                if delta < -1e-9 {
+                    path[i..=j].reverse();
+                    improved = true;
+                }
+            }
+        }
+        if !improved {
+            break;
+        }
+    }
+    path
 }
 
 #[cfg(test)]
@@ -178,14 +295,120 @@ mod tests {
         assert_eq!(line_points((1.0, 1.0), (1.0, 1.0), 10.0), vec![(1.0, 1.0)]);
     }
 
+    fn length(points: &[(f64, f64)], start: (f64, f64), order: &[usize]) -> f64 {
+        let mut at = start;
+        let mut sum = 0.0;
+        for &i in order {
+            sum += dist(at, points[i]);
+            at = points[i];
+        }
+        sum
+    }
+
+    /// The shortest open path by trying every order (small n only).
+    fn brute_force(points: &[(f64, f64)], start: (f64, f64)) -> f64 {
+        fn go(points: &[(f64, f64)], at: (f64, f64), left: &mut Vec<usize>, sum: f64, best: &mut f64) {
+            if left.is_empty() {
+                *best = best.min(sum);
+                return;
+            }
+            for k in 0..left.len() {
+                let i = left.remove(k);
+                go(points, points[i], left, sum + dist(at, points[i]), best);
+                left.insert(k, i);
+            }
+        }
+        let mut best = f64::INFINITY;
+        go(points, start, &mut (0..points.len()).collect(), 0.0, &mut best);
+        best
+    }
+
     #[test]
-    fn order_is_nearest_the_tip_first() {
+    fn the_tour_visits_every_point_once_and_is_near_the_shortest() {
+        let mut rng = 12345u64;
+        let mut next = move || {
+            rng = rng
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (rng >> 33) as f64 / (1u64 << 31) as f64
+        };
+        for n in 0..8 {
+            for _ in 0..20 {
+                let pts: Vec<(f64, f64)> = (0..n).map(|_| (1000.0 * next(), 1000.0 * next())).collect();
+                let start = (1000.0 * next(), 1000.0 * next());
+                let order = tour(&pts, start, dist);
+                let mut seen = order.clone();
+                seen.sort_unstable();
+                assert_eq!(seen, (0..n).collect::<Vec<_>>(), "each point once");
+                let (got, best) = (length(&pts, start, &order), brute_force(&pts, start));
+                // 2-opt is not optimal, but on a handful of points it comes close.
+                assert!(got <= 1.15 * best + 1e-6, "n {n}: {got} vs the best {best}");
+                // Never longer than nearest-neighbour alone (which the 2-opt starts from).
+                assert!(got <= length(&pts, start, &tour_nn(&pts, start)) + 1e-6);
+            }
+        }
+    }
+
+    fn tour_nn(points: &[(f64, f64)], start: (f64, f64)) -> Vec<usize> {
+        let mut left: Vec<usize> = (0..points.len()).collect();
+        let mut at = start;
+        let mut out = Vec::new();
+        while !left.is_empty() {
+            let k = (0..left.len())
+                .min_by(|&a, &b| dist(at, points[left[a]]).total_cmp(&dist(at, points[left[b]])))
+                .unwrap_or(0);
+            let i = left.remove(k);
+            at = points[i];
+            out.push(i);
+        }
+        out
+    }
+
+    #[test]
+    fn the_fields_of_a_dish_are_visited_without_going_back_to_each_rows_start() {
+        // Five fields a row, the plan row-major: the return to a row's start is a long move.
+        let plan: Vec<[f64; 2]> = (0..10)
+            .map(|i| [3000.0 * (i % 5) as f64, 2600.0 * (i / 5) as f64])
+            .collect();
+        let order = field_order(&plan);
+        assert_eq!(order[0], 0, "the stage starts on the first field");
+        let cheb = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).abs().max((a[1] - b[1]).abs());
+        let length = |o: &[usize]| o.windows(2).map(|w| cheb(plan[w[0]], plan[w[1]])).sum::<f64>();
+        let plan_order: Vec<usize> = (0..10).collect();
+        let serpentine = [0, 1, 2, 3, 4, 9, 8, 7, 6, 5];
+        // Back and forth (or zig-zag: a diagonal costs a stage no more than its longer axis).
+        assert!(length(&order) <= 1.02 * length(&serpentine), "{order:?}");
+        assert!(length(&order) < 0.8 * length(&plan_order), "{order:?}");
+        assert_eq!(field_order(&plan[..1]), vec![0]);
+        assert!(field_order(&[]).is_empty());
+    }
+
+    #[test]
+    fn order_is_nearest_the_tip_first_unless_one_is_in_the_others_way() {
         let es = vec![
-            embryo((300.0, 300.0), (600.0, 600.0), 0.0),
-            embryo((900.0, 500.0), (600.0, 600.0), 0.0),
-            embryo((600.0, 800.0), (600.0, 600.0), 0.0),
+            embryo((300.0, 300.0), (400.0, 400.0), 0.0),
+            embryo((900.0, 500.0), (400.0, 400.0), 0.0),
+            embryo((600.0, 800.0), (400.0, 400.0), 0.0),
         ];
-        assert_eq!(visiting_order(&es, (1000.0, 500.0)), vec![1, 2, 0]);
+        // The pipette comes in from below (its shaft points down the image): no embryo is in another's way.
+        assert_eq!(
+            visiting_order(&es, (1000.0, 500.0), (0.0, 1.0), 10.0),
+            vec![1, 2, 0]
+        );
+        // From the right, embryo 1 lies in embryo 0's way.
+        let pair = vec![
+            embryo((310.0, 480.0), (600.0, 600.0), 0.0),
+            embryo((905.0, 500.0), (600.0, 600.0), 0.0),
+        ];
+        assert!(in_the_way(&pair[1], &pair[0], (1.0, 0.0), 10.0));
+        assert!(!in_the_way(&pair[0], &pair[1], (1.0, 0.0), 10.0));
+        // The tip is nearer embryo 1, but embryo 0 goes first: its approach runs over embryo 1.
+        assert_eq!(
+            visiting_order(&pair, (1200.0, 500.0), (1.0, 0.0), 10.0),
+            vec![0, 1]
+        );
+        // With the pipette from the left the near one is also the free one.
+        assert_eq!(visiting_order(&pair, (0.0, 500.0), (-1.0, 0.0), 10.0), vec![1, 0]);
         assert!(in_view((10.0, 10.0), (100, 100), 5.0));
         assert!(!in_view((96.0, 10.0), (100, 100), 5.0));
     }

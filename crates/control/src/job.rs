@@ -17,6 +17,7 @@ use crate::error::ControlError;
 use crate::fault::{Device, StepError};
 use crate::focus_map::FocusMap;
 use crate::focusing::{drain_focus, run_autofocus};
+use crate::geometry::field_order;
 use crate::report::{EmbryoReport, FieldSearch, JobReport, Outcome};
 use crate::sink::{Event, Level, Sink};
 use crate::state::State;
@@ -227,11 +228,13 @@ where
         self.enter(State::Prepare, None);
         self.prepare().map_err(|e| (State::Prepare, e))?;
         let fields = self.cfg.fields_um.clone();
-        for (field, &pos) in fields.iter().enumerate() {
+        // A short stage path through the dish plan; each field keeps its
+        // index in the plan.
+        for field in field_order(&fields) {
             if self.done_enough() {
                 break;
             }
-            self.field(field, pos)?;
+            self.field(field, fields[field])?;
         }
         Ok(())
     }

@@ -70,7 +70,7 @@ pub fn image_process(
         || entry_point(view.width(), view.height(), cfg.pipette.entry),
         |m| m.tip,
     );
-    let first = visiting_order(&embryos, from)
+    let first = visiting_order(&embryos, from, cfg.pipette.axis(), cfg.pipette.approach_margin_px)
         .into_iter()
         .find(|&i| !embryos[i].dead);
     Ok(ImageProcess {
@@ -105,7 +105,8 @@ mod tests {
     #[test]
     fn without_a_tip_the_first_target_is_the_live_embryo_nearest_the_entry_point() {
         let (w, h) = (320usize, 240usize);
-        let px = rings(w, h, &[(70.0, 120.0), (240.0, 120.0)], 40.0);
+        // Not in a row along the pipette: neither lies in the other's way.
+        let px = rings(w, h, &[(70.0, 60.0), (240.0, 180.0)], 40.0);
         let view = ImageView::packed(&px, w, h).expect("view");
         let mut cfg = JobConfig {
             um_per_px: 8.0,

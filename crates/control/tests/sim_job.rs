@@ -174,3 +174,62 @@ fn a_tip_lost_from_view_fails_its_embryo_without_injecting_blind() {
     );
     assert!(truth.injections.len() < 3);
 }
+
+#[test]
+fn the_dish_is_travelled_in_a_short_path_and_no_embryo_is_worked_over_an_injected_one() {
+    let opts = SimOptions {
+        embryos: 12,
+        ..SimOptions::default()
+    };
+    let (sim, report, _) = run(4242, &opts);
+    assert!(report.all_ok(), "{:?} {:?}", report.stop_reason, report.rows);
+    // The stage's path: the longer axis of each move sets its time.
+    let travel = |stops: &[[f64; 2]]| -> f64 {
+        stops
+            .windows(2)
+            .map(|w| (w[0][0] - w[1][0]).abs().max((w[0][1] - w[1][1]).abs()))
+            .sum()
+    };
+    let visited: Vec<[f64; 2]> = report.searched.iter().map(|f| f.stage_um).collect();
+    let plan = sim.fields_um();
+    assert_eq!(visited.len(), plan.len(), "every field visited once");
+    assert!(
+        travel(&visited) < 0.9 * travel(&plan),
+        "{} um of stage travel against the plan's {} um",
+        travel(&visited),
+        travel(&plan)
+    );
+    // Within a field, an embryo in the pipette's way to another is injected after it.
+    let as_embryo = |r: &control::EmbryoReport| vision::Embryo {
+        center: r.target_px.expect("aimed"),
+        axes: r.axes_px.expect("measured"),
+        angle_deg: r.angle_deg.unwrap_or(0.0),
+        block: 0,
+        param1: 0.0,
+        confidence: 1.0,
+        dead: false,
+        yolk: None,
+        cell: None,
+        reproduces: true,
+    };
+    let pip = control::PipetteConfig::default();
+    let mut pairs = 0;
+    for (k, a) in report.rows.iter().enumerate() {
+        for b in report.rows[k + 1..].iter().filter(|b| b.field == a.field) {
+            pairs += 1;
+            assert!(
+                !control::geometry::in_the_way(
+                    &as_embryo(a),
+                    &as_embryo(b),
+                    pip.axis(),
+                    pip.approach_margin_px
+                ),
+                "embryo {} was injected before embryo {}, whose approach runs over it",
+                a.index,
+                b.index
+            );
+        }
+    }
+    assert!(pairs > 0, "the dish has fields of two");
+    assert!(sim.truth().injections.iter().all(|i| i.site == Region::Yolk));
+}
