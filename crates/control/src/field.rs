@@ -49,8 +49,12 @@ where
             self.lift().map_err(|e| (State::MoveStage, e))?;
         }
         self.enter(State::MoveStage, None);
-        let r = self.rig.stage.move_to_um(pos);
-        r.map_err(|e| (State::MoveStage, StepError::device(Device::Stage, &e)))?;
+        let stage_err = |e: &S::Error| (State::MoveStage, StepError::device(Device::Stage, e));
+        self.rig.stage.start_move_um(pos).map_err(|e| stage_err(&e))?;
+        // While the dish moves under the raised pipette, the tip leaves the
+        // view for the field's autofocus: two devices, one wait.
+        self.park().map_err(|e| (State::MoveStage, e))?;
+        self.rig.stage.wait().map_err(|e| stage_err(&e))?;
         self.log(
             Level::Info,
             &format!("field {field} at ({:.0}, {:.0}) um", pos[0], pos[1]),
@@ -64,7 +68,6 @@ where
         });
 
         self.enter(State::Autofocus, None);
-        self.park().map_err(|e| (State::Autofocus, e))?;
         let af = self.field_autofocus(pos).map_err(|e| (State::Autofocus, e))?;
         let focus = match af {
             Ok(f) => f,

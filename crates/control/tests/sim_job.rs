@@ -176,13 +176,36 @@ fn a_tip_lost_from_view_fails_its_embryo_without_injecting_blind() {
 }
 
 #[test]
-fn the_dish_is_travelled_in_a_short_path_and_no_embryo_is_worked_over_an_injected_one() {
+fn the_dish_is_travelled_in_a_short_path_with_the_tip_parked_meanwhile_and_no_embryo_worked_over_an_injected_one(
+) {
     let opts = SimOptions {
         embryos: 12,
         ..SimOptions::default()
     };
-    let (sim, report, _) = run(4242, &opts);
+    let (sim, report, sink) = run(4242, &opts);
     assert!(report.all_ok(), "{:?} {:?}", report.stop_reason, report.rows);
+    // After the first field, the raised tip leaves the view while the dish moves.
+    let mut moving = 0;
+    let mut parked_while_moving = 0;
+    let mut in_move = false;
+    let mut moved = false;
+    for (_, e) in &sink.events {
+        match e {
+            control::sink::Recorded::State { state, .. } => {
+                parked_while_moving += usize::from(in_move && moved);
+                in_move = *state == State::MoveStage;
+                moving += usize::from(in_move);
+                moved = false;
+            }
+            control::sink::Recorded::Manipulator { .. } => moved = true,
+            _ => {}
+        }
+    }
+    assert_eq!(
+        parked_while_moving,
+        moving - 1,
+        "every field but the first: {moving} stage moves"
+    );
     // The stage's path: the longer axis of each move sets its time.
     let travel = |stops: &[[f64; 2]]| -> f64 {
         stops

@@ -57,6 +57,12 @@ impl<T: Stage + ?Sized> Stage for &mut T {
     fn move_to_um(&mut self, target: [f64; 2]) -> Result<(), Self::Error> {
         (**self).move_to_um(target)
     }
+    fn start_move_um(&mut self, target: [f64; 2]) -> Result<(), Self::Error> {
+        (**self).start_move_um(target)
+    }
+    fn wait(&mut self) -> Result<(), Self::Error> {
+        (**self).wait()
+    }
 }
 
 impl<T: Injector + ?Sized> Injector for &mut T {

@@ -119,6 +119,17 @@ pub trait Stage {
     fn position_um(&mut self) -> Result<[f64; 2], Self::Error>;
     /// Moves to (x, y) um and returns when the move has finished.
     fn move_to_um(&mut self, target: [f64; 2]) -> Result<(), Self::Error>;
+    /// Starts a move to (x, y) um, so other devices can work while the dish
+    /// moves; [`Stage::wait`] returns when it has finished. A backend that
+    /// cannot move in the background moves here and returns when done (the
+    /// default). A move started while another is under way starts after it.
+    fn start_move_um(&mut self, target: [f64; 2]) -> Result<(), Self::Error> {
+        self.move_to_um(target)
+    }
+    /// Returns when the move started last has finished (at once when none is under way).
+    fn wait(&mut self) -> Result<(), Self::Error> {
+        Ok(())
+    }
 }
 
 /// The pressure injector.

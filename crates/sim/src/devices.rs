@@ -10,7 +10,7 @@ use crate::timing::{
     focus_ramp, stage_ramp, EXPOSURE_NS, FOCUS_SETTLE_NS, FRAME_NS, INJECTOR_REPLY_NS, READOUT_NS,
     STAGE_SETTLE_NS,
 };
-use crate::world::{World, FOCUS_RANGE_UM, HEIGHT, STAGE_RANGE_UM, WIDTH};
+use crate::world::{StageMotion, World, FOCUS_RANGE_UM, HEIGHT, STAGE_RANGE_UM, WIDTH};
 use rig::{Camera, ErrorKind, FocusDrive, Frame, Injector, Stage, WireRecord};
 
 /// Largest pulse the simulated injector accepts, ms.
@@ -119,7 +119,11 @@ impl Camera for SimCamera {
     fn grab(&mut self, frame: &mut Frame) -> Result<(), SimError> {
         let t = next_exposure(self.clock.now_ns());
         self.clock.advance_to(t + EXPOSURE_NS / 2);
-        lock(&self.world).grab(self.seq, &mut frame.data);
+        {
+            let mut w = lock(&self.world);
+            w.settle_stage(self.clock.now_ns());
+            w.grab(self.seq, &mut frame.data);
+        }
         frame.width = WIDTH;
         frame.height = HEIGHT;
         frame.t_ns = t;
@@ -169,20 +173,45 @@ impl Stage for SimStage {
     type Error = SimError;
 
     fn position_um(&mut self) -> Result<[f64; 2], SimError> {
-        Ok(lock(&self.world).stage_um)
+        let mut w = lock(&self.world);
+        w.settle_stage(self.clock.now_ns());
+        Ok(w.stage_um)
     }
 
     fn move_to_um(&mut self, target: [f64; 2]) -> Result<(), SimError> {
+        self.start_move_um(target)?;
+        self.wait()
+    }
+
+    /// The dish moves in the background along a straight line (the axes
+    /// together, the longer one setting the time); the world shows it where
+    /// it is at each moment. A move asked for while one is under way waits
+    /// for it: two moves of the stage never overlap.
+    fn start_move_um(&mut self, target: [f64; 2]) -> Result<(), SimError> {
         check("stage", "x um", target[0], STAGE_RANGE_UM)?;
         check("stage", "y um", target[1], STAGE_RANGE_UM)?;
-        let from = {
-            let mut w = lock(&self.world);
-            let from = w.stage_um;
-            w.stage_um = target;
-            from
-        };
+        self.wait()?;
+        let now = self.clock.now_ns();
+        let mut w = lock(&self.world);
+        let from = w.stage_um;
         let d = (target[0] - from[0]).abs().max((target[1] - from[1]).abs());
-        self.clock.sleep_ns(stage_ramp().duration_ns(d) + STAGE_SETTLE_NS);
+        let end_ns = now + stage_ramp().duration_ns(d);
+        w.stage_motion = Some(StageMotion {
+            from,
+            to: target,
+            start_ns: now,
+            end_ns,
+            settled_ns: end_ns + STAGE_SETTLE_NS,
+        });
+        Ok(())
+    }
+
+    fn wait(&mut self) -> Result<(), SimError> {
+        let settled = lock(&self.world).stage_motion.map(|m| m.settled_ns);
+        if let Some(t) = settled {
+            self.clock.advance_to(t);
+            lock(&self.world).settle_stage(self.clock.now_ns());
+        }
         Ok(())
     }
 }
@@ -228,7 +257,11 @@ impl Injector for SimInjector {
         }
         // The same bytes as the real valve box's line protocol; where the
         // sample really went is ground truth, kept by the world, never in a note.
-        lock(&self.world).inject(t, pressure_kpa, duration_ms);
+        {
+            let mut w = lock(&self.world);
+            w.settle_stage(t);
+            w.inject(t, pressure_kpa, duration_ms);
+        }
         self.wire.push(WireRecord {
             t_ns: t,
             device: "injector",

@@ -120,7 +120,9 @@ impl SimRig {
 
     /// The ground truth now (looking changes nothing).
     pub fn truth(&self) -> Truth {
-        lock(&self.world).truth()
+        let mut w = lock(&self.world);
+        w.settle_stage(rig::Clock::now_ns(&self.clock));
+        w.truth()
     }
 
     /// The dish plan: the stage position of each field of view, in order.
@@ -147,5 +149,7 @@ impl SimRig {
 
 #[cfg(test)]
 mod envelope_tests;
+#[cfg(test)]
+mod stage_tests;
 #[cfg(test)]
 mod tests;

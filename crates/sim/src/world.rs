@@ -246,6 +246,17 @@ struct DishEmbryo {
     pierce_um: f64,
 }
 
+/// A move of the dish stage: from, to (um), when it starts, when the dish
+/// arrives and when it has settled (ns).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct StageMotion {
+    pub from: [f64; 2],
+    pub to: [f64; 2],
+    pub start_ns: Nanos,
+    pub end_ns: Nanos,
+    pub settled_ns: Nanos,
+}
+
 /// Where the tip is, sampled at one instant.
 #[derive(Debug, Clone, Copy)]
 struct TipNow {
@@ -268,6 +279,8 @@ pub(crate) struct World {
     mapping: Mapping,
     faults: SimFaults,
     pub(crate) stage_um: [f64; 2],
+    /// The stage's move under way (`stage_um` follows it, see [`World::settle_stage`]).
+    pub(crate) stage_motion: Option<StageMotion>,
     pub(crate) focus_z_um: f64,
     tip_source: TipSource,
     /// Apparent manipulator x, y after backlash.
@@ -357,6 +370,7 @@ impl World {
             mapping,
             faults: opts.faults.clone(),
             stage_um,
+            stage_motion: None,
             focus_z_um: focus_z_um.clamp(FOCUS_RANGE_UM.0, FOCUS_RANGE_UM.1),
             tip_source,
             backlash_xy: [manip_start[0], manip_start[1]],
@@ -364,6 +378,28 @@ impl World {
             injections: Vec::new(),
             last_frame: None,
         }
+    }
+
+    /// Puts the dish where the stage's move under way has it at `now_ns`
+    /// (the move's end once it is over; the move is forgotten once settled).
+    pub(crate) fn settle_stage(&mut self, now_ns: Nanos) {
+        let Some(m) = self.stage_motion else {
+            return;
+        };
+        if now_ns >= m.end_ns {
+            self.stage_um = m.to;
+            if now_ns >= m.settled_ns {
+                self.stage_motion = None;
+            }
+            return;
+        }
+        let d = (m.to[0] - m.from[0]).abs().max((m.to[1] - m.from[1]).abs());
+        let t_s = now_ns.saturating_sub(m.start_ns) as f64 * 1e-9;
+        let f = crate::timing::stage_ramp().fraction(d, t_s);
+        self.stage_um = [
+            m.from[0] + (m.to[0] - m.from[0]) * f,
+            m.from[1] + (m.to[1] - m.from[1]) * f,
+        ];
     }
 
     /// The fields of the dish.
