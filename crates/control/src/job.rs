@@ -15,7 +15,9 @@ use crate::calibrate::Calibration;
 use crate::config::JobConfig;
 use crate::error::ControlError;
 use crate::fault::{Device, StepError};
+use crate::focus_map::FocusMap;
 use crate::focusing::{drain_focus, run_autofocus};
+use crate::geometry::field_order;
 use crate::report::{EmbryoReport, FieldSearch, JobReport, Outcome};
 use crate::sink::{Event, Level, Sink};
 use crate::state::State;
@@ -94,6 +96,8 @@ pub struct Job<'s, C, F, M, S, I, K> {
     /// The last tip seen, px.
     pub(crate) last_tip: Option<(f64, f64)>,
     pub(crate) focus_z: Option<f64>,
+    /// The fields focused so far: the dish's focus plane.
+    pub(crate) focus_map: FocusMap,
     pub(crate) rows: Vec<EmbryoReport>,
     pub(crate) curves: Vec<Vec<(f64, f64)>>,
     pub(crate) tip_lost_in_a_row: usize,
@@ -131,6 +135,7 @@ where
         cfg.validate()?;
         Ok(Self {
             loaded_calibration: cfg.calibration,
+            focus_map: FocusMap::with_outliers_beyond(cfg.fine_um),
             rig,
             cfg,
             sink,
@@ -225,11 +230,13 @@ where
         self.enter(State::Prepare, None);
         self.prepare().map_err(|e| (State::Prepare, e))?;
         let fields = self.cfg.fields_um.clone();
-        for (field, &pos) in fields.iter().enumerate() {
+        // A short stage path through the dish plan; each field keeps its
+        // index in the plan.
+        for field in field_order(&fields) {
             if self.done_enough() {
                 break;
             }
-            self.field(field, pos)?;
+            self.field(field, fields[field])?;
         }
         Ok(())
     }

@@ -137,15 +137,27 @@ fn an_mp285_timeout_mid_servo_withdraws_and_stops_safely() {
 
 #[test]
 fn a_tip_lost_from_view_fails_its_embryo_without_injecting_blind() {
-    let opts = SimOptions {
+    let mut opts = SimOptions {
         embryos: 3,
         two_per_field: 0.0,
-        faults: SimFaults {
-            tip_lost_after_frame: Some(70),
-            ..SimFaults::default()
-        },
         ..SimOptions::default()
     };
+    // The tip slips a few frames after the first embryo is done, however
+    // many frames the job takes to get there.
+    let (_, _, clean) = run(6, &opts);
+    let first_done = clean
+        .events
+        .iter()
+        .scan(0, |seq, (_, e)| {
+            if let control::sink::Recorded::Frame { seq: s } = e {
+                *seq = *s;
+            }
+            Some((*seq, matches!(e, control::sink::Recorded::Row(_))))
+        })
+        .find(|(_, row)| *row)
+        .map(|(seq, _)| seq)
+        .expect("the clean run finishes an embryo");
+    opts.faults.tip_lost_after_frame = Some(first_done + 5);
     let (sim, report, _) = run(6, &opts);
     let lost: Vec<_> = report
         .rows
@@ -161,4 +173,86 @@ fn a_tip_lost_from_view_fails_its_embryo_without_injecting_blind() {
         truth.injections
     );
     assert!(truth.injections.len() < 3);
+}
+
+#[test]
+fn the_dish_is_travelled_in_a_short_path_with_the_tip_parked_meanwhile_and_no_embryo_worked_over_an_injected_one(
+) {
+    let opts = SimOptions {
+        embryos: 12,
+        ..SimOptions::default()
+    };
+    let (sim, report, sink) = run(4242, &opts);
+    assert!(report.all_ok(), "{:?} {:?}", report.stop_reason, report.rows);
+    // After the first field, the raised tip leaves the view while the dish moves.
+    let mut moving = 0;
+    let mut parked_while_moving = 0;
+    let mut in_move = false;
+    let mut moved = false;
+    for (_, e) in &sink.events {
+        match e {
+            control::sink::Recorded::State { state, .. } => {
+                parked_while_moving += usize::from(in_move && moved);
+                in_move = *state == State::MoveStage;
+                moving += usize::from(in_move);
+                moved = false;
+            }
+            control::sink::Recorded::Manipulator { .. } => moved = true,
+            _ => {}
+        }
+    }
+    assert_eq!(
+        parked_while_moving,
+        moving - 1,
+        "every field but the first: {moving} stage moves"
+    );
+    // The stage's path: the longer axis of each move sets its time.
+    let travel = |stops: &[[f64; 2]]| -> f64 {
+        stops
+            .windows(2)
+            .map(|w| (w[0][0] - w[1][0]).abs().max((w[0][1] - w[1][1]).abs()))
+            .sum()
+    };
+    let visited: Vec<[f64; 2]> = report.searched.iter().map(|f| f.stage_um).collect();
+    let plan = sim.fields_um();
+    assert_eq!(visited.len(), plan.len(), "every field visited once");
+    assert!(
+        travel(&visited) < 0.9 * travel(&plan),
+        "{} um of stage travel against the plan's {} um",
+        travel(&visited),
+        travel(&plan)
+    );
+    // Within a field, an embryo in the pipette's way to another is injected after it.
+    let as_embryo = |r: &control::EmbryoReport| vision::Embryo {
+        center: r.target_px.expect("aimed"),
+        axes: r.axes_px.expect("measured"),
+        angle_deg: r.angle_deg.unwrap_or(0.0),
+        block: 0,
+        param1: 0.0,
+        confidence: 1.0,
+        dead: false,
+        yolk: None,
+        cell: None,
+        reproduces: true,
+    };
+    let pip = control::PipetteConfig::default();
+    let mut pairs = 0;
+    for (k, a) in report.rows.iter().enumerate() {
+        for b in report.rows[k + 1..].iter().filter(|b| b.field == a.field) {
+            pairs += 1;
+            assert!(
+                !control::geometry::in_the_way(
+                    &as_embryo(a),
+                    &as_embryo(b),
+                    pip.axis(),
+                    pip.approach_margin_px
+                ),
+                "embryo {} was injected before embryo {}, whose approach runs over it",
+                a.index,
+                b.index
+            );
+        }
+    }
+    assert!(pairs > 0, "the dish has fields of two");
+    assert!(sim.truth().injections.iter().all(|i| i.site == Region::Yolk));
 }
