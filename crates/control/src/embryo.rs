@@ -7,6 +7,7 @@ use clock::{Clock, Nanos};
 use rig::{Camera, FocusDrive, Injector, Manipulator, Stage};
 use vision::Embryo;
 
+use crate::config::Target;
 use crate::fault::{Device, StepError};
 use crate::field::FieldFocus;
 use crate::geometry::{approach_through, dist, line_points, target_point};
@@ -75,10 +76,20 @@ where
             self.skip(row, "dead (opaque) embryo".into());
             return Ok(());
         }
-        let Some(target) = target_point(e, self.cfg.target) else {
-            let why = format!("no {} found in this embryo", self.cfg.target);
-            self.skip(row, why);
-            return Ok(());
+        let target = match target_point(e, self.cfg.target) {
+            Some(t) => t,
+            // The chorion's centre lies in the yolk of a typical embryo: a
+            // yolk the detector could not outline is aimed at there, and said so.
+            None if self.cfg.target == Target::Yolk => {
+                let msg = format!("embryo {index}: no yolk outlined: aimed at the chorion's centre");
+                self.log(Level::Warn, &msg);
+                e.center
+            }
+            None => {
+                let why = format!("no {} found in this embryo", self.cfg.target);
+                self.skip(row, why);
+                return Ok(());
+            }
         };
         row.target_px = Some(target);
         let pip = &self.cfg.pipette;
