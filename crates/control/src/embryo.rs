@@ -18,6 +18,9 @@ use crate::state::State;
 
 type Fatal = (State, StepError);
 
+/// Where the tip was seen, with the manipulator position it was seen at.
+type Sighting = ((f64, f64), [f64; 3]);
+
 /// Extra frames grabbed at the target when the tip is not seen in the first.
 const UNSEEN_LOOKS: usize = 2;
 
@@ -30,6 +33,48 @@ fn servo_gain(last: Option<(f64, f64)>, now: (f64, f64)) -> f64 {
         Some(d) if d.0 * now.0 + d.1 * now.1 < 0.0 => 0.5,
         _ => 1.0,
     }
+}
+
+/// The share of a commanded shift the match must follow to be taken as the
+/// tip: match noise is a fraction of a pixel, a match on a static feature
+/// follows none of it. (A match that slides further than the tip, as one
+/// riding on the yolk's texture does, is [`servo_gain`]'s to damp.)
+const FOLLOW_SHARE: f64 = 0.5;
+
+/// How far (px) beyond the suspect feature's offset a probe takes the tip:
+/// a feature out-scores the real tip only while the tip is within about
+/// 15 px of it.
+const PROBE_CLEAR_PX: f64 = 20.0;
+
+/// Whether the match lags the manipulator: `predicted` is the shift the
+/// calibrated map gives the commanded move, `seen` the match's; it lags
+/// when it moved along the commanded shift by under [`FOLLOW_SHARE`] of it.
+/// `None` when the commanded shift is under `min_px`, too small to tell.
+fn lags(predicted: (f64, f64), seen: (f64, f64), min_px: f64) -> Option<bool> {
+    let n = predicted.0.hypot(predicted.1);
+    if n.is_nan() || n < min_px {
+        return None;
+    }
+    let along = (seen.0 * predicted.0 + seen.1 * predicted.1) / n;
+    Some(along < FOLLOW_SHARE * n)
+}
+
+/// Where to probe for the tip when the match near target `p` sits on a
+/// feature at `suspect`: back along the pipette `axis` (away from the
+/// target, the way the tip came) far enough that a search window of the
+/// returned radius (px, half a side) about the probe point excludes the
+/// feature, yet catches a tip the map misplaces by up to that much.
+fn probe_plan(p: (f64, f64), suspect: (f64, f64), axis: (f64, f64)) -> ((f64, f64), usize) {
+    let d = PROBE_CLEAR_PX + 2.0 * dist(p, suspect);
+    let q = (p.0 + axis.0 * d, p.1 + axis.1 * d);
+    (q, excluding_radius(q, suspect))
+}
+
+/// The half side (px) of a square search window about `centre` that leaves
+/// out a feature at `feature`: under their distance over the square root
+/// of two, with room for rounding.
+fn excluding_radius(centre: (f64, f64), feature: (f64, f64)) -> usize {
+    (0.5 * dist(centre, feature)).floor().max(1.0) as usize
 }
 
 /// How closely the servo must bring the tip to a point.
@@ -371,9 +416,13 @@ where
         let tol = self.cfg.servo_tol_px;
         let mut last_err = f64::INFINITY;
         let mut last_dir: Option<(f64, f64)> = None;
+        let mut last_seen: Option<Sighting> = None;
+        // Whether a probe was made, and the map offset it verified.
+        let (mut probed, mut verified): (bool, Option<[f64; 2]>) = (false, None);
         for it in 0..=self.cfg.servo_max_iter {
+            let um = self.px_to_um(p, z)?;
             let mut tip = self.servo_step(index, it, p, z)?;
-            if tip.is_none() && acc == Accuracy::ClosedOrMapped && it == 0 {
+            if tip.is_none() && acc == Accuracy::ClosedOrMapped && (it == 0 || verified.is_some()) {
                 // Each frame has its own noise: look again before giving up on seeing it.
                 for _ in 0..UNSEEN_LOOKS {
                     self.grab()?;
@@ -399,6 +448,42 @@ where
                     min_score: self.cfg.tip_min_score,
                 });
             };
+            if let Some((prev, prev_um)) = last_seen {
+                let predicted = self.map_shift(prev_um, um)?;
+                let seen = (tip.0 - prev.0, tip.1 - prev.1);
+                if lags(predicted, seen, tol) == Some(true) {
+                    let msg = format!(
+                        "embryo {index}: a {:.1} px move shifted the tip's match {:.1} px: \
+                         the match at ({:.1}, {:.1}) px does not follow the manipulator",
+                        predicted.0.hypot(predicted.1),
+                        seen.0.hypot(seen.1),
+                        tip.0,
+                        tip.1
+                    );
+                    self.log(Level::Warn, &msg);
+                    if let Some(t) = verified {
+                        // Back with the map the probe verified, the tip is
+                        // looked for at the target with the feature kept out.
+                        if let Some(c) = self.calibration.as_mut() {
+                            c.map.t = t;
+                        }
+                        self.move_manip(self.px_to_um(p, z)?)?;
+                        self.grab()?;
+                        return self.narrow_look(index, p, tip, acc);
+                    }
+                    if !probed {
+                        probed = true;
+                        if let Some(seen_at) = self.probe(index, p, tip, z)? {
+                            // Come back: the next move is checked from the probe's sighting.
+                            last_seen = Some(seen_at);
+                            last_dir = None;
+                            verified = self.calibration.map(|c| c.map.t);
+                            continue;
+                        }
+                    }
+                    return self.not_followed(index, p, acc, false, dist(p, tip));
+                }
+            }
             last_err = dist(p, tip);
             if last_err <= tol {
                 return Ok(Some(tip));
@@ -406,12 +491,140 @@ where
             let dir = (tip.0 - p.0, tip.1 - p.1);
             self.correct_offset(p, tip, servo_gain(last_dir, dir));
             last_dir = Some(dir);
+            last_seen = Some((tip, um));
         }
         Err(StepError::NotConverged {
             iterations: self.cfg.servo_max_iter,
             error_px: last_err,
             tol_px: tol,
         })
+    }
+
+    /// The image shift the calibrated map gives a manipulator move.
+    fn map_shift(&self, from: [f64; 3], to: [f64; 3]) -> Result<(f64, f64), StepError> {
+        let cal = self.calibration.ok_or_else(|| StepError::Calibration {
+            reason: "no calibration".into(),
+        })?;
+        let (a, b) = (cal.map.to_px([from[0], from[1]]), cal.map.to_px([to[0], to[1]]));
+        Ok((b[0] - a[0], b[1] - a[1]))
+    }
+
+    /// The match near `p` sits on a feature at `suspect` that does not follow
+    /// the manipulator: the tip is moved back along the pipette's axis clear
+    /// of it, looked for where the map predicts it there (the feature outside
+    /// the search), and the map's offset corrected from that sighting.
+    /// Returns the sighting with the manipulator position, `None` when the
+    /// probe point is out of view or reach or the tip is not seen there.
+    fn probe(
+        &mut self,
+        index: usize,
+        p: (f64, f64),
+        suspect: (f64, f64),
+        z: f64,
+    ) -> Result<Option<Sighting>, StepError> {
+        let (q, radius) = probe_plan(p, suspect, self.cfg.pipette.axis());
+        let um = self.px_to_um(q, z)?;
+        if !self.trackable(q) || !self.reachable(um) {
+            let msg = format!(
+                "embryo {index}: probe point ({:.0}, {:.0}) px is out of view or reach: no probe",
+                q.0, q.1
+            );
+            self.log(Level::Warn, &msg);
+            return Ok(None);
+        }
+        self.move_manip(um)?;
+        self.grab()?;
+        let Some(m) = self.find_tip(Some(q), radius, self.cfg.tip_min_score)? else {
+            let msg = format!(
+                "embryo {index}: probe: tip not seen within {radius} px of ({:.1}, {:.1}) px, {:.1} px back along the pipette",
+                q.0,
+                q.1,
+                dist(p, q)
+            );
+            self.log(Level::Warn, &msg);
+            return Ok(None);
+        };
+        let msg = format!(
+            "embryo {index}: probe {:.1} px back along the pipette: tip seen {:.1} px from where the map puts it: offset corrected",
+            dist(p, q),
+            dist(q, m.tip)
+        );
+        self.log(Level::Info, &msg);
+        self.correct_offset(q, m.tip, 1.0);
+        Ok(Some((m.tip, um)))
+    }
+
+    /// With the map just verified, the tip is where it puts it, at `p`, but the
+    /// match sits on a feature at `suspect`: the tip looked for in a window
+    /// about `p` too small to hold the feature, and taken only as a peak
+    /// inside the window (on its border the match is the feature's slope).
+    fn narrow_look(
+        &mut self,
+        index: usize,
+        p: (f64, f64),
+        suspect: (f64, f64),
+        acc: Accuracy,
+    ) -> Result<Option<(f64, f64)>, StepError> {
+        let radius = excluding_radius(p, suspect);
+        let found = self.find_tip(Some(p), radius, self.cfg.tip_min_score)?;
+        let inside = |m: (f64, f64)| (m.0 - p.0).abs().max((m.1 - p.1).abs()) < radius as f64 - 0.5;
+        match found {
+            Some(m) if dist(p, m.tip) <= self.cfg.servo_tol_px && inside(m.tip) => {
+                let msg = format!(
+                    "embryo {index}: the match at ({:.1}, {:.1}) px is {:.1} px from where the verified map puts the tip: \
+                     tip seen {:.1} px from the target within {radius} px of it",
+                    suspect.0,
+                    suspect.1,
+                    dist(p, suspect),
+                    dist(p, m.tip)
+                );
+                self.log(Level::Info, &msg);
+                Ok(Some(m.tip))
+            }
+            _ => {
+                let msg = format!(
+                    "embryo {index}: the match at ({:.1}, {:.1}) px is {:.1} px from where the verified map puts the tip \
+                     and no tip within {radius} px of it",
+                    suspect.0,
+                    suspect.1,
+                    dist(p, suspect)
+                );
+                self.log(Level::Warn, &msg);
+                self.not_followed(index, p, acc, true, dist(p, suspect))
+            }
+        }
+    }
+
+    /// The match at `p` still does not follow the manipulator: the tip is not
+    /// seen there. The map places it when it may (the target) or when a probe
+    /// has just verified it nearby (the approach point); else the servo fails.
+    fn not_followed(
+        &mut self,
+        index: usize,
+        p: (f64, f64),
+        acc: Accuracy,
+        verified: bool,
+        error_px: f64,
+    ) -> Result<Option<(f64, f64)>, StepError> {
+        let msg = match acc {
+            Accuracy::ClosedOrMapped => {
+                format!("embryo {index}: tip not seen at the target (its match does not follow): placed by the map")
+            }
+            Accuracy::Closed if verified => format!(
+                "embryo {index}: tip not seen at ({:.0}, {:.0}) px (its match does not follow): \
+                 placed by the map, verified nearby",
+                p.0, p.1
+            ),
+            Accuracy::Closed => {
+                return Err(StepError::NotConverged {
+                    iterations: self.cfg.servo_max_iter,
+                    error_px,
+                    tol_px: self.cfg.servo_tol_px,
+                });
+            }
+        };
+        self.log(Level::Warn, &msg);
+        Ok(None)
     }
 
     /// The tip seen at `tip` where the map put `target`: shift the map's
@@ -467,7 +680,130 @@ where
 
 #[cfg(test)]
 mod tests {
-    use super::servo_gain;
+    use super::{excluding_radius, lags, probe_plan, servo_gain};
+    use crate::geometry::dist;
+
+    #[test]
+    fn a_match_that_lags_the_commanded_move_is_flagged() {
+        // Stuck on a static feature: 4.5 px commanded, 0.2 px seen.
+        assert_eq!(lags((-4.5, 0.0), (-0.2, 0.0), 3.0), Some(true));
+        // Moved across the commanded direction, not along it.
+        assert_eq!(lags((0.0, 4.0), (3.0, 0.5), 3.0), Some(true));
+        // Following with half a pixel of noise, in any direction.
+        assert_eq!(lags((-4.5, 0.0), (-4.1, 0.3), 3.0), Some(false));
+        assert_eq!(lags((0.0, 3.2), (0.4, 2.9), 3.0), Some(false));
+        // Sliding further than commanded is not lagging (the gain damps it).
+        assert_eq!(lags((-4.6, 0.0), (-9.9, -0.3), 3.0), Some(false));
+        // A move under the minimum tells nothing.
+        assert_eq!(lags((1.0, 0.5), (0.0, 0.0), 3.0), None);
+        assert_eq!(lags((f64::NAN, 0.0), (0.0, 0.0), 3.0), None);
+    }
+
+    #[test]
+    fn the_probe_window_excludes_the_feature_and_lies_up_the_shaft() {
+        for deg in [0.0_f64, 37.0, 90.0, 135.0, 180.0, 250.0, 315.0] {
+            let axis = (deg.to_radians().cos(), deg.to_radians().sin());
+            for off in [(4.7, 0.0), (-3.0, 4.0), (0.0, -12.0), (8.0, 8.0)] {
+                let p = (300.0, 200.0);
+                let s = (p.0 + off.0, p.1 + off.1);
+                let (q, r) = probe_plan(p, s, axis);
+                let back = ((q.0 - p.0) * axis.0 + (q.1 - p.1) * axis.1) / dist(p, q);
+                assert!((back - 1.0).abs() < 1e-9, "{deg} deg: the probe is up the shaft");
+                let cheb = (s.0 - q.0).abs().max((s.1 - q.1).abs());
+                assert!(cheb > r as f64 + 1.0, "{deg} deg {off:?}: feature in the window");
+                assert!(
+                    r >= 10,
+                    "{deg} deg {off:?}: a {r} px window misses a misplaced tip"
+                );
+            }
+        }
+    }
+
+    /// A 2-D servo model that is not the simulator's renderer: the tip goes
+    /// where commanded plus a map error, and a static feature 4.7 px beside
+    /// the target out-scores the tip whenever the tip is within 15 px of it
+    /// and the feature is in the search window (a square of half side
+    /// `radius` about the search point).
+    struct Decoy {
+        feature: (f64, f64),
+        map_err: (f64, f64),
+    }
+
+    impl Decoy {
+        fn tip(&self, commanded: (f64, f64)) -> (f64, f64) {
+            (commanded.0 + self.map_err.0, commanded.1 + self.map_err.1)
+        }
+        fn look(&self, commanded: (f64, f64), near: (f64, f64), radius: f64) -> Option<(f64, f64)> {
+            let inside = |p: (f64, f64)| (p.0 - near.0).abs().max((p.1 - near.1).abs()) <= radius;
+            let tip = self.tip(commanded);
+            if inside(self.feature) && dist(tip, self.feature) < 15.0 {
+                return Some(self.feature);
+            }
+            inside(tip).then_some(tip)
+        }
+    }
+
+    /// Servos the model onto the target (0, 0) with the pipette along +x;
+    /// the map's offset is corrected from each sighting. With `check`, a
+    /// match that lags a move sends the tip on a probe, the offset is
+    /// corrected from the probe's sighting and the tip looked for at the
+    /// target with the feature kept out of the window (the job does that
+    /// once a correction after the probe lags too). Returns where the tip
+    /// truly ends.
+    fn servo_model(check: bool) -> (f64, f64) {
+        let (tol, track) = (3.0, 60.0);
+        let m = Decoy {
+            feature: (4.7, 0.0),
+            map_err: (-1.0, 0.5),
+        };
+        let p = (0.0, 0.0);
+        // The map's offset: for pixel `p` it commands `p - off`.
+        let mut off = (0.0, 0.0);
+        let mut last: Option<((f64, f64), (f64, f64))> = None;
+        let mut last_dir = None;
+        for _ in 0..7 {
+            let cmd = (p.0 - off.0, p.1 - off.1);
+            let Some(seen) = m.look(cmd, p, track) else {
+                break;
+            };
+            if let Some((prev, prev_cmd)) = last {
+                let predicted = (cmd.0 - prev_cmd.0, cmd.1 - prev_cmd.1);
+                let moved = (seen.0 - prev.0, seen.1 - prev.1);
+                if check && lags(predicted, moved, tol) == Some(true) {
+                    let (q, r) = probe_plan(p, seen, (1.0, 0.0));
+                    let qcmd = (q.0 - off.0, q.1 - off.1);
+                    let at_q = m.look(qcmd, q, r as f64).expect("the probe sees the tip");
+                    off = (off.0 + at_q.0 - q.0, off.1 + at_q.1 - q.1);
+                    // Back at the target with the verified map, looking with the feature kept out.
+                    let cmd = (p.0 - off.0, p.1 - off.1);
+                    let r = excluding_radius(p, seen) as f64;
+                    let tip = m.look(cmd, p, r).expect("the tip is seen at the target");
+                    assert!(dist(tip, p) <= tol, "seen {tip:?} off the target");
+                    return m.tip(cmd);
+                }
+            }
+            if dist(seen, p) <= tol {
+                break;
+            }
+            let dir = (seen.0 - p.0, seen.1 - p.1);
+            let g = servo_gain(last_dir, dir);
+            off = (off.0 + g * dir.0, off.1 + g * dir.1);
+            last_dir = Some(dir);
+            last = Some((seen, cmd));
+        }
+        m.tip((p.0 - off.0, p.1 - off.1))
+    }
+
+    #[test]
+    fn a_probe_clear_of_a_static_feature_brings_the_tip_onto_the_target() {
+        let plain = servo_model(false);
+        assert!(
+            dist(plain, (0.0, 0.0)) > 3.0,
+            "the plain servo walks the tip off: {plain:?}"
+        );
+        let checked = servo_model(true);
+        assert!(dist(checked, (0.0, 0.0)) <= 0.5, "probed: {checked:?}");
+    }
 
     /// A servo on a 1-D model that is not the simulator's: the tip moves
     /// exactly as commanded, but near the target its match slides twice as
