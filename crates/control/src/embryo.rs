@@ -422,8 +422,10 @@ where
         for it in 0..=self.cfg.servo_max_iter {
             let um = self.px_to_um(p, z)?;
             let mut tip = self.servo_step(index, it, p, z)?;
-            if tip.is_none() && acc == Accuracy::ClosedOrMapped && (it == 0 || verified.is_some()) {
-                // Each frame has its own noise: look again before giving up on seeing it.
+            if tip.is_none() && acc == Accuracy::ClosedOrMapped {
+                // Each frame has its own noise: look again before giving up on
+                // seeing it. Lost after a sighting (the tip going under the cell's
+                // or the yolk's texture), the map that sighting corrected places it.
                 for _ in 0..UNSEEN_LOOKS {
                     self.grab()?;
                     tip = self.track_near(p)?.map(|m| m.tip);

@@ -361,3 +361,34 @@ fn an_embryo_whose_yolk_is_not_outlined_is_aimed_at_its_centre_and_said_so() {
     let tally = Tally::of(&sim.truth().injections, Aim::Yolk);
     assert_eq!((tally.shots, tally.into_yolk), (2, 2), "{tally:?}");
 }
+
+#[test]
+fn a_tip_lost_under_the_cell_after_a_sighting_is_placed_by_the_map_not_failed() {
+    // Seed 3 aimed at the cells: on two embryos the tip, seen once on the
+    // way in, is lost under the cell's texture; it used to fail the embryo.
+    let opts = SimOptions {
+        embryos: 4,
+        ..SimOptions::default()
+    };
+    let mut sim = SimRig::new(3, &opts).expect("sim opens");
+    let mut cfg = config(&sim);
+    cfg.target = Target::Cell;
+    let mut sink = MemorySink::default();
+    let (report, _) = run_with(&mut sim, cfg, &mut sink, Cancel::new());
+    assert!(
+        report
+            .rows
+            .iter()
+            .all(|r| !matches!(r.outcome, Outcome::Failed { .. })),
+        "{:?}",
+        report.rows
+    );
+    let unseen = report
+        .rows
+        .iter()
+        .filter(|r| matches!(r.outcome, Outcome::Unverified { .. }))
+        .count();
+    assert!(unseen >= 1, "the case this test is about: {:?}", report.rows);
+    let tally = Tally::of(&sim.truth().injections, Aim::Cell);
+    assert_eq!((tally.shots, tally.into_cell), (4, 4), "{tally:?}");
+}
