@@ -77,8 +77,12 @@ fn every_button_in_a_real_browser() {
     };
     let first = wait_for(LONG, "a first live frame", || Some(seq_of()).filter(|s| *s >= 0));
     wait_for(LONG, "a newer live frame", || (seq_of() > first).then_some(()));
-    let w = num(&b.js("return document.getElementById('live-img').naturalWidth"));
-    assert_eq!(w, 1280, "a full camera frame is shown");
+    // The width is read once the browser has the image's size (its load
+    // event and the size reaching the DOM are not one step in every browser).
+    wait_for(LONG, "a full 1280 px camera frame shown", || {
+        let w = num(&b.js("return document.getElementById('live-img').naturalWidth"));
+        (w == 1280).then_some(())
+    });
     assert_eq!(b.text("#view-badge"), "LIVE");
 
     // Stop Live: the image stays and stops changing.
