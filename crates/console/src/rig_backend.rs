@@ -166,6 +166,17 @@ where
         // Only Exit sets `closing`, and no action starts after Exit.
         self.flags.closing.store(false, Ordering::SeqCst);
     }
+
+    /// What an action's sink starts from (the focus z unknown until read).
+    fn sink_start(&self) -> Start {
+        Start {
+            flags: self.flags.clone(),
+            speed: self.speed,
+            of: self.embryos,
+            z_um: None,
+            manip_um: self.manip_um,
+        }
+    }
 }
 
 /// Logs the devices' byte-level exchanges since the last call, oldest
@@ -280,7 +291,7 @@ where
         af.fine_um = self.cfg.fine_um;
         af.frame_budget = self.cfg.focus_frame_budget;
         out.publish(Event::FocusStart);
-        let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
+        let mut start = self.sink_start();
         let rig = self.rig.as_mut().context("the rig is busy")?;
         let z0 = rig.focus.z_um().ok();
         drain(&mut self.log, rig);
@@ -289,13 +300,7 @@ where
             af.start_um = z.clamp(lo, hi);
         }
         note(&mut self.log, rig.clock.now_ns(), "Cell Autofocus");
-        let start = Start {
-            flags,
-            speed,
-            of,
-            z_um: z0,
-            manip_um,
-        };
+        start.z_um = z0;
         let mut sink = sink(out, &mut self.log, finish, self.template_px, start);
         let run = control::run_autofocus(
             &mut rig.camera,
@@ -335,18 +340,12 @@ where
     fn image_process(&mut self, out: &dyn Publish) -> anyhow::Result<String> {
         self.start_action();
         let finish = Finish::new();
-        let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
+        let mut start = self.sink_start();
         let rig = self.rig.as_mut().context("the rig is busy")?;
         let z0 = rig.focus.z_um().ok();
         drain(&mut self.log, rig);
         note(&mut self.log, rig.clock.now_ns(), "Image Process");
-        let start = Start {
-            flags,
-            speed,
-            of,
-            z_um: z0,
-            manip_um,
-        };
+        start.z_um = z0;
         let mut sink = sink(out, &mut self.log, &finish, self.template_px, start);
         rig.camera.grab(&mut self.frame)?;
         let t = rig.clock.now_ns();
@@ -405,17 +404,9 @@ where
     fn microinject(&mut self, out: &dyn Publish, finish: &Finish) -> anyhow::Result<String> {
         self.start_action();
         let rig = self.rig.take().context("the rig is busy")?;
-        let (flags, speed, of, manip_um) = (self.flags.clone(), self.speed, self.embryos, self.manip_um);
-        let z0 = None;
+        let start = self.sink_start();
         let t = rig.clock.now_ns();
         note(&mut self.log, t, "Cell Auto Microinject");
-        let start = Start {
-            flags,
-            speed,
-            of,
-            z_um: z0,
-            manip_um,
-        };
         let mut sink = sink(out, &mut self.log, finish, self.template_px, start);
         let finder = self.finder.clone();
         let job = control::Job::new(rig, self.cfg.clone(), finder, &mut sink);

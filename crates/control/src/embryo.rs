@@ -7,6 +7,7 @@ use clock::{Clock, Nanos};
 use rig::{Camera, FocusDrive, Injector, Manipulator, Stage};
 use vision::Embryo;
 
+use crate::calibrate::Calibration;
 use crate::config::Target;
 use crate::fault::{Device, StepError};
 use crate::field::FieldFocus;
@@ -304,11 +305,16 @@ where
             .map_or(1.0 / self.cfg.um_per_px, |c| c.map.px_per_um())
     }
 
+    /// The calibration in use; an error before the first one.
+    fn current_calibration(&self) -> Result<Calibration, StepError> {
+        self.calibration.ok_or_else(|| StepError::Calibration {
+            reason: "no calibration".into(),
+        })
+    }
+
     /// The manipulator position that puts the tip at pixel `p` in plane `z`.
     fn px_to_um(&self, p: (f64, f64), z: f64) -> Result<[f64; 3], StepError> {
-        let cal = self.calibration.ok_or_else(|| StepError::Calibration {
-            reason: "no calibration".into(),
-        })?;
+        let cal = self.current_calibration()?;
         let xy = cal.map.to_um([p.0, p.1]).ok_or_else(|| StepError::Calibration {
             reason: "the calibration cannot be inverted".into(),
         })?;
@@ -339,9 +345,7 @@ where
             // Raised from travel: the tip is sharp only in the working plane.
             self.move_manip([pos[0], pos[1], z])?;
         }
-        let cal = self.calibration.ok_or_else(|| StepError::Calibration {
-            reason: "no calibration".into(),
-        })?;
+        let cal = self.current_calibration()?;
         let predicted = cal.map.to_px([pos[0], pos[1]]);
         self.grab()?;
         let radius = self.cfg.tip_track_radius_px + self.cfg.recheck_max_px as usize;
@@ -504,9 +508,7 @@ where
 
     /// The image shift the calibrated map gives a manipulator move.
     fn map_shift(&self, from: [f64; 3], to: [f64; 3]) -> Result<(f64, f64), StepError> {
-        let cal = self.calibration.ok_or_else(|| StepError::Calibration {
-            reason: "no calibration".into(),
-        })?;
+        let cal = self.current_calibration()?;
         let (a, b) = (cal.map.to_px([from[0], from[1]]), cal.map.to_px([to[0], to[1]]));
         Ok((b[0] - a[0], b[1] - a[1]))
     }
