@@ -191,6 +191,7 @@ fn rerun(
         seed: dish.seed,
         embryos: usize::try_from(dish.embryos).context("the logged dish size")?,
         envelope_um: dish.envelope_um.map(|e| e.map(|[lo, hi]| (lo, hi))),
+        pipette_elevation_deg: dish.pipette_elevation_deg.unwrap_or(sim::PIPETTE_ELEVATION_DEG),
     };
     let template = sim::tip_template()?;
     let now = header::template_info(&template, "sim".into());

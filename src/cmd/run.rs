@@ -176,6 +176,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         seed: args.seed,
         embryos: args.embryos,
         envelope_um: rig_cfg.as_ref().map(|c| c.manipulator.envelope_um()),
+        pipette_elevation_deg: sim::PIPETTE_ELEVATION_DEG,
     };
     let outcome = match &rig_cfg {
         Some(c) if !c.is_simulated() => real::run_real(c, args.target, &mut sink, &watch),

@@ -152,6 +152,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 seed: args.seed,
                 embryos: args.embryos as usize,
                 envelope_um: rig_cfg.as_ref().map(|c| c.manipulator.envelope_um()),
+                pipette_elevation_deg: sim::PIPETTE_ELEVATION_DEG,
             };
             let b = console::sim::SimBackend::new(run, rig_cfg.as_ref(), args.target, args.speed, &log_path)?;
             Box::new(b)

@@ -1,8 +1,12 @@
 //! Figures over many seeds of the simulated rig: injection success (the
-//! ground truth's injection site), simulated embryos per minute, and the
-//! autofocus frames and error against the true focal plane.
+//! ground truth's injection site), contacts of the pipette with embryos it
+//! was not working on (each a failure of its run), simulated embryos per
+//! minute, and the autofocus frames and error against the true focal plane.
 //!
-//! `cargo run --release -p control --example sweep -- FIRST_SEED COUNT [EMBRYOS]`
+//! `cargo run --release -p control --example sweep -- FIRST_SEED COUNT [EMBRYOS [ELEVATION_DEG]]`
+//!
+//! ELEVATION_DEG is the simulated pipette's elevation above the dish (the
+//! simulator's default when absent).
 
 use control::{Event, FocusAxis, Job, JobConfig, Rig, Sink, State};
 use sim::{Region, SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
@@ -21,6 +25,8 @@ struct Count {
     current: Option<(State, u64)>,
     /// Rig time spent in each state, ns, in the order first seen.
     by_state: Vec<(State, u64)>,
+    /// Every state and when it began, to say what the job was doing at a contact.
+    timeline: Vec<(u64, State)>,
 }
 
 impl Count {
@@ -41,6 +47,7 @@ impl Sink for Count {
             Event::State { state, .. } => {
                 self.close(t);
                 self.current = Some((state, t));
+                self.timeline.push((t, state));
                 self.in_af = state == State::Autofocus;
                 if self.in_af {
                     self.af_frames.push(0);
@@ -59,11 +66,21 @@ impl Sink for Count {
     }
 }
 
-/// `FIRST_SEED COUNT [EMBRYOS]`, each a whole number; EMBRYOS 1..=MAX_EMBRYOS.
-fn parse_args(args: &[String]) -> Result<(u64, u64, usize), String> {
-    if args.len() > 3 {
+/// What a sweep runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Args {
+    first: u64,
+    count: u64,
+    embryos: usize,
+    elevation_deg: f64,
+}
+
+/// `FIRST_SEED COUNT [EMBRYOS [ELEVATION_DEG]]`, the first three whole
+/// numbers; EMBRYOS 1..=MAX_EMBRYOS; ELEVATION_DEG within the simulator's range.
+fn parse_args(args: &[String]) -> Result<Args, String> {
+    if args.len() > 4 {
         return Err(format!(
-            "{} arguments: expected FIRST_SEED COUNT [EMBRYOS]",
+            "{} arguments: expected FIRST_SEED COUNT [EMBRYOS [ELEVATION_DEG]]",
             args.len()
         ));
     }
@@ -85,24 +102,53 @@ fn parse_args(args: &[String]) -> Result<(u64, u64, usize), String> {
     if first.checked_add(count).is_none() {
         return Err(format!("FIRST_SEED {first} + COUNT {count} overflows"));
     }
-    Ok((first, count, embryos as usize))
+    let elevation_deg = match args.get(3) {
+        None => sim::PIPETTE_ELEVATION_DEG,
+        Some(a) => a
+            .parse::<f64>()
+            .map_err(|_| format!("ELEVATION_DEG '{a}' is not a number"))?,
+    };
+    let (lo, hi) = sim::PIPETTE_ELEVATION_RANGE_DEG;
+    if !(lo..=hi).contains(&elevation_deg) {
+        return Err(format!(
+            "ELEVATION_DEG {elevation_deg}: must be between {lo} and {hi}"
+        ));
+    }
+    Ok(Args {
+        first,
+        count,
+        embryos: embryos as usize,
+        elevation_deg,
+    })
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let (first, count, embryos) = parse_args(&args).map_err(|e| format!("sweep: {e}"))?;
+    let Args {
+        first,
+        count,
+        embryos,
+        elevation_deg,
+    } = parse_args(&args).map_err(|e| format!("sweep: {e}"))?;
     let (mut targets, mut yolk, mut fired, mut skipped_dead, mut failed) =
         (0usize, 0usize, 0usize, 0usize, 0usize);
     let mut sim_s = 0.0;
+    let mut failed_runs = 0usize;
     let (mut af_n, mut af_frames_max, mut af_frames_sum) = (0usize, 0usize, 0usize);
     let (mut af_err_sum, mut af_err_max) = (0.0f64, 0.0f64);
     let mut stops = 0;
+    // Contacts of the pipette with embryos it was not working on, the runs
+    // and the distinct embryos they hit, and the moves checked.
+    let (mut contacts, mut contact_runs, mut contact_embryos, mut moves_checked) =
+        (0usize, 0usize, 0usize, 0usize);
+    let mut pierced_without_sample = 0usize;
     // Fields focused by the map's check, by the full search, by the search after a failed check.
     let mut focus_by: Vec<(&'static str, usize)> = Vec::new();
     let mut by_state: Vec<(State, u64)> = Vec::new();
     for seed in first..first + count {
         let opts = SimOptions {
             embryos,
+            pipette_elevation_deg: elevation_deg,
             ..SimOptions::default()
         };
         let mut sim = SimRig::new(seed, &opts)?;
@@ -147,6 +193,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         let truth = sim.truth();
+        contacts += truth.contacts.len();
+        contact_runs += usize::from(!truth.contacts.is_empty());
+        let mut touched: Vec<usize> = truth.contacts.iter().map(|c| c.embryo).collect();
+        touched.sort_unstable();
+        touched.dedup();
+        contact_embryos += touched.len();
+        moves_checked += truth.moves_checked;
+        pierced_without_sample += truth.pierced_without_sample;
+        for c in &truth.contacts {
+            let state = sink
+                .timeline
+                .iter()
+                .rev()
+                .find(|(t, _)| *t <= c.t_ns)
+                .map_or("start", |(_, s)| s.name());
+            eprintln!(
+                "seed {seed}: contact in {state}: embryo {} by the {:?} during a {:?} move at t {:.3} s, tip at ({:.0}, {:.0}) um, {:.0} um above its centre at ({:.0}, {:.0}) um",
+                c.embryo,
+                c.part,
+                c.mover,
+                c.t_ns as f64 * 1e-9,
+                c.tip_dish_um[0],
+                c.tip_dish_um[1],
+                c.height_um,
+                c.embryo_dish_um[0],
+                c.embryo_dish_um[1]
+            );
+        }
         targets += embryos;
         yolk += truth.injections.iter().filter(|i| i.site == Region::Yolk).count();
         fired += truth.injections.len();
@@ -157,6 +231,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .count();
         failed += report.rows.iter().filter(|r| r.outcome.is_failure()).count();
         stops += usize::from(report.safe_stopped);
+        failed_runs += usize::from(
+            !truth.contacts.is_empty() || truth.pierced_without_sample > 0 || report.safe_stopped,
+        );
         sim_s += report.elapsed_ns as f64 * 1e-9;
         for (k, curve_frames) in sink.af_frames.iter().enumerate() {
             af_n += 1;
@@ -194,7 +271,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     println!(
-        "seeds {first}..{} with {embryos} embryos each: {targets} targets",
+        "seeds {first}..{} with {embryos} embryos each, pipette at {elevation_deg} degrees: {targets} targets",
         first + count
     );
     println!(
@@ -203,6 +280,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         100.0 * yolk as f64 / fired.max(1) as f64
     );
     println!("skipped as dead by the detector {skipped_dead}, failed {failed}, safe stops {stops}");
+    println!(
+        "contacts with embryos not being worked on {contacts} (failures: {contact_runs} runs, {contact_embryos} embryos touched), pierced without a sample {pierced_without_sample}, over {moves_checked} moves checked"
+    );
+    println!(
+        "failed runs (a contact, a pierced embryo without a sample, or a safe stop) {}",
+        failed_runs
+    );
     println!(
         "simulated time {sim_s:.1} s: {:.1} injected embryos per simulated minute",
         yolk as f64 / (sim_s / 60.0)
@@ -225,7 +309,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
 #[cfg(test)]
 mod tests {
-    use super::parse_args;
+    use super::{parse_args, Args};
 
     fn args(a: &[&str]) -> Vec<String> {
         a.iter().map(|s| s.to_string()).collect()
@@ -233,8 +317,15 @@ mod tests {
 
     #[test]
     fn arguments_are_whole_numbers_and_the_dish_holds_1_to_200() {
-        assert_eq!(parse_args(&args(&[])), Ok((0, 20, 4)));
-        assert_eq!(parse_args(&args(&["5", "2", "200"])), Ok((5, 2, 200)));
+        let a = |first, count, embryos, elevation_deg| Args {
+            first,
+            count,
+            embryos,
+            elevation_deg,
+        };
+        assert_eq!(parse_args(&args(&[])), Ok(a(0, 20, 4, 30.0)));
+        assert_eq!(parse_args(&args(&["5", "2", "200"])), Ok(a(5, 2, 200, 30.0)));
+        assert_eq!(parse_args(&args(&["5", "2", "3", "60"])), Ok(a(5, 2, 3, 60.0)));
         for (bad, want) in [
             (&["0", "1", "0"][..], "EMBRYOS 0: must be between 1 and 200"),
             (
@@ -243,7 +334,15 @@ mod tests {
             ),
             (&["0", "ten"][..], "COUNT 'ten' is not a whole number"),
             (&["-1"][..], "FIRST_SEED '-1' is not a whole number"),
-            (&["1", "2", "3", "4"][..], "4 arguments"),
+            (&["1", "2", "3", "4", "5"][..], "5 arguments"),
+            (
+                &["1", "2", "3", "4"][..],
+                "ELEVATION_DEG 4: must be between 5 and 85",
+            ),
+            (
+                &["1", "2", "3", "steep"][..],
+                "ELEVATION_DEG 'steep' is not a number",
+            ),
             (&["18446744073709551615", "2"][..], "overflows"),
         ] {
             let err = parse_args(&args(bad)).expect_err("refused");

@@ -277,6 +277,10 @@ pub struct SimDish {
     /// controller coordinates (absent: the driver's default).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub envelope_um: Option<[[f64; 2]; 3]>,
+    /// The simulated pipette's elevation above the dish, degrees (absent in
+    /// logs written before it was logged: the simulator's default then).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pipette_elevation_deg: Option<f64>,
 }
 
 /// The pipette-tip template a run matched.
@@ -429,6 +433,7 @@ mod tests {
                 seed: 1,
                 embryos: 2,
                 envelope_um: None,
+                pipette_elevation_deg: Some(30.0),
             }),
             config_file: None,
             epoch_ns: 0,

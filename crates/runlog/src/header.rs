@@ -25,6 +25,8 @@ pub struct SimRun {
     /// The manipulator envelope of a rig file, controller coordinates
     /// (None: the driver's default), kept as a real rig keeps it.
     pub envelope_um: Option<[(f64, f64); 3]>,
+    /// The simulated pipette's elevation above the dish, degrees.
+    pub pipette_elevation_deg: f64,
 }
 
 /// Log time of a simulated run's start: 2025-01-01T00:00:00Z, ns since the Unix epoch.
@@ -107,6 +109,7 @@ pub fn sim_config(
             seed: run.seed,
             embryos: run.embryos as u64,
             envelope_um: run.envelope_um.map(|e| e.map(|(lo, hi)| [lo, hi])),
+            pipette_elevation_deg: Some(run.pipette_elevation_deg),
         }),
         config_file: config_file.map(|p| p.display().to_string()),
         epoch_ns: SIM_EPOCH_NS,

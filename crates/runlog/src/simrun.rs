@@ -21,6 +21,7 @@ pub fn dish(run: SimRun) -> Result<SimRig, sim::SimError> {
     let opts = SimOptions {
         embryos: run.embryos,
         envelope_um: run.envelope_um.unwrap_or(defaults.envelope_um),
+        pipette_elevation_deg: run.pipette_elevation_deg,
         ..defaults
     };
     SimRig::new(run.seed, &opts)
@@ -61,7 +62,9 @@ pub fn log_truth<W: Write>(sim: &SimRig, aim: Aim, sink: &mut RunSink<W>) {
 }
 
 /// The simulator's ground truth of a run: every shot and where it went,
-/// scored against the job's target.
+/// scored against the job's target; every contact of the pipette with an
+/// embryo it was not working on; and the collisions (contacts and embryos
+/// pierced without a sample), each a failure.
 pub fn truth_json(truth: &sim::Truth, aim: Aim) -> serde_json::Value {
     let tally = Tally::of(&truth.injections, aim);
     let shots: Vec<serde_json::Value> = truth
@@ -78,6 +81,21 @@ pub fn truth_json(truth: &sim::Truth, aim: Aim) -> serde_json::Value {
             })
         })
         .collect();
+    let contacts: Vec<serde_json::Value> = truth
+        .contacts
+        .iter()
+        .map(|c| {
+            serde_json::json!({
+                "t_ns": c.t_ns,
+                "embryo_id": c.embryo,
+                "part": format!("{:?}", c.part).to_lowercase(),
+                "mover": format!("{:?}", c.mover).to_lowercase(),
+                "manipulator_um": c.manipulator_um,
+                "tip_dish_um": c.tip_dish_um,
+                "height_um": c.height_um,
+            })
+        })
+        .collect();
     serde_json::json!({
         "aim": format!("{aim:?}").to_lowercase(),
         "shots": tally.shots,
@@ -86,5 +104,11 @@ pub fn truth_json(truth: &sim::Truth, aim: Aim) -> serde_json::Value {
         "into_target": tally.into_target,
         "missed": tally.missed,
         "injections": shots,
+        "collisions": truth.collisions(),
+        "pierced_without_sample": truth.pierced_without_sample,
+        "contacts": truth.contacts.len(),
+        "moves_checked": truth.moves_checked,
+        "moves_unchecked": truth.moves_unchecked,
+        "contact_events": contacts,
     })
 }

@@ -373,6 +373,7 @@ mod tests {
             seed: 1,
             embryos: 1,
             envelope_um: None,
+            pipette_elevation_deg: sim::PIPETTE_ELEVATION_DEG,
         };
         crate::header::sim_config("run", run, &control::JobConfig::default(), &t, None).expect("config")
     }

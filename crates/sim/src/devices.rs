@@ -76,7 +76,13 @@ pub(crate) fn lock(world: &Mutex<World>) -> MutexGuard<'_, World> {
     world.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-fn check(device: &'static str, what: &'static str, value: f64, range: (f64, f64)) -> Result<(), SimError> {
+/// Refuses a `value` of `device` that is not a number or lies outside `range`.
+pub(crate) fn check(
+    device: &'static str,
+    what: &'static str,
+    value: f64,
+    range: (f64, f64),
+) -> Result<(), SimError> {
     if !value.is_finite() {
         return Err(SimError::NotFinite { device, what, value });
     }
@@ -196,7 +202,7 @@ impl Stage for SimStage {
         let from = w.stage_um;
         let d = (target[0] - from[0]).abs().max((target[1] - from[1]).abs());
         let end_ns = now + stage_ramp().duration_ns(d);
-        w.stage_motion = Some(StageMotion {
+        w.start_stage_motion(StageMotion {
             from,
             to: target,
             start_ns: now,

@@ -15,6 +15,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod contact;
 mod devices;
 pub mod hil;
 mod options;
@@ -26,10 +27,11 @@ use std::sync::{Arc, Mutex};
 
 use clock::SimClock;
 
+pub use contact::{Contact, ContactPart, Mover};
 pub use devices::{
     SimCamera, SimError, SimFocusDrive, SimInjector, SimStage, MAX_PRESSURE_KPA, MAX_PULSE_MS,
 };
-pub use options::{SimFaults, SimOptions};
+pub use options::{SimFaults, SimOptions, PIPETTE_ELEVATION_DEG, PIPETTE_ELEVATION_RANGE_DEG};
 pub use synth::Region;
 pub use template::{tip_template, TIP_OFFSET, TIP_TEMPLATE_SIZE};
 pub use timing::{
@@ -70,9 +72,11 @@ impl SimRig {
     /// A rig drawn from `seed`, its clock at the time the MP-285 driver finished opening.
     ///
     /// # Errors
-    /// When the in-memory MP-285 driver fails to open (it does not, unless the
+    /// When the options are refused ([`SimOptions::validate`]), or the
+    /// in-memory MP-285 driver fails to open (it does not, unless the
     /// simulator itself is broken).
     pub fn new(seed: u64, opts: &SimOptions) -> Result<SimRig, SimError> {
+        opts.validate()?;
         let clock = SimClock::new();
         let start_um = hil::manipulator_start_um(seed);
         let cfg = timing::mp285_config();
@@ -89,7 +93,13 @@ impl SimRig {
         }
         let h = handle.clone();
         let source: TipSource = Arc::new(move || h.position_um());
-        let world = Arc::new(Mutex::new(World::new(seed, opts, start_um, source)));
+        let world = Arc::new(Mutex::new(World::new(
+            seed,
+            opts,
+            start_um,
+            source,
+            Some(handle.clone()),
+        )));
         Ok(SimRig {
             camera: SimCamera {
                 world: world.clone(),

@@ -1,5 +1,14 @@
 //! Knobs of the simulated rig, including the faults other code is tested against.
 
+use crate::devices::{check, SimError};
+
+/// The pipette's elevation above the dish by default, degrees (a common
+/// injection rig's angle).
+pub const PIPETTE_ELEVATION_DEG: f64 = 30.0;
+/// The elevations the simulator accepts, degrees: flatter, the shaft lies
+/// in the dish; steeper, the pipette would hit the objective.
+pub const PIPETTE_ELEVATION_RANGE_DEG: (f64, f64) = (5.0, 85.0);
+
 /// How the simulated rig is built.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimOptions {
@@ -27,6 +36,10 @@ pub struct SimOptions {
     /// controller's coordinates, checked by the MP-285 driver before any
     /// move is sent, as on a real rig (a rig file's `envelope_*_um`).
     pub envelope_um: [(f64, f64); 3],
+    /// The pipette's elevation above the dish, degrees
+    /// ([`PIPETTE_ELEVATION_RANGE_DEG`]): the slope its shaft rises at from
+    /// the tip, which decides what the shaft passes over.
+    pub pipette_elevation_deg: f64,
     /// Faults to inject.
     pub faults: SimFaults,
 }
@@ -45,8 +58,24 @@ impl Default for SimOptions {
             shadows: 6,
             noise_sigma: 2.0,
             envelope_um: mp285::Config::default().envelope_um,
+            pipette_elevation_deg: PIPETTE_ELEVATION_DEG,
             faults: SimFaults::default(),
         }
+    }
+}
+
+impl SimOptions {
+    /// Checks the options a simulated rig cannot be built from.
+    ///
+    /// # Errors
+    /// A pipette elevation outside [`PIPETTE_ELEVATION_RANGE_DEG`] or not a number.
+    pub fn validate(&self) -> Result<(), SimError> {
+        check(
+            "pipette",
+            "elevation deg",
+            self.pipette_elevation_deg,
+            PIPETTE_ELEVATION_RANGE_DEG,
+        )
     }
 }
 

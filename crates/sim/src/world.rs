@@ -8,11 +8,16 @@
 
 use std::sync::Arc;
 
+use mp285::sim::SimHandle;
 use synth::rng::Rng;
 use synth::{EmbryoSpec, GlassEdge, Illumination, Pipette, Region, Renderer, Scene, Shadow};
 
+use crate::contact::{Contact, Shaft};
 use crate::options::{SimFaults, SimOptions};
 use rig::Nanos;
+
+mod referee;
+use referee::Referee;
 
 /// Camera frame width in pixels.
 pub const WIDTH: usize = 1280;
@@ -26,6 +31,8 @@ pub const NA: f64 = synth::optics::NA;
 pub const FOCUS_RANGE_UM: (f64, f64) = (0.0, 12_000.0);
 /// Stage travel per axis, um.
 pub const STAGE_RANGE_UM: (f64, f64) = (-50_000.0, 50_000.0);
+/// Focus-drive z of the dish's embryo plane at the stage's zero, um (before tilt).
+const DISH_Z_UM: f64 = 4000.0;
 /// Most target embryos a simulated dish holds (its fields must fit the stage travel).
 pub const MAX_EMBRYOS: usize = 400;
 
@@ -64,6 +71,19 @@ impl Mapping {
             a[0][0] * m[0] + a[0][1] * m[1] + self.offset_px[0],
             a[1][0] * m[0] + a[1][1] * m[1] + self.offset_px[1],
         ]
+    }
+
+    /// The image position of the tip for the apparent manipulator x, y
+    /// `xy` um (after backlash), the warp of a bad calibration included.
+    pub(crate) fn warped_px(&self, xy: [f64; 2]) -> [f64; 2] {
+        let mut px = self.tip_px([xy[0], xy[1], 0.0]);
+        if self.warp_px_per_um2 != 0.0 {
+            let dx = xy[0] - self.start_um[0];
+            let dy = xy[1] - self.start_um[1];
+            px[0] += self.warp_px_per_um2 * dy * dy;
+            px[1] += self.warp_px_per_um2 * dx * dx;
+        }
+        px
     }
 
     /// The manipulator (x, y) um that puts the tip at image `px` under the affine part.
@@ -234,6 +254,24 @@ pub struct Truth {
     pub mapping: Mapping,
     /// Every injection so far.
     pub injections: Vec<Injection>,
+    /// Every contact of the pipette with an embryo it was not working on,
+    /// in the order the moves were checked (each move once it has ended).
+    pub contacts: Vec<Contact>,
+    /// Moves of the manipulator and the stage checked for contacts so far.
+    pub moves_checked: usize,
+    /// Manipulator moves the controller's record dropped before they could
+    /// be checked (0 unless nothing read it for thousands of moves).
+    pub moves_unchecked: u64,
+    /// Embryos whose chorion the tip pierced that hold no sample.
+    pub pierced_without_sample: usize,
+}
+
+impl Truth {
+    /// Failures of the pipette against the dish: embryos pierced without a
+    /// sample and contacts with embryos it was not working on.
+    pub fn collisions(&self) -> usize {
+        self.pierced_without_sample + self.contacts.len()
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -244,6 +282,8 @@ struct DishEmbryo {
     target: bool,
     /// Push depth at which this chorion gives way, um.
     pierce_um: f64,
+    /// Focus-drive z of its centre (its field's focal plane), um.
+    plane_z_um: f64,
 }
 
 /// A move of the dish stage: from, to (um), when it starts, when the dish
@@ -255,6 +295,24 @@ pub(crate) struct StageMotion {
     pub start_ns: Nanos,
     pub end_ns: Nanos,
     pub settled_ns: Nanos,
+}
+
+impl StageMotion {
+    /// Where the move has the dish at `t`, um.
+    pub fn at(&self, t: Nanos) -> [f64; 2] {
+        if t >= self.end_ns {
+            return self.to;
+        }
+        let d = (self.to[0] - self.from[0])
+            .abs()
+            .max((self.to[1] - self.from[1]).abs());
+        let t_s = t.saturating_sub(self.start_ns) as f64 * 1e-9;
+        let f = crate::timing::stage_ramp().fraction(d, t_s);
+        [
+            self.from[0] + (self.to[0] - self.from[0]) * f,
+            self.from[1] + (self.to[1] - self.from[1]) * f,
+        ]
+    }
 }
 
 /// Where the tip is, sampled at one instant.
@@ -288,6 +346,7 @@ pub(crate) struct World {
     renderer: Option<Renderer>,
     injections: Vec<Injection>,
     last_frame: Option<u64>,
+    referee: Referee,
 }
 
 impl std::fmt::Debug for World {
@@ -302,12 +361,20 @@ impl std::fmt::Debug for World {
 }
 
 impl World {
-    /// A world drawn from `seed`; `manip_start` is where the manipulator powers up.
-    pub(crate) fn new(seed: u64, opts: &SimOptions, manip_start: [f64; 3], tip_source: TipSource) -> World {
+    /// A world drawn from `seed`; `manip_start` is where the manipulator
+    /// powers up; `moves` is its simulated controller, whose every move the
+    /// world checks for contacts (none: no move is checked).
+    pub(crate) fn new(
+        seed: u64,
+        opts: &SimOptions,
+        manip_start: [f64; 3],
+        tip_source: TipSource,
+        moves: Option<SimHandle>,
+    ) -> World {
         let mut rng = Rng::stream(seed, 0x5157);
-        let (embryos, fields) = layout(&mut rng, opts);
+        let (mut embryos, fields) = layout(&mut rng, opts);
         let tilt = [rng.range(-0.012, 0.012), rng.range(-0.012, 0.012)];
-        let z0 = 4000.0;
+        let z0 = DISH_Z_UM;
         let mut fields = fields;
         for (i, f) in fields.iter_mut().enumerate() {
             let jitter = rng.range(-15.0, 15.0);
@@ -317,6 +384,9 @@ impl World {
                 f.focal_z_um += 2.0 * FOCUS_RANGE_UM.1;
                 f.focusable = false;
             }
+        }
+        for e in &mut embryos {
+            e.plane_z_um = plane_under(&fields, e.center_um, tilt);
         }
         let illumination = Illumination {
             gradient_ratio: rng.range(1.0, opts.max_gradient_ratio.max(1.0)),
@@ -357,7 +427,10 @@ impl World {
             .map(|f| f.focal_z_um.min(FOCUS_RANGE_UM.1))
             .unwrap_or(z0)
             - rng.range(300.0, 700.0);
+        let pipette_angle_deg = rng.range(-6.0, 6.0);
+        let shaft = Shaft::new(pipette_angle_deg, opts.pipette_elevation_deg);
         World {
+            referee: Referee::new(moves, shaft, manip_start, stage_um),
             seed,
             embryos,
             fields,
@@ -366,7 +439,7 @@ impl World {
             glass,
             shadows,
             noise_sigma: opts.noise_sigma.max(0.0),
-            pipette_angle_deg: rng.range(-6.0, 6.0),
+            pipette_angle_deg,
             mapping,
             faults: opts.faults.clone(),
             stage_um,
@@ -393,13 +466,7 @@ impl World {
             }
             return;
         }
-        let d = (m.to[0] - m.from[0]).abs().max((m.to[1] - m.from[1]).abs());
-        let t_s = now_ns.saturating_sub(m.start_ns) as f64 * 1e-9;
-        let f = crate::timing::stage_ramp().fraction(d, t_s);
-        self.stage_um = [
-            m.from[0] + (m.to[0] - m.from[0]) * f,
-            m.from[1] + (m.to[1] - m.from[1]) * f,
-        ];
+        self.stage_um = m.at(now_ns);
     }
 
     /// The fields of the dish.
@@ -440,7 +507,7 @@ impl World {
         match self.current_field() {
             Some(i) => (self.fields[i].focal_z_um, self.fields[i].focusable),
             None => {
-                let z = 4000.0 + self.tilt[0] * self.stage_um[0] + self.tilt[1] * self.stage_um[1];
+                let z = DISH_Z_UM + self.tilt[0] * self.stage_um[0] + self.tilt[1] * self.stage_um[1];
                 (z, true)
             }
         }
@@ -472,13 +539,7 @@ impl World {
         } else {
             [m[0], m[1]]
         };
-        let mut px = map.tip_px([apparent[0], apparent[1], m[2]]);
-        if map.warp_px_per_um2 != 0.0 {
-            let dx = apparent[0] - map.start_um[0];
-            let dy = apparent[1] - map.start_um[1];
-            px[0] += map.warp_px_per_um2 * dy * dy;
-            px[1] += map.warp_px_per_um2 * dx * dx;
-        }
+        let mut px = map.warped_px(apparent);
         if let (Some(n), Some(f)) = (self.faults.tip_lost_after_frame, frame) {
             if f >= n {
                 px[0] += 3.0 * WIDTH as f64;
@@ -590,6 +651,7 @@ impl World {
 
     /// Renders the camera's frame number `frame` into `out`.
     pub(crate) fn grab(&mut self, frame: u64, out: &mut Vec<u8>) {
+        self.referee();
         self.last_frame = Some(frame);
         let tip = self.sample_tip(Some(frame));
         let (scene, _) = self.settle(&tip, true);
@@ -607,6 +669,7 @@ impl World {
     /// Fires the injector at time `t_ns`: records where the tip really is and
     /// deposits a bolus when it is inside a pierced embryo.
     pub(crate) fn inject(&mut self, t_ns: Nanos, pressure_kpa: f64, duration_ms: f64) -> Injection {
+        self.referee();
         let tip = self.sample_tip(self.last_frame);
         let (scene, ids) = self.settle(&tip, true);
         let (plane, _) = self.plane_z();
@@ -657,6 +720,7 @@ impl World {
 
     /// The ground truth now.
     pub(crate) fn truth(&mut self) -> Truth {
+        self.referee();
         let tip = self.peek_tip();
         let (scene, ids) = self.settle(&tip, false);
         let (focal_z_um, focusable) = self.plane_z();
@@ -701,6 +765,10 @@ impl World {
                 && tip.px[1] < HEIGHT as f64,
             mapping: self.mapping.clone(),
             injections: self.injections.clone(),
+            contacts: self.referee.contacts.clone(),
+            moves_checked: self.referee.moves_checked,
+            moves_unchecked: self.referee.moves_dropped,
+            pierced_without_sample: self.pierced_without_sample(),
         }
     }
 }
@@ -710,6 +778,25 @@ fn embryos_inside(embryos: &[EmbryoSpec], p: (f64, f64), h_px: f64) -> bool {
     embryos
         .iter()
         .any(|e| !matches!(e.region_at(p, h_px), Region::Outside | Region::Chorion))
+}
+
+/// Focus-drive z of the dish's embryo plane under `p` (dish um): the focal
+/// plane of the nearest field within a frame of `p` (partial neighbours sit
+/// just beyond their field's border), or of the tilted dish far from any.
+fn plane_under(fields: &[Field], p: [f64; 2], tilt: [f64; 2]) -> f64 {
+    let (hw, hh) = (WIDTH as f64 * UM_PER_PX, HEIGHT as f64 * UM_PER_PX);
+    let nearest = fields
+        .iter()
+        .filter(|f| (f.center_um[0] - p[0]).abs() <= hw && (f.center_um[1] - p[1]).abs() <= hh)
+        .min_by(|a, b| {
+            let d = |f: &Field| (f.center_um[0] - p[0]).hypot(f.center_um[1] - p[1]);
+            d(a).total_cmp(&d(b))
+        });
+    match nearest {
+        Some(f) => f.focal_z_um,
+        // A neighbour beyond every field's frame: the plane the fields were drawn on.
+        None => DISH_Z_UM + tilt[0] * p[0] + tilt[1] * p[1],
+    }
 }
 
 /// Bounding box (min x, min y, max x, max y) of the dish's fields, um.
@@ -823,6 +910,7 @@ fn layout(rng: &mut Rng, opts: &SimOptions) -> (Vec<DishEmbryo>, Vec<Field>) {
             center_um: [0.0, 0.0],
             target,
             pierce_um: rng.range(40.0, 80.0),
+            plane_z_um: 0.0,
         }
     };
     // Field-local pixel position to dish um.

@@ -24,6 +24,9 @@ use crate::status::Status;
 
 /// Keep at most this many received bytes / commands for inspection.
 const LOG_CAP: usize = 1 << 16;
+/// Keep at most this many ended moves for [`Controller::drain_moves`]; older
+/// ones are dropped (and counted) when nobody drains them.
+const MOVE_LOG_CAP: usize = 1 << 12;
 
 /// Settings of the simulated controller.
 #[derive(Debug, Clone, PartialEq)]
@@ -79,6 +82,28 @@ pub struct Motion {
     reply_fault: Option<FaultKind>,
 }
 
+/// A move that has ended (arrived, was interrupted, stalled and was
+/// stopped, or died with the link): the path it took and when it stopped.
+#[derive(Debug, Clone)]
+pub struct EndedMove {
+    /// The move as it was commanded.
+    pub motion: Motion,
+    /// When it stopped, ns (its end, or the interrupt or disconnect).
+    pub stopped: u64,
+}
+
+impl EndedMove {
+    /// Where the move was at `t`, microsteps (its stop point after it stopped).
+    pub fn at(&self, t: u64) -> [i32; 3] {
+        self.motion.at(t.min(self.stopped))
+    }
+
+    /// Where it came to rest, microsteps.
+    pub fn rest(&self) -> [i32; 3] {
+        self.at(self.stopped)
+    }
+}
+
 impl Motion {
     /// Where the move is at `t`, microsteps.
     pub fn at(&self, t: u64) -> [i32; 3] {
@@ -121,6 +146,8 @@ pub struct Controller {
     raw_log: Vec<u8>,
     command_log: Vec<u8>,
     disconnected: bool,
+    ended: VecDeque<EndedMove>,
+    ended_dropped: u64,
 }
 
 impl Controller {
@@ -141,6 +168,8 @@ impl Controller {
             raw_log: Vec::new(),
             command_log: Vec::new(),
             disconnected: false,
+            ended: VecDeque::new(),
+            ended_dropped: 0,
             cfg,
         };
         for f in c.cfg.faults.clone() {
@@ -186,6 +215,16 @@ impl Controller {
     pub fn pending_faults(&self) -> usize {
         self.armed.len()
     }
+    /// Moves the ended-move record dropped because it was full and nobody drained it.
+    pub fn moves_dropped(&self) -> u64 {
+        self.ended_dropped
+    }
+
+    /// Moves every move that has ended by `now`, oldest first, into `out`.
+    pub fn drain_moves(&mut self, now: u64, out: &mut Vec<EndedMove>) {
+        self.advance(now);
+        out.extend(self.ended.drain(..));
+    }
 
     // ---- commands ----
 
@@ -207,6 +246,7 @@ impl Controller {
         self.advance(now);
         if let Some(m) = self.motion.take() {
             self.pos = m.at(now);
+            self.record_end(m, now);
         }
         self.disconnected = true;
         self.tx.clear();
@@ -289,6 +329,7 @@ impl Controller {
                     FaultKind::Disconnect => {
                         self.pos = m.at(t);
                         self.motion = None;
+                        self.record_end(m, t);
                         self.disconnected = true;
                         self.tx.clear();
                         return;
@@ -304,15 +345,26 @@ impl Controller {
             }
             self.pos = m.to;
             self.motion = None;
-            self.reply(m.end, vec![CR], m.reply_fault);
+            let (end, reply_fault) = (m.end, m.reply_fault);
+            self.record_end(m, end);
+            self.reply(end, vec![CR], reply_fault);
             // Commands that arrived during the move are taken up when it ends.
-            self.parse(m.end);
+            self.parse(end);
         }
+    }
+
+    fn record_end(&mut self, motion: Motion, stopped: u64) {
+        if self.ended.len() >= MOVE_LOG_CAP {
+            self.ended.pop_front();
+            self.ended_dropped += 1;
+        }
+        self.ended.push_back(EndedMove { motion, stopped });
     }
 
     fn interrupt(&mut self, now: u64) {
         if let Some(m) = self.motion.take() {
             self.pos = m.at(now);
+            self.record_end(m, now);
         }
         self.stalled = false;
         self.log_command(INTERRUPT);

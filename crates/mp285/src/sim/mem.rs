@@ -14,7 +14,7 @@ use clock::{Clock, SimClock};
 
 use crate::driver::{Config, Driver};
 use crate::error::Error;
-use crate::sim::controller::{Controller, SimConfig};
+use crate::sim::controller::{Controller, EndedMove, Motion, SimConfig};
 use crate::sim::fault::Fault;
 use crate::status::Status;
 
@@ -85,6 +85,21 @@ impl SimHandle {
         let ctl = self.shared.ctl();
         let div = f64::from(ctl.status().step_div.max(1));
         ctl.position_at(now).map(|s| f64::from(s) / div)
+    }
+
+    /// Every move that has ended since the last call, oldest first, into
+    /// `out`; returns how many the controller dropped unread (its record is
+    /// bounded), in all.
+    pub fn drain_moves(&self, out: &mut Vec<EndedMove>) -> u64 {
+        let now = self.clock.now_ns();
+        let mut ctl = self.shared.ctl();
+        ctl.drain_moves(now, out);
+        ctl.moves_dropped()
+    }
+
+    /// The move under way now, if any.
+    pub fn current_move(&self) -> Option<Motion> {
+        self.shared.ctl().motion().cloned()
     }
 
     /// True while a move runs (or is stalled).

@@ -11,7 +11,7 @@ mod mem;
 mod pty;
 mod ramp;
 
-pub use controller::{Controller, Motion, SimConfig};
+pub use controller::{Controller, EndedMove, Motion, SimConfig};
 pub use fault::{Fault, FaultKind, FaultParseError};
 pub use mem::{in_memory, in_memory_with, MemPort, SimHandle, MEM_READ_TIMEOUT_NS};
 #[cfg(unix)]

@@ -7,6 +7,8 @@
 //! [`TipSource`] whenever the world needs the tip. Positions are functions
 //! of time while moves run, because the controllers interpolate them.
 
+use mp285::sim::SimHandle;
+
 use crate::options::SimOptions;
 use crate::world::{Field, Injection, TipSource, Truth, World};
 use rig::Nanos;
@@ -29,10 +31,12 @@ pub fn manipulator_start_um(seed: u64) -> [f64; 3] {
 
 impl HilWorld {
     /// The world of `seed`; `tip` reads the manipulator's position now, um,
-    /// and must start at [`manipulator_start_um`]`(seed)`.
-    pub fn new(seed: u64, opts: &SimOptions, tip: TipSource) -> HilWorld {
+    /// and must start at [`manipulator_start_um`]`(seed)`; `moves` is the
+    /// manipulator's simulated controller, whose every move the world checks
+    /// for contacts with the embryos (none: no move is checked).
+    pub fn new(seed: u64, opts: &SimOptions, tip: TipSource, moves: Option<SimHandle>) -> HilWorld {
         HilWorld {
-            world: World::new(seed, opts, manipulator_start_um(seed), tip),
+            world: World::new(seed, opts, manipulator_start_um(seed), tip, moves),
         }
     }
 

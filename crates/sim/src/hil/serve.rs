@@ -49,16 +49,19 @@ pub struct HilTruth {
     pub into_cell: usize,
     /// Pulses anywhere else (medium, chorion, perivitelline space).
     pub missed: usize,
-    /// Embryos the tip went into without injecting them.
+    /// Embryos the tip went into without injecting them, and contacts of
+    /// the tip or the shaft with embryos it was not working on.
     pub collisions: usize,
+    /// The contacts among the collisions.
+    pub contacts: usize,
 }
 
 impl HilTruth {
     /// The one JSON line `rig-sim` prints at exit.
     pub fn json_line(&self) -> String {
         format!(
-            "{{\"shots\": {}, \"into_yolk\": {}, \"into_cell\": {}, \"missed\": {}, \"collisions\": {}}}",
-            self.shots, self.into_yolk, self.into_cell, self.missed, self.collisions
+            "{{\"shots\": {}, \"into_yolk\": {}, \"into_cell\": {}, \"missed\": {}, \"collisions\": {}, \"contacts\": {}}}",
+            self.shots, self.into_yolk, self.into_cell, self.missed, self.collisions, self.contacts
         )
     }
 }
@@ -131,10 +134,12 @@ impl HilRig {
     /// When a pseudo-terminal, the camera's port or a thread cannot be had,
     /// or the dish does not fit the MP-285 stage's travel.
     pub fn start(seed: u64, opts: &SimOptions) -> io::Result<HilRig> {
+        opts.validate()
+            .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e.to_string()))?;
         let manipulator = controller(super::manipulator_start_um(seed))?;
         let h = manipulator.handle().clone();
         let tip: TipSource = Arc::new(move || h.position_um());
-        let world = HilWorld::new(seed, opts, tip);
+        let world = HilWorld::new(seed, opts, tip, Some(manipulator.handle().clone()));
         let fields = world.fields().to_vec();
         let travel = f64::from(SimConfig::default().limit_steps) / 25.0;
         if let Some(f) = fields
@@ -223,8 +228,8 @@ impl HilRig {
 
     /// The ground truth so far.
     pub fn truth(&self) -> HilTruth {
-        let mut w = self.shared.world_now();
-        let injections = w.truth().injections;
+        let truth = self.shared.world_now().truth();
+        let injections = &truth.injections;
         let count = |r: Region| injections.iter().filter(|i| i.site == r).count();
         let (into_yolk, into_cell) = (count(Region::Yolk), count(Region::Cap));
         HilTruth {
@@ -232,7 +237,8 @@ impl HilRig {
             into_yolk,
             into_cell,
             missed: injections.len() - into_yolk - into_cell,
-            collisions: w.pierced_without_sample(),
+            collisions: truth.collisions(),
+            contacts: truth.contacts.len(),
         }
     }
 
