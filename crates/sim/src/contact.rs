@@ -27,9 +27,11 @@
 //! the shaft's widest, a few um for the tip.
 //!
 //! The shaft is checked analytically, piece by piece: the cone in pieces of
-//! [`CONE_PIECE_UM`], each taken at its widest radius (at most 1 um too
-//! wide), the cylinder in one; a piece touches when the ray's interval inside
-//! the grown ellipsoid overlaps the piece. The tip's path is sampled every
+//! [`CONE_PIECE_UM`], the cylinder in one; a piece of radius r touches when
+//! the axis's interval inside the ellipsoid grown by r overlaps the piece. A
+//! cone piece taken at its widest radius that touches, and at its narrowest
+//! that does not, is split until [`CONE_REFINE_UM`] long (then it is taken
+//! at its widest, too wide by 0.005 um at most). The tip's path is sampled every
 //! [`PATH_STEP_UM`] or finer, so a graze shallower than
 //! `PATH_STEP_UM^2 / (8 R)` (about 0.005 um for a 600 um chorion) can pass
 //! between two samples.
@@ -46,6 +48,8 @@ pub const SHAFT_TAPER_UM: f64 = 3000.0;
 pub const PATH_STEP_UM: f64 = 5.0;
 /// Length of one piece of the shaft's cone in the analytic check, um.
 pub const CONE_PIECE_UM: f64 = 100.0;
+/// A piece in doubt is split down to this length, um.
+pub const CONE_REFINE_UM: f64 = 0.5;
 
 /// Which part of the pipette touched an embryo.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -100,6 +104,27 @@ pub struct Body {
 }
 
 impl Body {
+    /// The solid of the chorion of `spec` (sizes in pixels of `um_per_px`)
+    /// centred at dish `center_um`, its centre at focus-drive `plane_z_um`:
+    /// the outer surface of the ring `region_at` calls chorion.
+    pub fn of_spec(
+        id: usize,
+        spec: &synth::EmbryoSpec,
+        center_um: [f64; 2],
+        plane_z_um: f64,
+        um_per_px: f64,
+    ) -> Body {
+        let (a, b) = spec.semi_axes_px();
+        let c = 0.5 * (a + b);
+        let grow = 1.0 + 0.5 * spec.chorion_thickness_px.max(1.0) / c.max(1e-9);
+        Body {
+            id,
+            center: [center_um[0], center_um[1], plane_z_um],
+            semi: [a, b, c].map(|v| v * grow * um_per_px),
+            angle_rad: spec.angle_deg.to_radians(),
+        }
+    }
+
     fn local(&self, p: [f64; 3]) -> [f64; 3] {
         let (s, c) = self.angle_rad.sin_cos();
         let (dx, dy) = (p[0] - self.center[0], p[1] - self.center[1]);
@@ -159,13 +184,30 @@ impl Body {
                 return false;
             }
             let s1 = (s0 + CONE_PIECE_UM).min(shaft.cone_len);
-            if let Some((a, b)) = self.ray_interval(p, d, shaft.radius_at(s1)) {
-                if a <= s1 && b >= s0 {
-                    return true;
-                }
+            if self.piece_touches(p, shaft, s0, s1) {
+                return true;
             }
             k += 1;
         }
+    }
+
+    /// True when the shaft's cone between `s0` and `s1` um up from the tip
+    /// at `p` touches: the piece at its widest misses, or at its narrowest
+    /// touches, or it is split in two until it is [`CONE_REFINE_UM`] long
+    /// (then its widest radius decides, at most `CONE_REFINE_UM * slope` too wide).
+    fn piece_touches(&self, p: [f64; 3], shaft: &Shaft, s0: f64, s1: f64) -> bool {
+        let overlaps = |r: f64| {
+            self.ray_interval(p, shaft.dir, r)
+                .is_some_and(|(a, b)| a <= s1 && b >= s0)
+        };
+        if !overlaps(shaft.radius_at(s1)) {
+            return false;
+        }
+        if overlaps(shaft.radius_at(s0)) || s1 - s0 <= CONE_REFINE_UM {
+            return true;
+        }
+        let mid = 0.5 * (s0 + s1);
+        self.piece_touches(p, shaft, s0, mid) || self.piece_touches(p, shaft, mid, s1)
     }
 }
 
@@ -287,3 +329,7 @@ pub fn samples_for(path_um: f64) -> usize {
         2
     }
 }
+
+#[cfg(test)]
+#[path = "contact_tests.rs"]
+mod tests;

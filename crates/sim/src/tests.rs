@@ -396,3 +396,109 @@ fn a_big_dish_stays_inside_the_stage_travel() {
         }
     }
 }
+
+/// The first field's target, the tip moved to `side_px` of it (px from its
+/// centre) `height_um` above the embryos' plane by way of a point above it.
+fn beside_first_target(r: &mut SimRig, side_px: [f64; 2], height_um: f64) -> TrueEmbryo {
+    let t = r.truth();
+    let Some(e) = t.embryos.iter().find(|e| e.target && e.whole).cloned() else {
+        panic!("no target in view")
+    };
+    r.manipulator.set_velocity_um_s(2000.0).ok();
+    let px = [e.center_px[0] + side_px[0], e.center_px[1] + side_px[1]];
+    for h in [700.0, height_um] {
+        if let Err(err) = r.manipulator.move_to_um(target_for(r, px, h)) {
+            panic!("move: {err}");
+        }
+    }
+    e
+}
+
+#[test]
+fn a_move_straight_through_an_embryo_is_a_contact_and_over_it_is_not() {
+    for (height_um, through) in [(0.0, true), (700.0, false)] {
+        let mut r = rig(5, &SimOptions::default());
+        let a0 = 0.5 * r.truth().embryos[0].axes_px[0];
+        let e = beside_first_target(&mut r, [a0 + 40.0, 0.0], 700.0);
+        let a = 0.5 * e.axes_px[0];
+        let right = [e.center_px[0] + a + 40.0, e.center_px[1]];
+        let left = [e.center_px[0] - a - 40.0, e.center_px[1]];
+        for px in [right, right, left] {
+            let m = target_for(&r, px, height_um);
+            if let Err(err) = r.manipulator.move_to_um(m) {
+                panic!("move: {err}");
+            }
+        }
+        let t = r.truth();
+        assert!(t.moves_checked >= 4, "{} moves checked", t.moves_checked);
+        let on_e: Vec<&Contact> = t.contacts.iter().filter(|c| c.embryo == e.id).collect();
+        if through {
+            assert_eq!(on_e.len(), 1, "{:?}", t.contacts);
+            assert_eq!(
+                (on_e[0].part, on_e[0].mover),
+                (ContactPart::Tip, Mover::Manipulator)
+            );
+            assert!(on_e[0].height_um.abs() < 50.0, "{:?}", on_e[0]);
+            assert_eq!(t.collisions(), t.contacts.len());
+        } else {
+            assert_eq!(t.contacts, [], "above the tops");
+        }
+    }
+}
+
+#[test]
+fn going_into_the_embryo_and_back_out_is_no_contact() {
+    let mut r = rig(5, &SimOptions::default());
+    let a = 0.5 * r.truth().embryos[0].axes_px[0];
+    let e = beside_first_target(&mut r, [a + 40.0, 0.0], 0.0);
+    let out = [e.center_px[0] + 0.5 * e.axes_px[0] + 40.0, e.center_px[1]];
+    let mut f = Frame::new();
+    for px in [e.yolk_center_px, out] {
+        if let Err(err) = r.manipulator.move_to_um(target_for(&r, px, 0.0)) {
+            panic!("move: {err}");
+        }
+        r.camera.grab(&mut f).ok();
+    }
+    let t = r.truth();
+    assert!(t.embryos.iter().any(|x| x.id == e.id && x.pierced), "it went in");
+    assert_eq!(t.contacts, []);
+    assert!(t.moves_checked >= 4);
+}
+
+#[test]
+fn the_dish_moved_under_a_lowered_tip_is_a_contact_of_the_stage() {
+    let mut r = rig(5, &SimOptions::default());
+    let a = 0.5 * r.truth().embryos[0].axes_px[0];
+    let e = beside_first_target(&mut r, [a + 40.0, 0.0], 0.0);
+    assert_eq!(r.truth().contacts, []);
+    // The dish slides right under the tip by the embryo's width and more:
+    // the embryo passes through where the tip is.
+    let s = r.truth().stage_um;
+    let shift_um = (2.0 * (0.5 * e.axes_px[0]) + 80.0) * UM_PER_PX;
+    r.stage.move_to_um([s[0] - shift_um, s[1]]).ok();
+    let t = r.truth();
+    let on_e: Vec<&Contact> = t.contacts.iter().filter(|c| c.embryo == e.id).collect();
+    assert_eq!(on_e.len(), 1, "{:?}", t.contacts);
+    assert_eq!((on_e[0].part, on_e[0].mover), (ContactPart::Tip, Mover::Stage));
+}
+
+#[test]
+fn the_pipette_elevation_is_checked() {
+    for bad in [4.9, 85.5, f64::NAN, -30.0] {
+        let opts = SimOptions {
+            pipette_elevation_deg: bad,
+            ..SimOptions::default()
+        };
+        match SimRig::new(1, &opts) {
+            Ok(_) => panic!("elevation {bad} accepted"),
+            Err(e) => assert!(e.to_string().contains("pipette: elevation deg"), "{e}"),
+        }
+    }
+    for good in [5.0, 30.0, 85.0] {
+        let opts = SimOptions {
+            pipette_elevation_deg: good,
+            ..SimOptions::default()
+        };
+        assert!(SimRig::new(1, &opts).is_ok(), "elevation {good}");
+    }
+}

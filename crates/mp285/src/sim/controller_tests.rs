@@ -187,3 +187,39 @@ fn with_an_acceleration_moves_ramp_up_and_take_longer() {
     assert_eq!(c.position_at(2_600 * MS), [12_500, 0, 0], "halfway at half time");
     assert!(c.motion().is_some_and(|m| m.end == 5_200 * MS));
 }
+
+#[test]
+fn ended_moves_are_kept_with_their_path_and_where_they_stopped() {
+    let mut c = Controller::new(SimConfig::default());
+    let mut ended = Vec::new();
+    // 1000 um along x at 200 um/s: 5 s, arrives.
+    c.handle_bytes(0, &Command::Move([25_000, 0, 0]).encode());
+    c.drain_moves(2_000 * MS, &mut ended);
+    assert!(ended.is_empty(), "a move under way has not ended");
+    assert_eq!(c.motion().map(|m| m.start), Some(0));
+    c.drain_moves(6_000 * MS, &mut ended);
+    assert_eq!(ended.len(), 1);
+    let m = &ended[0];
+    assert_eq!(
+        (m.motion.from, m.motion.to, m.stopped),
+        ([0; 3], [25_000, 0, 0], 5_000 * MS)
+    );
+    assert_eq!(m.at(2_500 * MS), [12_500, 0, 0]);
+    // Along y, interrupted after 2 s: stopped 400 um along, where it rests.
+    c.handle_bytes(6_000 * MS, &Command::Move([25_000, 50_000, 0]).encode());
+    c.handle_bytes(8_000 * MS, &[0x03]);
+    ended.clear();
+    c.drain_moves(9_000 * MS, &mut ended);
+    assert_eq!(ended.len(), 1);
+    assert_eq!(ended[0].stopped, 8_000 * MS);
+    assert_eq!(ended[0].rest(), [25_000, 10_000, 0]);
+    assert_eq!(
+        ended[0].at(20_000 * MS),
+        [25_000, 10_000, 0],
+        "no further after the stop"
+    );
+    ended.clear();
+    c.drain_moves(10_000 * MS, &mut ended);
+    assert!(ended.is_empty(), "each ended move is given once");
+    assert_eq!(c.moves_dropped(), 0);
+}

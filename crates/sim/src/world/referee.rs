@@ -100,17 +100,7 @@ impl World {
         self.embryos
             .iter()
             .enumerate()
-            .map(|(id, e)| {
-                let (a, b) = e.spec.semi_axes_px();
-                let c = 0.5 * (a + b);
-                let grow = 1.0 + 0.5 * e.spec.chorion_thickness_px.max(1.0) / c.max(1e-9);
-                Body {
-                    id,
-                    center: [e.center_um[0], e.center_um[1], e.plane_z_um],
-                    semi: [a, b, c].map(|v| v * grow * UM_PER_PX),
-                    angle_rad: e.spec.angle_deg.to_radians(),
-                }
-            })
+            .map(|(id, e)| Body::of_spec(id, &e.spec, e.center_um, e.plane_z_um, UM_PER_PX))
             .collect()
     }
 
