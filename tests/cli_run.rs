@@ -78,7 +78,13 @@ fn a_simulated_run_injects_every_embryo_and_writes_its_files() {
                 (a[0].as_f64().expect("x"), a[1].as_f64().expect("y"))
             };
             let (t, start, tip) = (xy("target_px"), xy("tip_start_px"), xy("tip_px"));
-            assert!((t.0 - start.0).hypot(t.1 - start.1) > 100.0, "{r}");
+            // Beside the embryo, unless its approach point was out of view
+            // (placed by the map): then the first sighting is at the target.
+            let unseen = format!("embryo {}: approach point out of view", r["embryo"]);
+            assert!(
+                (t.0 - start.0).hypot(t.1 - start.1) > 100.0 || stderr.contains(&unseen),
+                "{r}"
+            );
             assert!((t.0 - tip.0).hypot(t.1 - tip.1) <= 3.0, "{r}");
             assert_ne!(t, tip, "the tip seen, not the target: {r}");
         }

@@ -808,11 +808,19 @@ impl RigFile {
             );
         }
         let ranges = [
-            ("pipette.lift_um", p.lift_um, 10.0, 5_000.0),
-            ("pipette.approach_margin_um", p.approach_margin_um, 0.0, 1_000.0),
+            ("pipette.lift_um", Some(p.lift_um), 10.0, 5_000.0),
+            (
+                "pipette.approach_margin_um",
+                Some(p.approach_margin_um),
+                0.0,
+                1_000.0,
+            ),
             ("pipette.penetration_step_um", p.penetration_step_um, 1.0, 1_000.0),
         ];
-        for (key, v, lo, hi) in ranges {
+        for (key, v, lo, hi) in ranges
+            .into_iter()
+            .filter_map(|(k, v, lo, hi)| Some((k, v?, lo, hi)))
+        {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return c.fail(
                     key,

@@ -22,8 +22,9 @@ pub struct PipetteSection {
     pub lift_um: f64,
     /// How far outside the chorion the tip stops before it goes in, um.
     pub approach_margin_um: f64,
-    /// The step along the insertion line while penetrating, um.
-    pub penetration_step_um: f64,
+    /// The step along the insertion line while penetrating, um; absent:
+    /// one stroke from the approach point to the target.
+    pub penetration_step_um: Option<f64>,
 }
 
 impl Default for PipetteSection {
@@ -33,7 +34,7 @@ impl Default for PipetteSection {
             angle_deg: 0.0,
             lift_um: 800.0,
             approach_margin_um: 60.0,
-            penetration_step_um: 150.0,
+            penetration_step_um: None,
         }
     }
 }

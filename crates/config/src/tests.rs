@@ -410,7 +410,7 @@ fn the_pipette_target_and_stage_tables_reach_the_job() {
     assert_eq!(job.pipette.axis_deg, 170.0, "left is 180, turned by -10");
     assert_eq!(job.pipette.lift_um, 600.0);
     assert_eq!(job.pipette.approach_margin_px, 20.0, "50 um at 2.5 um/px");
-    assert_eq!(job.pipette.penetrate_step_um, 80.0);
+    assert_eq!(job.pipette.penetrate_step_um, Some(80.0));
     assert_eq!(job.target, control::Target::Cell);
     assert_eq!(job.fields_um, vec![[0.0, 0.0]], "a fixed stage has one field");
     job.validate().expect("job valid");

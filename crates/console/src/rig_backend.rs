@@ -386,8 +386,8 @@ where
         // Where the sequence would inject first, by the job's own aim.
         let target = seen
             .first
-            .and_then(|i| control::geometry::target_point(&embryos[i], self.cfg.target))
-            .map(|p| ([p.0, p.1], seq));
+            .and_then(|i| control::geometry::aim_point(&embryos[i], self.cfg.target))
+            .map(|(p, _)| ([p.0, p.1], seq));
         out.publish(Event::Target(target));
         Ok(format!(
             "{} embryo(s) ({} dead) in {:.0} ms; tip {}",

@@ -327,9 +327,12 @@ pub struct PipetteConfig {
     /// Distance (px) outside the chorion of the approach point, where the
     /// tip is lowered and the servo takes it before penetrating.
     pub approach_margin_px: f64,
-    /// Step (um) along the insertion line while penetrating; the tip is
-    /// tracked after each.
-    pub penetrate_step_um: f64,
+    /// Step (um) along the insertion line while penetrating, the tip
+    /// tracked after each; `None` (the default): one stroke from the
+    /// approach point to the target. The servo at the target corrects
+    /// either way; the frames along the way are only logged, and a single
+    /// stroke dents the chorion less than a slow push.
+    pub penetrate_step_um: Option<f64>,
     /// Manipulator speed (um/s) while penetrating; `None`: the travel speed.
     pub penetrate_speed_um_s: Option<f64>,
 }
@@ -341,7 +344,7 @@ impl Default for PipetteConfig {
             entry: EntrySide::Right,
             lift_um: 800.0,
             approach_margin_px: 30.0,
-            penetrate_step_um: 150.0,
+            penetrate_step_um: None,
             penetrate_speed_um_s: None,
         }
     }
@@ -374,11 +377,13 @@ impl PipetteConfig {
                 return bad(format!("{name} must be a finite number >= 0, got {}", Num(v)));
             }
         }
-        if !(self.penetrate_step_um.is_finite() && self.penetrate_step_um > 0.0) {
-            return bad(format!(
-                "pipette.penetrate_step_um must be a positive number, got {}",
-                Num(self.penetrate_step_um)
-            ));
+        if let Some(v) = self.penetrate_step_um {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!(
+                    "pipette.penetrate_step_um must be a positive number, got {}",
+                    Num(v)
+                ));
+            }
         }
         if let Some(v) = self.penetrate_speed_um_s {
             if !(v.is_finite() && v > 0.0) {

@@ -8,10 +8,9 @@ use rig::{Camera, FocusDrive, Injector, Manipulator, Stage};
 use vision::Embryo;
 
 use crate::calibrate::Calibration;
-use crate::config::Target;
 use crate::fault::{Device, StepError};
 use crate::field::FieldFocus;
-use crate::geometry::{approach_through, dist, line_points, target_point};
+use crate::geometry::{aim_point, approach_through, dist, line_points};
 use crate::job::{Job, Sightings};
 use crate::report::{EmbryoReport, Outcome};
 use crate::sink::{Event, Level};
@@ -122,14 +121,12 @@ where
             self.skip(row, "dead (opaque) embryo".into());
             return Ok(());
         }
-        let target = match target_point(e, self.cfg.target) {
-            Some(t) => t,
-            // The chorion's centre lies in the yolk of a typical embryo: a
-            // yolk the detector could not outline is aimed at there, and said so.
-            None if self.cfg.target == Target::Yolk => {
+        let target = match aim_point(e, self.cfg.target) {
+            Some((t, false)) => t,
+            Some((t, true)) => {
                 let msg = format!("embryo {index}: no yolk outlined: aimed at the chorion's centre");
                 self.log(Level::Warn, &msg);
-                e.center
+                t
             }
             None => {
                 let why = format!("no {} found in this embryo", self.cfg.target);
@@ -215,6 +212,8 @@ where
         };
         self.enter(State::LocateTip, Some(index));
         let near_edge = !self.trackable(approach);
+        // Where the re-check saw the tip at the approach point, if it did.
+        let mut at_approach = None;
         if near_edge {
             // The approach point is where the tip cannot be seen: check the map
             // above the embryo instead, raised clear of it with the focus raised alike.
@@ -223,7 +222,7 @@ where
         } else {
             // Beside the embryo, outside its chorion: lowering there is safe.
             self.travel_to(approach, z).map_err(|e| (State::LocateTip, e))?;
-            self.recheck_offset(z).map_err(|e| (State::LocateTip, e))?;
+            at_approach = self.recheck_offset(z).map_err(|e| (State::LocateTip, e))?;
         }
         self.budget(t0).map_err(|e| (State::LocateTip, e))?;
 
@@ -234,6 +233,10 @@ where
             self.travel_to(approach, z).map_err(|e| (State::Approach, e))?;
             let msg = format!("embryo {index}: approach point out of view, placed by the map");
             self.log(Level::Warn, &msg);
+        } else if let Some(tip) = at_approach.filter(|&t| dist(t, approach) <= self.cfg.servo_tol_px) {
+            // Seen within tolerance by the re-check: the servo's first look
+            // would see the same, after a move of a fraction of a pixel.
+            self.servo_report(index, 0, approach, tip);
         } else {
             self.servo(index, approach, z, Accuracy::Closed)
                 .map_err(|e| (State::Approach, e))?;
@@ -241,8 +244,10 @@ where
         self.budget(t0).map_err(|e| (State::Approach, e))?;
 
         self.enter(State::Penetrate, Some(index));
-        let step_px = self.cfg.pipette.penetrate_step_um * self.px_per_um();
-        let pts = line_points(approach, target, step_px);
+        let pts = match self.cfg.pipette.penetrate_step_um {
+            Some(step) => line_points(approach, target, step * self.px_per_um()),
+            None => vec![target],
+        };
         for p in &pts[..pts.len().saturating_sub(1)] {
             let um = self.px_to_um(*p, z).map_err(|e| (State::Penetrate, e))?;
             self.move_manip(um).map_err(|e| (State::Penetrate, e))?;
@@ -339,7 +344,8 @@ where
 
     /// Finds the tip where the map predicts it and corrects the map's offset;
     /// a drift larger than allowed means the map is stale: recalibrate.
-    fn recheck_offset(&mut self, z: f64) -> Result<(), StepError> {
+    /// Returns where the tip was seen, `None` after a recalibration.
+    fn recheck_offset(&mut self, z: f64) -> Result<Option<(f64, f64)>, StepError> {
         let pos = self.manip_position()?;
         if (pos[2] - z).abs() > 1.0 {
             // Raised from travel: the tip is sharp only in the working plane.
@@ -361,13 +367,13 @@ where
                 &format!("tip {drift:.1} px from where the map puts it: recalibrating"),
             );
             self.enter(State::Calibrate, None);
-            return self.calibrate();
+            return self.calibrate().map(|()| None);
         }
         if let Some(c) = self.calibration.as_mut() {
             c.map.t[0] += d[0];
             c.map.t[1] += d[1];
         }
-        Ok(())
+        Ok(Some(m.tip))
     }
 
     /// The map re-checked with the tip raised above pixel `p` (which must be
@@ -386,7 +392,7 @@ where
         let r = self.recheck_offset(high);
         self.sightings = sightings;
         self.move_focus(focus0)?;
-        r
+        r.map(|_| ())
     }
 
     /// Raised travel to above `p`, then down into plane `z`.

@@ -17,6 +17,18 @@ pub fn target_point(embryo: &Embryo, target: Target) -> Option<(f64, f64)> {
     }
 }
 
+/// The pixel the job aims at in `embryo` for `target`, and whether it is
+/// the fallback: a yolk the detector could not outline is aimed at the
+/// chorion's centre, which lies in the yolk of a typical embryo (the caller
+/// says so). `None` when there is nothing to aim at (no cell found).
+pub fn aim_point(embryo: &Embryo, target: Target) -> Option<((f64, f64), bool)> {
+    match (target_point(embryo, target), target) {
+        (Some(p), _) => Some((p, false)),
+        (None, Target::Yolk) => Some((embryo.center, true)),
+        (None, _) => None,
+    }
+}
+
 /// Distance from an ellipse's centre to its boundary in direction `theta_rad`.
 ///
 /// `axes` are full lengths (major, minor) and `angle_deg` the major axis's
@@ -264,6 +276,12 @@ mod tests {
             "no yolk seen: no yolk to aim at"
         );
         assert_eq!(target_point(&e, Target::Cell), None);
+        assert_eq!(
+            aim_point(&e, Target::Yolk),
+            Some(((500.0, 400.0), true)),
+            "fallback"
+        );
+        assert_eq!(aim_point(&e, Target::Cell), None, "no cell: nothing to aim at");
         let part = |center| vision::Ellipse {
             center,
             axes: (300.0, 280.0),
@@ -274,6 +292,8 @@ mod tests {
         assert_eq!(target_point(&e, Target::Yolk), Some((480.0, 420.0)));
         assert_eq!(target_point(&e, Target::Cell), Some((560.0, 300.0)));
         assert_eq!(target_point(&e, Target::Center), Some((500.0, 400.0)));
+        assert_eq!(aim_point(&e, Target::Yolk), Some(((480.0, 420.0), false)));
+        assert_eq!(aim_point(&e, Target::Cell), Some(((560.0, 300.0), false)));
     }
 
     #[test]

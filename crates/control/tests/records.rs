@@ -338,31 +338,6 @@ fn a_stop_request_withdraws_the_pipette_and_stops_before_anything_else() {
 }
 
 #[test]
-fn an_embryo_whose_yolk_is_not_outlined_is_aimed_at_its_centre_and_said_so() {
-    // Seed 8016's second embryo: the detector finds its chorion but no yolk
-    // (seen in a held-out soak, where it used to be skipped).
-    let opts = SimOptions {
-        embryos: 12,
-        ..SimOptions::default()
-    };
-    let mut sim = SimRig::new(8016, &opts).expect("sim opens");
-    let mut cfg = config(&sim);
-    cfg.max_embryos = Some(2);
-    let mut sink = MemorySink::default();
-    let (report, _) = run_with(&mut sim, cfg, &mut sink, Cancel::new());
-    let warned = logs(&sink, Level::Warn);
-    assert!(
-        warned
-            .iter()
-            .any(|m| m.contains("no yolk outlined: aimed at the chorion's centre")),
-        "{warned:?}"
-    );
-    assert_eq!(report.injected(), 2, "{:?}", report.rows);
-    let tally = Tally::of(&sim.truth().injections, Aim::Yolk);
-    assert_eq!((tally.shots, tally.into_yolk), (2, 2), "{tally:?}");
-}
-
-#[test]
 fn a_tip_lost_under_the_cell_after_a_sighting_is_placed_by_the_map_not_failed() {
     // Seed 3 aimed at the cells: on two embryos the tip, seen once on the
     // way in, is lost under the cell's texture; it used to fail the embryo.

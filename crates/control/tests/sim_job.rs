@@ -111,20 +111,36 @@ fn a_bad_calibration_stops_safely() {
     assert!(sim.truth().injections.is_empty());
 }
 
+/// How many MP-285 moves a run sent before it first entered `state`.
+fn moves_before(sink: &MemorySink, state: State) -> u32 {
+    let mut moves = 0;
+    for (_, e) in &sink.events {
+        match e {
+            control::sink::Recorded::State { state: s, .. } if *s == state => return moves,
+            control::sink::Recorded::Wire(w)
+                if w.device == "mp285" && w.sent && w.bytes.first() == Some(&b'm') =>
+            {
+                moves += 1;
+            }
+            _ => {}
+        }
+    }
+    panic!("the run never entered {state:?}");
+}
+
 #[test]
 fn an_mp285_timeout_mid_servo_withdraws_and_stops_safely() {
-    let stall = mp285::sim::Fault {
-        kind: mp285::sim::FaultKind::StallMove,
-        nth: 38,
-    };
-    let opts = SimOptions {
+    let mut opts = SimOptions {
         embryos: 2,
-        faults: SimFaults {
-            mp285: vec![stall],
-            ..SimFaults::default()
-        },
         ..SimOptions::default()
     };
+    // The stroke into the first embryo, however many moves it takes to get there.
+    let (_, _, clean) = run(5, &opts);
+    let stall = mp285::sim::Fault {
+        kind: mp285::sim::FaultKind::StallMove,
+        nth: moves_before(&clean, State::Penetrate) + 1,
+    };
+    opts.faults.mp285 = vec![stall];
     let (sim, report, sink) = run(5, &opts);
     assert!(report.safe_stopped, "{:?}", report.rows);
     let reason = report.stop_reason.clone().unwrap_or_default();
