@@ -154,7 +154,8 @@ impl Body {
             c += q[i] * q[i] * k;
         }
         let disc = b * b - 4.0 * a * c;
-        if !(a > 0.0) || !(disc >= 0.0) {
+        // NaN-safe: a degenerate or non-finite ray meets nothing.
+        if a.is_nan() || a <= 0.0 || disc.is_nan() || disc < 0.0 {
             return None;
         }
         let root = disc.sqrt();
