@@ -79,6 +79,8 @@ fn run_config_injects_every_embryo_of_the_hil_rig_into_the_yolk() {
     assert_eq!(truth["shots"], embryos, "{truth}");
     assert_eq!(truth["into_yolk"], embryos, "{truth}");
     assert_eq!(truth["collisions"], 0, "{truth}");
+    // The referee saw the manipulator's moves through its pseudo-terminal.
+    assert!(truth["moves_checked"].as_u64() > Some(20), "{truth}");
     let n = assert_log_time_monotonic(&log);
     assert!(n > 100, "{n} messages");
     // The accepted calibration went back into the file, the rest kept.

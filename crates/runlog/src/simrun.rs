@@ -112,3 +112,49 @@ pub fn truth_json(truth: &sim::Truth, aim: Aim) -> serde_json::Value {
         "contact_events": contacts,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rig::Manipulator as _;
+
+    #[test]
+    fn the_truth_carries_every_contact_among_the_collisions() {
+        let run = SimRun {
+            seed: 5,
+            embryos: 1,
+            envelope_um: None,
+            pipette_elevation_deg: sim::PIPETTE_ELEVATION_DEG,
+        };
+        let mut sim = dish(run).expect("the simulated rig");
+        let t = sim.truth();
+        let e = t
+            .embryos
+            .iter()
+            .find(|e| e.target)
+            .cloned()
+            .expect("a target in view");
+        let m = &t.mapping;
+        // Beside the embryo above the tops, down to its plane, then straight through it.
+        let a = 0.5 * e.axes_px[0] + 40.0;
+        for (dx, h) in [(a, 700.0), (a, 0.0), (-a, 0.0)] {
+            let xy = m
+                .manipulator_xy_for([e.center_px[0] + dx, e.center_px[1]])
+                .expect("an invertible mapping");
+            let z = t.focal_z_um + h - m.z_offset_um;
+            sim.manipulator.move_to_um([xy[0], xy[1], z]).expect("move");
+        }
+        let v = truth_json(&sim.truth(), Aim::Yolk);
+        assert_eq!(v["contacts"], 1, "{v}");
+        assert_eq!(v["collisions"], 1, "{v}");
+        assert_eq!(v["pierced_without_sample"], 0, "{v}");
+        assert!(v["moves_checked"].as_u64() >= Some(3), "{v}");
+        let c = &v["contact_events"][0];
+        assert_eq!(
+            (c["embryo_id"].as_u64(), c["part"].as_str()),
+            (Some(e.id as u64), Some("tip")),
+            "{v}"
+        );
+        assert_eq!(c["mover"], "manipulator", "{v}");
+    }
+}

@@ -54,14 +54,22 @@ pub struct HilTruth {
     pub collisions: usize,
     /// The contacts among the collisions.
     pub contacts: usize,
+    /// Moves of the manipulator checked for contacts.
+    pub moves_checked: usize,
 }
 
 impl HilTruth {
     /// The one JSON line `rig-sim` prints at exit.
     pub fn json_line(&self) -> String {
         format!(
-            "{{\"shots\": {}, \"into_yolk\": {}, \"into_cell\": {}, \"missed\": {}, \"collisions\": {}, \"contacts\": {}}}",
-            self.shots, self.into_yolk, self.into_cell, self.missed, self.collisions, self.contacts
+            "{{\"shots\": {}, \"into_yolk\": {}, \"into_cell\": {}, \"missed\": {}, \"collisions\": {}, \"contacts\": {}, \"moves_checked\": {}}}",
+            self.shots,
+            self.into_yolk,
+            self.into_cell,
+            self.missed,
+            self.collisions,
+            self.contacts,
+            self.moves_checked
         )
     }
 }
@@ -239,6 +247,7 @@ impl HilRig {
             missed: injections.len() - into_yolk - into_cell,
             collisions: truth.collisions(),
             contacts: truth.contacts.len(),
+            moves_checked: truth.moves_checked,
         }
     }
 
