@@ -807,6 +807,15 @@ impl RigFile {
                 ),
             );
         }
+        if !(p.elevation_deg.is_finite() && (5.0..=85.0).contains(&p.elevation_deg)) {
+            return c.fail(
+                "pipette.elevation_deg",
+                format!(
+                    "{} must be between 5 and 85 degrees",
+                    numfmt::Num(p.elevation_deg)
+                ),
+            );
+        }
         let ranges = [
             ("pipette.lift_um", Some(p.lift_um), 10.0, 5_000.0),
             (

@@ -279,6 +279,7 @@ impl RigConfig {
             axis_deg: p.axis_deg(),
             entry: p.entry,
             lift_um: p.lift_um,
+            elevation_deg: p.elevation_deg,
             approach_margin_px: p.approach_margin_um / um_per_px,
             penetrate_step_um: p.penetration_step_um,
             penetrate_speed_um_s: None,

@@ -138,6 +138,15 @@ impl<M: Manipulator> Manipulator for GuardManipulator<M> {
         }
         self.inner.move_to_um(target).map_err(Guarded::Device)
     }
+    fn start_move_to_um(&mut self, target: [f64; 3]) -> Result<(), Self::Error> {
+        if self.flags.halted() {
+            return Err(Guarded::Halted);
+        }
+        self.inner.start_move_to_um(target).map_err(Guarded::Device)
+    }
+    fn wait(&mut self) -> Result<(), Self::Error> {
+        self.inner.wait().map_err(Guarded::Device)
+    }
     fn set_velocity_um_s(&mut self, v: f64) -> Result<(), Self::Error> {
         if self.flags.halted() {
             return Err(Guarded::Halted);

@@ -324,6 +324,12 @@ pub struct PipetteConfig {
     pub entry: EntrySide,
     /// How far above the working plane (um) the tip travels clear of the embryos.
     pub lift_um: f64,
+    /// The shaft's elevation above the dish, degrees (0 < e < 90): the tip
+    /// descends onto an approach point along a line at least this steep
+    /// when it comes from the shaft's side, which keeps the shaft above
+    /// where it will be at the end of the descent. Set it no lower than
+    /// the real pipette's: steeper than the pipette is safe, shallower not.
+    pub elevation_deg: f64,
     /// Distance (px) outside the chorion of the approach point, where the
     /// tip is lowered and the servo takes it before penetrating.
     pub approach_margin_px: f64,
@@ -343,6 +349,7 @@ impl Default for PipetteConfig {
             axis_deg: 0.0,
             entry: EntrySide::Right,
             lift_um: 800.0,
+            elevation_deg: 45.0,
             approach_margin_px: 30.0,
             penetrate_step_um: None,
             penetrate_speed_um_s: None,
@@ -376,6 +383,12 @@ impl PipetteConfig {
             if !v.is_finite() || v < 0.0 {
                 return bad(format!("{name} must be a finite number >= 0, got {}", Num(v)));
             }
+        }
+        if !(self.elevation_deg.is_finite() && self.elevation_deg > 0.0 && self.elevation_deg < 90.0) {
+            return bad(format!(
+                "pipette.elevation_deg must be between 0 and 90 degrees, got {}",
+                Num(self.elevation_deg)
+            ));
         }
         if let Some(v) = self.penetrate_step_um {
             if !(v.is_finite() && v > 0.0) {

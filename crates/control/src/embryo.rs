@@ -10,7 +10,7 @@ use vision::Embryo;
 use crate::calibrate::Calibration;
 use crate::fault::{Device, StepError};
 use crate::field::FieldFocus;
-use crate::geometry::{aim_point, approach_through, dist, line_points};
+use crate::geometry::{aim_point, approach_through, descent_start, dist, line_points};
 use crate::job::{Job, Sightings};
 use crate::report::{EmbryoReport, Outcome};
 use crate::sink::{Event, Level};
@@ -20,6 +20,16 @@ type Fatal = (State, StepError);
 
 /// Where the tip was seen, with the manipulator position it was seen at.
 type Sighting = ((f64, f64), [f64; 3]);
+
+/// What the ramps of one manipulator move cost, s: the MP-285 takes about
+/// 0.1 s to reach its top speed and as long to stop (the simulator's
+/// timing table); the path planner weighs a move's count by it.
+const MOVE_RAMP_S: f64 = 0.1;
+
+/// Distance between two points in space.
+fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
 
 /// Extra frames grabbed at the target when the tip is not seen in the first.
 const UNSEEN_LOOKS: usize = 2;
@@ -278,11 +288,13 @@ where
         row.fired = true;
         row.tip_seen = seen.is_some();
         row.injected = seen.is_some();
-        // A frame with the bolus in the yolk, for the record.
-        self.grab().map_err(|e| (State::Inject, e))?;
 
         self.enter(State::Withdraw, Some(index));
-        self.withdraw_from(approach).map_err(|e| (State::Withdraw, e))?;
+        // The frame for the record (the bolus in the yolk) is taken as the
+        // tip starts back out: the camera works while the pipette moves.
+        let back = self.start_back_out(approach).map_err(|e| (State::Withdraw, e))?;
+        self.grab().map_err(|e| (State::Withdraw, e))?;
+        self.raise_at(back).map_err(|e| (State::Withdraw, e))?;
         Ok(())
     }
 
@@ -395,11 +407,29 @@ where
         r.map(|_| ())
     }
 
-    /// Raised travel to above `p`, then down into plane `z`.
-    fn travel_to(&mut self, p: (f64, f64), z: f64) -> Result<(), StepError> {
+    /// Raised travel to above `p`, then down into plane `z`; from a tip
+    /// raised at least the lift, down along the shaft's line
+    /// ([`descent_start`]) where that is the quicker way.
+    pub(crate) fn travel_to(&mut self, p: (f64, f64), z: f64) -> Result<(), StepError> {
         let um = self.px_to_um(p, z)?;
         let pos = self.manip_position()?;
         let high = z + self.cfg.pipette.lift_um;
+        if pos[2] >= high - 1e-6 {
+            let elevation = self.cfg.pipette.elevation_deg;
+            if let Some(q) = descent_start(pos, um, self.axis_um()?, elevation) {
+                let ramp = MOVE_RAMP_S * self.cfg.manipulator_speed_um_s;
+                let cruise = dist((pos[0], pos[1]), (q[0], q[1]));
+                let diagonal = cruise + dist3(q, um) + ramp * if cruise > 1.0 { 2.0 } else { 1.0 };
+                let square =
+                    (pos[2] - high).abs() + dist((pos[0], pos[1]), (um[0], um[1])) + (high - z) + 3.0 * ramp;
+                if diagonal < square && self.reachable(q) {
+                    if cruise > 1.0 {
+                        self.move_manip(q)?;
+                    }
+                    return self.move_manip(um);
+                }
+            }
+        }
         if self.reachable([pos[0], pos[1], high]) && self.reachable([um[0], um[1], high]) {
             // Already raised (after parking): no need to ask for the same place again.
             if (pos[2] - high).abs() > 1e-6 {
@@ -674,15 +704,50 @@ where
         Ok(Some(m.tip))
     }
 
+    /// The pipette's axis in the image (from the tip back up the shaft) as
+    /// a unit direction in manipulator x, y, by the calibrated map.
+    pub(crate) fn axis_um(&self) -> Result<(f64, f64), StepError> {
+        let cal = self.current_calibration()?;
+        let a = self.cfg.pipette.axis();
+        let (o, t) = (
+            cal.map.to_um([0.0, 0.0]),
+            cal.map.to_um([100.0 * a.0, 100.0 * a.1]),
+        );
+        let (Some(o), Some(t)) = (o, t) else {
+            return Err(StepError::Calibration {
+                reason: "the calibration cannot be inverted".into(),
+            });
+        };
+        let (dx, dy) = (t[0] - o[0], t[1] - o[1]);
+        let n = dx.hypot(dy);
+        Ok((dx / n, dy / n))
+    }
+
     /// Straight back out to the approach point, then raised.
     fn withdraw_from(&mut self, approach: (f64, f64)) -> Result<(), StepError> {
+        let back = self.start_back_out(approach)?;
+        self.raise_at(back)
+    }
+
+    /// Starts the tip straight back out along the insertion line to the
+    /// approach point, in its own plane; returns where it goes.
+    fn start_back_out(&mut self, approach: (f64, f64)) -> Result<[f64; 3], StepError> {
         let pos = self.manip_position()?;
         let z = self.working_z().unwrap_or(pos[2]);
-        let back = self.px_to_um(approach, z)?;
-        self.move_manip([back[0], back[1], pos[2]])?;
-        let high = [back[0], back[1], pos[2].max(z + self.cfg.pipette.lift_um)];
+        let xy = self.px_to_um(approach, z)?;
+        let back = [xy[0], xy[1], pos[2]];
+        self.start_manip(back)?;
+        Ok(back)
+    }
+
+    /// Raises the tip at `back` (outside the chorion) by the lift.
+    fn raise_at(&mut self, back: [f64; 3]) -> Result<(), StepError> {
+        let z = self.working_z().unwrap_or(back[2]);
+        let high = [back[0], back[1], back[2].max(z + self.cfg.pipette.lift_um)];
         if self.reachable(high) {
             self.move_manip(high)?;
+        } else {
+            self.wait_manip()?;
         }
         Ok(())
     }

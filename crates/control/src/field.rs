@@ -11,9 +11,9 @@ use crate::calibrate::Calibration;
 use crate::calibrate::{calibration_pattern, fit_affine_robust};
 use crate::fault::{Device, StepError};
 use crate::focus_map::{CheckFailure, CheckOutcome, FocusCheck};
-use crate::focusing::{drive_plan, Scope};
-use crate::geometry::visiting_order;
-use crate::job::Job;
+use crate::focusing::{drive_plan, FocusPlan, Scope};
+use crate::geometry::{aim_point, approach_through, segment_meets_rect, visiting_order};
+use crate::job::{Job, Look};
 use crate::process::{detect_timed, entry_point};
 use crate::report::{EmbryoReport, FieldSearch, FocusSource, Outcome};
 use crate::sink::{Event, FocusAxis, Level};
@@ -42,6 +42,32 @@ pub(crate) struct FieldFocus {
 const CHECK_MIN_FALL: f64 = 0.05;
 
 type Fatal = (State, StepError);
+
+/// The first sample of a focus plan only.
+struct First<'a, P> {
+    plan: &'a mut P,
+    fed: bool,
+}
+
+impl<'a, P> First<'a, P> {
+    fn new(plan: &'a mut P) -> Self {
+        Self { plan, fed: false }
+    }
+}
+
+impl<P: FocusPlan> FocusPlan for First<'_, P> {
+    fn next_z(&self) -> Option<f64> {
+        if self.fed {
+            None
+        } else {
+            self.plan.next_z()
+        }
+    }
+    fn feed(&mut self, score: f64) {
+        self.fed = true;
+        self.plan.feed(score);
+    }
+}
 
 impl<C, F, M, S, I, K> Job<'_, C, F, M, S, I, K>
 where
@@ -107,15 +133,16 @@ where
         }
 
         self.enter(State::Detect, None);
-        self.grab().map_err(|e| (State::Detect, e))?;
-        let (found, detect_ms) = {
-            let view = self.frame.view().map_err(|e| (State::Detect, e.into()))?;
-            detect_timed(
-                &mut self.detector,
-                &view,
-                &self.cfg.detect,
-                self.stopwatch.as_deref(),
-            )
+        // A confirmed check's first frame was taken at the plane focused
+        // now, within a fine step: its detection stands.
+        // (Logged when made, right after its frame.)
+        let early = self.early_look.take();
+        let ((found, detect_ms, seq), logged) = match early {
+            Some(look) if matches!(focus.source, FocusSource::Map { .. }) => (look, true),
+            _ => {
+                self.grab().map_err(|e| (State::Detect, e))?;
+                (self.detect_here().map_err(|e| (State::Detect, e))?, false)
+            }
         };
         let embryos = match found {
             Ok(e) => e,
@@ -126,12 +153,13 @@ where
                 return Ok(());
             }
         };
-        let seq = self.frame.seq;
         self.note_search(|f| f.embryos = Some(embryos.len()));
-        self.emit(&Event::Detections {
-            frame_seq: seq,
-            embryos: &embryos,
-        });
+        if !logged {
+            self.emit(&Event::Detections {
+                frame_seq: seq,
+                embryos: &embryos,
+            });
+        }
         self.log(
             Level::Info,
             &format!("field {field}: {} embryos detected", embryos.len()),
@@ -243,21 +271,29 @@ where
         let shift = self.focus_z.map(|old| z_um - old);
         self.focus_z = Some(z_um);
         self.focus_map.add(pos, z_um);
-        // The tip follows the focal plane: its offset is known after the first field.
+        // The raised tip keeps at least the lift above the focal plane (its
+        // offset is known after the first field); higher is clear too.
         if let (Some(offset), Some(_)) = (self.tip_focus_offset, shift) {
             let at = self.manip_position()?;
-            self.move_manip([at[0], at[1], z_um - offset + self.cfg.pipette.lift_um])?;
+            let high = z_um - offset + self.cfg.pipette.lift_um;
+            if at[2] < high {
+                self.move_manip([at[0], at[1], high])?;
+            }
         }
         Ok(FieldFocus { z_um, frames, source })
     }
 
-    /// Images the predicted z and one fine step below and above it.
+    /// Images the predicted z and one fine step below and above it. On the
+    /// predicted plane's frame the embryos are detected and the raised tip
+    /// started towards the first one ([`Job::look_ahead`]), so it travels
+    /// while the other two planes are imaged.
     /// Returns the refined z or why the check failed, and its samples.
     #[allow(clippy::type_complexity)]
     fn check_focus(
         &mut self,
         predicted: f64,
     ) -> Result<(Result<f64, CheckFailure>, Vec<(f64, f64)>), StepError> {
+        self.early_look = None;
         let mut check = match FocusCheck::new(
             predicted,
             self.cfg.fine_um,
@@ -267,6 +303,20 @@ where
             Ok(c) => c,
             Err(why) => return Ok((Err(why), Vec::new())),
         };
+        self.drive_check(&mut First::new(&mut check))?;
+        self.look_ahead(predicted)?;
+        self.drive_check(&mut check)?;
+        self.wait_manip()?;
+        let verdict = match check.outcome() {
+            Some(CheckOutcome::Confirmed { z_um }) => Ok(*z_um),
+            Some(CheckOutcome::Failed(why)) => Err(*why),
+            None => Err(CheckFailure::NoVertex),
+        };
+        Ok((verdict, check.curve()))
+    }
+
+    /// Runs `plan` on the objective's focus drive, scoring whole frames.
+    fn drive_check<P: FocusPlan>(&mut self, plan: &mut P) -> Result<(), StepError> {
         let mut scope = Scope {
             camera: &mut self.rig.camera,
             focus: &mut self.rig.focus,
@@ -274,13 +324,85 @@ where
             frame: &mut self.frame,
             sink: &mut *self.sink,
         };
-        drive_plan(&mut scope, &mut check, None)?;
-        let verdict = match check.outcome() {
-            Some(CheckOutcome::Confirmed { z_um }) => Ok(*z_um),
-            Some(CheckOutcome::Failed(why)) => Err(*why),
-            None => Err(CheckFailure::NoVertex),
+        drive_plan(&mut scope, plan, None)
+    }
+
+    /// The embryos in the current frame, the detector's time and the frame's number.
+    fn detect_here(&mut self) -> Result<Look, StepError> {
+        let view = self.frame.view()?;
+        let (found, ms) = detect_timed(
+            &mut self.detector,
+            &view,
+            &self.cfg.detect,
+            self.stopwatch.as_deref(),
+        );
+        Ok((found, ms, self.frame.seq))
+    }
+
+    /// On a field after the first (calibrated, the tip's plane known), with
+    /// the frame of the predicted focus in hand: the embryos detected, kept
+    /// for the detection step, and the raised tip started towards the
+    /// point outside the view on the first embryo's approach line, high
+    /// enough to come down from there along the shaft's line
+    /// ([`crate::geometry::descent_start`]). The trip is made only when it
+    /// stays out of the view: the check's other frames must not see the tip.
+    fn look_ahead(&mut self, predicted_focus: f64) -> Result<(), StepError> {
+        let (Some(cal), Some(offset)) = (self.calibration, self.tip_focus_offset) else {
+            return Ok(());
         };
-        Ok((verdict, check.curve()))
+        let look = self.detect_here()?;
+        if let Ok(embryos) = &look.0 {
+            self.emit(&Event::Detections {
+                frame_seq: look.2,
+                embryos,
+            });
+        }
+        let first = look.0.as_ref().ok().and_then(|e| self.first_approach(e));
+        self.early_look = Some(look);
+        let Some(a) = first else {
+            return Ok(());
+        };
+        let size = (self.frame.width as f64, self.frame.height as f64);
+        let margin = self.cfg.tip_roi_px as f64;
+        let Some(out) = exit_along([a.0, a.1], self.cfg.pipette.axis(), size, margin) else {
+            return Ok(());
+        };
+        let pos = self.manip_position()?;
+        let now = cal.map.to_px([pos[0], pos[1]]);
+        let inner = margin - 1.0;
+        let (lo, hi) = ((-inner, -inner), (size.0 + inner, size.1 + inner));
+        if segment_meets_rect((now[0], now[1]), (out[0], out[1]), lo, hi) {
+            return Ok(());
+        }
+        let (Some(xy), Some(end)) = (cal.map.to_um(out), cal.map.to_um([a.0, a.1])) else {
+            return Ok(());
+        };
+        // High enough for the descent whatever the check refines (within a fine step).
+        let z = predicted_focus - offset;
+        let run = (xy[0] - end[0]).hypot(xy[1] - end[1]);
+        let rise = run * self.cfg.pipette.elevation_deg.to_radians().tan() + self.cfg.fine_um;
+        let height = (z + rise).max(z + self.cfg.pipette.lift_um).max(pos[2]);
+        let target = [xy[0], xy[1], height];
+        if !self.reachable(target) {
+            return Ok(());
+        }
+        self.start_manip(target)
+    }
+
+    /// The approach point of the first embryo the field's visit would inject.
+    fn first_approach(&self, embryos: &[vision::Embryo]) -> Option<(f64, f64)> {
+        let (w, h) = (self.frame.width, self.frame.height);
+        let tip = self
+            .last_tip
+            .unwrap_or_else(|| entry_point(w, h, self.cfg.pipette.entry));
+        let pip = &self.cfg.pipette;
+        let e = visiting_order(embryos, tip, pip.axis(), pip.approach_margin_px)
+            .into_iter()
+            .map(|i| &embryos[i])
+            .find(|e| !e.dead)?;
+        let (t, _) = aim_point(e, self.cfg.target)?;
+        let a = approach_through(e, t, pip.axis_deg, pip.approach_margin_px);
+        self.trackable(a).then_some(a)
     }
 
     /// Moves the raised tip out of the view (calibrated rigs only), so the

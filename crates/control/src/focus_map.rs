@@ -256,7 +256,9 @@ pub enum CheckOutcome {
 #[derive(Debug, Clone, PartialEq)]
 pub struct FocusCheck {
     predicted: f64,
-    /// The planes in the order imaged: one step below, the prediction, one step above.
+    /// The planes in the order imaged: the prediction first (its frame is
+    /// the field's first sharp look, the one the job plans from while the
+    /// others are taken), then one step below and one step above.
     planes: [f64; 3],
     scores: Vec<f64>,
     min_fall: f64,
@@ -277,7 +279,7 @@ impl FocusCheck {
         range_um: (f64, f64),
         min_fall: f64,
     ) -> Result<Self, CheckFailure> {
-        let planes = [predicted_um - step_um, predicted_um, predicted_um + step_um];
+        let planes = [predicted_um, predicted_um - step_um, predicted_um + step_um];
         let sane = step_um.is_finite() && step_um > 0.0 && min_fall.is_finite();
         if !sane
             || planes
@@ -334,12 +336,12 @@ impl FocusCheck {
     }
 
     fn judge(&self) -> CheckOutcome {
-        let [lo, mid, hi] = [self.scores[0], self.scores[1], self.scores[2]];
+        let [mid, lo, hi] = [self.scores[0], self.scores[1], self.scores[2]];
         if ![lo, mid, hi].iter().all(|s| s.is_finite()) {
             return CheckOutcome::Failed(CheckFailure::NoVertex);
         }
         if lo >= mid || hi >= mid {
-            let best = if lo >= hi { self.planes[0] } else { self.planes[2] };
+            let best = if lo >= hi { self.planes[1] } else { self.planes[2] };
             return CheckOutcome::Failed(CheckFailure::NotBest { best_um: best });
         }
         let fall = (2.0 * mid - lo - hi) / mid.abs().max(f64::MIN_POSITIVE);
@@ -349,7 +351,7 @@ impl FocusCheck {
         // A Gaussian through the raw scores (no floor: three samples cannot
         // tell it from the width); the middle sample is the best, so the
         // vertex lies between the outer planes.
-        let [z0, z1, z2] = self.planes;
+        let [z1, z0, z2] = self.planes;
         match three_point_fit((z0, lo), (z1, mid), (z2, hi), 0.0) {
             Some(z) => CheckOutcome::Confirmed { z_um: z },
             None => CheckOutcome::Failed(CheckFailure::NoVertex),

@@ -111,6 +111,54 @@ pub fn in_view(p: (f64, f64), size: (usize, usize), margin: f64) -> bool {
         && p.1 <= size.1 as f64 - 1.0 - margin
 }
 
+/// Whether the segment from `a` to `b` meets the rectangle `lo`..`hi`
+/// (corners, inclusive): clipped against each pair of sides in turn.
+pub fn segment_meets_rect(a: (f64, f64), b: (f64, f64), lo: (f64, f64), hi: (f64, f64)) -> bool {
+    let (mut t0, mut t1) = (0.0_f64, 1.0_f64);
+    for (p, d, l, h) in [(a.0, b.0 - a.0, lo.0, hi.0), (a.1, b.1 - a.1, lo.1, hi.1)] {
+        if d.abs() < 1e-12 {
+            if p < l || p > h {
+                return false;
+            }
+            continue;
+        }
+        let (mut u, mut v) = ((l - p) / d, (h - p) / d);
+        if u > v {
+            std::mem::swap(&mut u, &mut v);
+        }
+        t0 = t0.max(u);
+        t1 = t1.min(v);
+        if t0 > t1 {
+            return false;
+        }
+    }
+    true
+}
+
+/// Where a straight descent onto `end` (x, y, z um) may start from
+/// `start`: the point at `start`'s height, along the shaft's horizontal
+/// direction `axis` (unit, from `end` back up the shaft) from `end`, as
+/// near `start` as lies on or above the line the shaft takes at `end`,
+/// rising at `elevation_deg`. Every pose on the descent from it is then
+/// the end pose raised: neither the tip nor the shaft can meet an embryo
+/// centred at or below `end`'s plane that the end pose clears. `None`
+/// when `start` is not above `end` or lies behind it (no descent helps).
+pub fn descent_start(
+    start: [f64; 3],
+    end: [f64; 3],
+    axis: (f64, f64),
+    elevation_deg: f64,
+) -> Option<[f64; 3]> {
+    let h = start[2] - end[2];
+    let tan = elevation_deg.to_radians().tan();
+    if !(h > 0.0 && tan.is_finite() && tan > 0.0) {
+        return None;
+    }
+    let along = (start[0] - end[0]) * axis.0 + (start[1] - end[1]) * axis.1;
+    let sigma = along.min(h / tan);
+    (sigma > 0.0).then(|| [end[0] + sigma * axis.0, end[1] + sigma * axis.1, start[2]])
+}
+
 /// Euclidean distance between two points.
 pub fn dist(a: (f64, f64), b: (f64, f64)) -> f64 {
     ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt()
@@ -263,6 +311,98 @@ mod tests {
             yolk: None,
             cell: None,
             reproduces: true,
+        }
+    }
+
+    #[test]
+    fn a_segment_meets_a_rectangle_only_where_it_crosses_it() {
+        let (lo, hi) = ((0.0, 0.0), (100.0, 50.0));
+        assert!(
+            segment_meets_rect((-10.0, 25.0), (110.0, 25.0), lo, hi),
+            "straight across"
+        );
+        assert!(
+            segment_meets_rect((50.0, 25.0), (50.0, 25.0), lo, hi),
+            "a point inside"
+        );
+        assert!(
+            !segment_meets_rect((110.0, -10.0), (130.0, 80.0), lo, hi),
+            "beside it"
+        );
+        assert!(
+            !segment_meets_rect((90.0, -30.0), (130.0, 10.0), lo, hi),
+            "past the corner"
+        );
+        assert!(
+            segment_meets_rect((90.0, -5.0), (110.0, 5.0), lo, hi),
+            "across the corner"
+        );
+        // Against sampling the segment finely: an independent check on random cases.
+        let mut x = 12345u64;
+        let mut r = || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (x >> 11) as f64 / (1u64 << 53) as f64 * 300.0 - 100.0
+        };
+        for _ in 0..2000 {
+            let (a, b) = ((r(), r()), (r(), r()));
+            let sampled = (0..=4000).any(|k| {
+                let t = k as f64 / 4000.0;
+                let p = (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1));
+                p.0 >= lo.0 && p.0 <= hi.0 && p.1 >= lo.1 && p.1 <= hi.1
+            });
+            if sampled {
+                assert!(segment_meets_rect(a, b, lo, hi), "{a:?} {b:?}");
+            }
+        }
+    }
+
+    /// The lowest height (above the end's plane) the end pose's shaft
+    /// reaches over horizontal point `q`: a second formulation of the
+    /// shaft, as a ray from the tip, for the descent's test.
+    fn shaft_height_over(end: [f64; 3], axis: (f64, f64), elevation_deg: f64, q: (f64, f64)) -> Option<f64> {
+        let (dx, dy) = (q.0 - end[0], q.1 - end[1]);
+        let along = dx * axis.0 + dy * axis.1;
+        let across = (dx * axis.1 - dy * axis.0).abs();
+        (along >= 0.0 && across < 1e-6).then(|| along * elevation_deg.to_radians().tan())
+    }
+
+    #[test]
+    fn every_pose_of_a_descent_is_the_end_pose_raised() {
+        let mut x = 99u64;
+        let mut r = |lo: f64, hi: f64| {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            lo + (x >> 11) as f64 / (1u64 << 53) as f64 * (hi - lo)
+        };
+        for _ in 0..500 {
+            let deg = r(0.0, 360.0_f64).to_radians();
+            let axis = (deg.cos(), deg.sin());
+            let end = [r(-3000.0, 3000.0), r(-3000.0, 3000.0), r(0.0, 2000.0)];
+            let start = [r(-3000.0, 3000.0), r(-3000.0, 3000.0), end[2] + r(1.0, 1500.0)];
+            let elevation = r(10.0, 80.0);
+            let Some(q) = descent_start(start, end, axis, elevation) else {
+                // Only when the start lies behind the end, away from the shaft.
+                let along = (start[0] - end[0]) * axis.0 + (start[1] - end[1]) * axis.1;
+                assert!(along <= 0.0, "{start:?} {end:?}");
+                continue;
+            };
+            assert_eq!(q[2], start[2], "the cruise stays at the start's height");
+            for k in 0..=50 {
+                let t = k as f64 / 50.0;
+                let p = [0, 1, 2].map(|i| end[i] + t * (q[i] - end[i]));
+                let over =
+                    shaft_height_over(end, axis, elevation, (p[0], p[1])).expect("on the shaft's line");
+                assert!(
+                    p[2] - end[2] >= over - 1e-6,
+                    "below the end's shaft at {t}: {p:?}"
+                );
+            }
+            // A pipette steeper than claimed is not covered; a shallower one is.
+            let shallower = shaft_height_over(end, axis, elevation * 0.5, (q[0], q[1])).expect("on the line");
+            assert!(q[2] - end[2] >= shallower);
         }
     }
 

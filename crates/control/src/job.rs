@@ -101,7 +101,16 @@ pub struct Job<'s, C, F, M, S, I, K> {
     pub(crate) rows: Vec<EmbryoReport>,
     pub(crate) curves: Vec<Vec<(f64, f64)>>,
     pub(crate) tip_lost_in_a_row: usize,
+    /// Where the manipulator's started move goes, until it is awaited.
+    pub(crate) manip_moving: Option<[f64; 3]>,
+    /// The detection made on a focus check's first frame, for the field's
+    /// detection step when the check confirms the plane.
+    pub(crate) early_look: Option<Look>,
 }
+
+/// Embryos detected on one frame: what the detector said, its time (ms)
+/// and the frame's sequence number.
+pub(crate) type Look = (Result<Vec<vision::Embryo>, vision::VisionError>, Option<f64>, u64);
 
 impl<C, F, M, S, I, K> std::fmt::Debug for Job<'_, C, F, M, S, I, K> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -156,6 +165,8 @@ where
             rows: Vec::new(),
             curves: Vec::new(),
             tip_lost_in_a_row: 0,
+            manip_moving: None,
+            early_look: None,
         })
     }
 
@@ -335,13 +346,24 @@ where
     }
 
     pub(crate) fn manip_position(&mut self) -> Result<[f64; 3], StepError> {
+        self.wait_manip()?;
         let r = self.rig.manipulator.position_um();
         self.drain_manipulator();
         r.map_err(|e| StepError::device(Device::Manipulator, &e))
     }
 
-    /// Moves the manipulator after checking the target against its envelope.
+    /// Moves the manipulator after checking the target against its envelope
+    /// (after the move started last is done).
     pub(crate) fn move_manip(&mut self, target: [f64; 3]) -> Result<(), StepError> {
+        self.start_manip(target)?;
+        self.wait_manip()
+    }
+
+    /// Starts a manipulator move after checking the target against its
+    /// envelope, so the camera and the focus can work while the pipette
+    /// moves; [`Job::wait_manip`] (or the next manipulator call) waits for it.
+    pub(crate) fn start_manip(&mut self, target: [f64; 3]) -> Result<(), StepError> {
+        self.wait_manip()?;
         let env = self.rig.manipulator.envelope_um();
         for (i, (&v, &(lo, hi))) in target.iter().zip(env.iter()).enumerate() {
             if !v.is_finite() || v < lo || v > hi {
@@ -352,7 +374,19 @@ where
             }
         }
         self.check_cancel()?;
-        let r = self.rig.manipulator.move_to_um(target);
+        let r = self.rig.manipulator.start_move_to_um(target);
+        self.drain_manipulator();
+        r.map_err(|e| StepError::device(Device::Manipulator, &e))?;
+        self.manip_moving = Some(target);
+        Ok(())
+    }
+
+    /// Waits for the manipulator's started move to finish (at once when none is under way).
+    pub(crate) fn wait_manip(&mut self) -> Result<(), StepError> {
+        let Some(target) = self.manip_moving.take() else {
+            return Ok(());
+        };
+        let r = self.rig.manipulator.wait();
         self.drain_manipulator();
         r.map_err(|e| StepError::device(Device::Manipulator, &e))?;
         self.emit(&Event::Manipulator { position_um: target });

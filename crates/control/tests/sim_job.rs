@@ -158,8 +158,9 @@ fn a_tip_lost_from_view_fails_its_embryo_without_injecting_blind() {
         two_per_field: 0.0,
         ..SimOptions::default()
     };
-    // The tip slips a few frames after the first embryo is done, however
-    // many frames the job takes to get there.
+    // The tip slips as the job leaves the first embryo, however many
+    // frames it took to get there: before it is seen again (a tip lost at
+    // the target after a sighting is placed by the map instead).
     let (_, _, clean) = run(6, &opts);
     let first_done = clean
         .events
@@ -173,7 +174,7 @@ fn a_tip_lost_from_view_fails_its_embryo_without_injecting_blind() {
         .find(|(_, row)| *row)
         .map(|(seq, _)| seq)
         .expect("the clean run finishes an embryo");
-    opts.faults.tip_lost_after_frame = Some(first_done + 5);
+    opts.faults.tip_lost_after_frame = Some(first_done + 1);
     let (sim, report, _) = run(6, &opts);
     let lost: Vec<_> = report
         .rows
@@ -271,4 +272,92 @@ fn the_dish_is_travelled_in_a_short_path_with_the_tip_parked_meanwhile_and_no_em
     }
     assert!(pairs > 0, "the dish has fields of two");
     assert!(sim.truth().injections.iter().all(|i| i.site == Region::Yolk));
+}
+
+#[test]
+fn the_tip_travels_out_of_view_while_a_field_s_focus_is_checked_and_comes_down_in_one_move() {
+    let opts = SimOptions {
+        embryos: 8,
+        two_per_field: 0.0,
+        ..SimOptions::default()
+    };
+    let (sim, report, sink) = run(4243, &opts);
+    assert!(report.all_ok(), "{:?} {:?}", report.stop_reason, report.rows);
+    let map = sim.mapping();
+    let outside = |m: [f64; 3]| {
+        let p = map.tip_px(m);
+        p[0] < 0.0 || p[1] < 0.0 || p[0] > 1279.0 || p[1] > 1023.0
+    };
+    use control::sink::Recorded;
+    // Per field: was a move started between the check's samples, where did
+    // it go, and how many moves brought the tip down to the first embryo.
+    let (mut state, mut samples, mut overlapped, mut descents) = (State::Prepare, 0, 0, Vec::new());
+    let mut sent_in_check = false;
+    let mut last_pos: Option<[f64; 3]> = None;
+    let mut locate_moves = 0;
+    for (_, e) in &sink.events {
+        match e {
+            Recorded::State { state: s, .. } => {
+                if state == State::LocateTip && *s != State::LocateTip {
+                    descents.push(locate_moves);
+                }
+                if *s == State::Autofocus {
+                    samples = 0;
+                    sent_in_check = false;
+                }
+                if *s == State::LocateTip {
+                    locate_moves = 0;
+                }
+                state = *s;
+            }
+            Recorded::FocusSample { .. } if state == State::Autofocus => samples += 1,
+            Recorded::Wire(w)
+                if state == State::Autofocus
+                    && w.device == "mp285"
+                    && w.sent
+                    && w.bytes.first() == Some(&b'm')
+                    && (1..3).contains(&samples) =>
+            {
+                sent_in_check = true;
+            }
+            Recorded::Manipulator { position_um } => {
+                if state == State::Autofocus && sent_in_check && samples == 3 {
+                    overlapped += 1;
+                    let from = last_pos.expect("the tip was somewhere before");
+                    assert!(
+                        outside(from) && outside(*position_um),
+                        "in view: {from:?} -> {position_um:?}"
+                    );
+                    sent_in_check = false;
+                }
+                if state == State::LocateTip {
+                    locate_moves += 1;
+                }
+                last_pos = Some(*position_um);
+            }
+            _ => {}
+        }
+    }
+    let checked = report
+        .searched
+        .iter()
+        .filter(|f| {
+            matches!(
+                f.focus_source,
+                Some(control::FocusSource::Map { .. } | control::FocusSource::SearchAfterCheck { .. })
+            )
+        })
+        .count();
+    let mapped = report
+        .searched
+        .iter()
+        .filter(|f| matches!(f.focus_source, Some(control::FocusSource::Map { .. })))
+        .count();
+    assert!(mapped >= 3, "{:?}", report.searched);
+    assert_eq!(overlapped, checked, "a trip under every check");
+    // After such a trip the tip comes down along the shaft's line in one move.
+    assert!(
+        descents.iter().filter(|&&n| n == 1).count() >= mapped,
+        "{descents:?}"
+    );
 }

@@ -88,6 +88,14 @@ impl<T: Read + Write, C: Clock> Manipulator for Mp285Manipulator<T, C> {
         Ok(self.driver.move_to_um(target)?)
     }
 
+    fn start_move_to_um(&mut self, target: [f64; 3]) -> Result<(), Self::Error> {
+        Ok(self.driver.start_move_um(target)?)
+    }
+
+    fn wait(&mut self) -> Result<(), Self::Error> {
+        Ok(self.driver.finish_move()?)
+    }
+
     fn set_velocity_um_s(&mut self, v: f64) -> Result<(), Self::Error> {
         Ok(self.driver.set_velocity_um_s(v)?)
     }

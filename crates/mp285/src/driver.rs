@@ -178,6 +178,17 @@ pub struct Driver<T, C> {
     /// Commands whose reply never came: a late reply may still be on its way.
     unanswered: u32,
     wire: VecDeque<WireEvent>,
+    /// The move sent by [`Driver::start_move_um`] and not yet reported done.
+    pending: Option<PendingMove>,
+}
+
+/// A move on its way: what was sent, when, and how long it may take.
+#[derive(Debug, Clone, Copy)]
+struct PendingMove {
+    cmd: Command,
+    target: [f64; 3],
+    sent_ns: u64,
+    timeout_ns: u64,
 }
 
 impl<T: Read + Write, C: Clock> Driver<T, C> {
@@ -209,6 +220,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             received: Vec::new(),
             unanswered: 0,
             wire: VecDeque::new(),
+            pending: None,
         }
     }
 
@@ -354,6 +366,24 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
 
     /// Moves to `target` um (absolute) and returns when the controller reports it done.
     pub fn move_to_um(&mut self, target: [f64; 3]) -> Result<(), Error> {
+        self.start_move_um(target)?;
+        self.finish_move()
+    }
+
+    /// True while a move started by [`Driver::start_move_um`] has not been finished.
+    pub fn is_moving(&self) -> bool {
+        self.pending.is_some()
+    }
+
+    /// Sends a move to `target` um (absolute) and returns at once, so the
+    /// host can work other devices while the pipette moves; the controller
+    /// answers nothing else until the move is done, so
+    /// [`Driver::finish_move`] (or any other command, which finishes it
+    /// first) waits for its CR. A move started while another is on its way
+    /// starts after that one is done. The envelope is checked first, as
+    /// for every move.
+    pub fn start_move_um(&mut self, target: [f64; 3]) -> Result<(), Error> {
+        self.finish_move()?;
         self.check_envelope(target)?;
         // Microsteps mean micrometres only with the controller's STEP_DIV, and
         // an absolute position only in absolute mode: make sure of both first.
@@ -384,7 +414,30 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         let cmd = Command::Move(steps);
         self.last_position = None;
         self.send(cmd)?;
-        let wait = self.wait_reply(cmd, timeout, true);
+        self.pending = Some(PendingMove {
+            cmd,
+            target,
+            sent_ns: self.clock.now_ns(),
+            timeout_ns: timeout,
+        });
+        Ok(())
+    }
+
+    /// Waits for the move started last to be reported done (at once when
+    /// none is on its way). Its timeout runs from when it was sent.
+    pub fn finish_move(&mut self) -> Result<(), Error> {
+        let Some(p) = self.pending.take() else {
+            return Ok(());
+        };
+        let (cmd, target) = (p.cmd, p.target);
+        let Command::Move(steps) = cmd else {
+            return Ok(());
+        };
+        // Time spent on other devices counts; a CR that came meanwhile is
+        // still read (within one reply timeout).
+        let spent = self.clock.now_ns().saturating_sub(p.sent_ns);
+        let left = p.timeout_ns.saturating_sub(spent).max(self.cfg.reply_timeout_ns);
+        let wait = self.wait_reply(cmd, left, true);
         match wait {
             Wait::Reply(Reply::Done) => {
                 self.log_received(cmd, "move done");
@@ -679,8 +732,13 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         result
     }
 
-    /// Writes a command after the inter-command gap.
+    /// Writes a command after the inter-command gap (and after the move on
+    /// its way is done: the controller answers nothing else meanwhile; the
+    /// interrupt excepted).
     fn send(&mut self, cmd: Command) -> Result<(), Error> {
+        if cmd != Command::Interrupt {
+            self.finish_move()?;
+        }
         // Bytes that came after the last reply are not this command's answer.
         let mut stale = false;
         while self.decoder.poll_reply().is_some() {

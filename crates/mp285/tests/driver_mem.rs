@@ -475,3 +475,76 @@ fn a_disconnect_is_not_a_broken_pipe_in_the_error_chain() {
         "a hang-up must not read as a closed stdout"
     );
 }
+
+#[test]
+fn a_started_move_runs_while_the_host_waits_elsewhere_and_finishes_at_its_cr() {
+    let (mut d, h, clock) = open();
+    ok(d.set_velocity_um_s(1000.0));
+    let t0 = clock.now_ns();
+    ok(d.start_move_um([2000.0, 0.0, 0.0]));
+    assert!(d.is_moving());
+    let sent = clock.now_ns() - t0;
+    assert!(sent < 50_000_000, "starting waits only for the bytes: {sent} ns");
+    // Another device takes 1 s: the pipette is halfway, and still going.
+    clock.advance_to(t0 + 1_000_000_000);
+    let x = h.position_um()[0];
+    assert!((900.0..1100.0).contains(&x), "halfway at 1 s: {x} um");
+    assert!(h.is_moving());
+    ok(d.finish_move());
+    assert!(!d.is_moving());
+    let took = (clock.now_ns() - t0) as f64 / 1e9;
+    assert!((2.0..2.2).contains(&took), "done at its own time: {took} s");
+    assert_eq!(h.position_um(), [2000.0, 0.0, 0.0]);
+    // Finishing again waits for nothing.
+    let t1 = clock.now_ns();
+    ok(d.finish_move());
+    assert_eq!(clock.now_ns(), t1);
+}
+
+#[test]
+fn a_command_sent_during_a_started_move_waits_for_it_and_two_moves_never_overlap() {
+    let (mut d, h, clock) = open();
+    ok(d.set_velocity_um_s(1000.0));
+    let t0 = clock.now_ns();
+    ok(d.start_move_um([1000.0, 0.0, 0.0]));
+    // The position is asked for at once: the answer comes after the move.
+    assert_eq!(ok(d.position_um()), [1000.0, 0.0, 0.0]);
+    assert!(clock.now_ns() - t0 >= 1_000_000_000);
+    let t1 = clock.now_ns();
+    ok(d.start_move_um([1000.0, 1000.0, 0.0]));
+    ok(d.start_move_um([0.0, 1000.0, 0.0]));
+    // The second started only once the first was done: 1 s each.
+    assert!(clock.now_ns() - t1 >= 1_000_000_000);
+    ok(d.finish_move());
+    assert!(clock.now_ns() - t1 >= 2_000_000_000);
+    assert_eq!(h.position_um(), [0.0, 1000.0, 0.0]);
+    assert_eq!(count(&h, b'm'), 3);
+}
+
+#[test]
+fn a_started_move_outside_the_envelope_sends_nothing() {
+    let cfg = Config {
+        envelope_um: [(-100.0, 100.0), (-100.0, 100.0), (-100.0, 100.0)],
+        ..Config::default()
+    };
+    let (mut d, h, _) = open_with(SimConfig::default(), cfg);
+    let e = d.start_move_um([500.0, 0.0, 0.0]).err().map(|e| e.kind());
+    assert_eq!(e, Some(ErrorKind::OutOfEnvelope));
+    assert!(!d.is_moving());
+    assert_eq!(count(&h, b'm'), 0);
+}
+
+#[test]
+fn a_stop_during_a_started_move_interrupts_it_at_the_wait() {
+    let (mut d, h, clock) = open();
+    ok(d.set_velocity_um_s(1000.0));
+    let t0 = clock.now_ns();
+    ok(d.start_move_um([3000.0, 0.0, 0.0]));
+    clock.advance_to(t0 + 1_000_000_000);
+    d.interrupt_handle().trigger();
+    let e = d.finish_move().err().map(|e| e.kind());
+    assert_eq!(e, Some(ErrorKind::Interrupted));
+    assert!(!h.is_moving(), "0x03 sent: the controller stopped");
+    let x = h.position_um()[0];
+    assert!(x < 1500.0, "stopped about where the stop was seen: {x} um");
+}

@@ -35,6 +35,12 @@ impl<T: Manipulator + ?Sized> Manipulator for &mut T {
     fn move_to_um(&mut self, target: [f64; 3]) -> Result<(), Self::Error> {
         (**self).move_to_um(target)
     }
+    fn start_move_to_um(&mut self, target: [f64; 3]) -> Result<(), Self::Error> {
+        (**self).start_move_to_um(target)
+    }
+    fn wait(&mut self) -> Result<(), Self::Error> {
+        Manipulator::wait(&mut **self)
+    }
     fn set_velocity_um_s(&mut self, v: f64) -> Result<(), Self::Error> {
         (**self).set_velocity_um_s(v)
     }

@@ -96,6 +96,19 @@ pub trait Manipulator {
     fn position_um(&mut self) -> Result<[f64; 3], Self::Error>;
     /// Moves to `target` (x, y, z) um and returns when the move has finished.
     fn move_to_um(&mut self, target: [f64; 3]) -> Result<(), Self::Error>;
+    /// Starts a move to `target` (x, y, z) um, so other devices can work
+    /// while the pipette moves; [`Manipulator::wait`] returns when it has
+    /// finished, and any other call waits for it first. Checked against the
+    /// envelope like every move. A backend that cannot move in the
+    /// background moves here and returns when done (the default). A stop
+    /// during the move is acted on at the latest by the next call.
+    fn start_move_to_um(&mut self, target: [f64; 3]) -> Result<(), Self::Error> {
+        self.move_to_um(target)
+    }
+    /// Returns when the move started last has finished (at once when none is under way).
+    fn wait(&mut self) -> Result<(), Self::Error> {
+        Ok(())
+    }
     /// Sets the speed in um/s.
     fn set_velocity_um_s(&mut self, v: f64) -> Result<(), Self::Error>;
     /// The allowed travel per axis: (min, max) um for x, y, z.

@@ -47,6 +47,15 @@ impl<M: Manipulator> Manipulator for Oriented<M> {
         self.inner.move_to_um(t)
     }
 
+    fn start_move_to_um(&mut self, target: [f64; 3]) -> Result<(), M::Error> {
+        let t = self.flip(target);
+        self.inner.start_move_to_um(t)
+    }
+
+    fn wait(&mut self) -> Result<(), M::Error> {
+        self.inner.wait()
+    }
+
     fn set_velocity_um_s(&mut self, v: f64) -> Result<(), M::Error> {
         self.inner.set_velocity_um_s(v)
     }
