@@ -1,7 +1,8 @@
 //! The one seeded world behind the simulated devices: a dish of embryos
 //! spread over fields of view, a tilted dish bottom, the stage and focus
 //! positions, the hidden image <-> manipulator mapping, the pipette pressing
-//! and piercing chorions, and the injections as they really happened.
+//! and piercing chorions, the injections as they really happened, and the
+//! referee's record of every contact of the pipette with an embryo.
 //!
 //! Devices hold it in an `Arc<Mutex<World>>`; nothing here reads a clock:
 //! the devices pass the simulated time in.
