@@ -339,7 +339,8 @@ pub struct PipetteConfig {
     /// either way; the frames along the way are only logged, and a single
     /// stroke dents the chorion less than a slow push.
     pub penetrate_step_um: Option<f64>,
-    /// Manipulator speed (um/s) while penetrating; `None`: the travel speed.
+    /// Manipulator speed (um/s) from the approach point in through the
+    /// chorion and back out; `None`: the travel speed.
     pub penetrate_speed_um_s: Option<f64>,
 }
 

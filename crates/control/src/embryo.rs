@@ -254,6 +254,10 @@ where
         self.budget(t0).map_err(|e| (State::Approach, e))?;
 
         self.enter(State::Penetrate, Some(index));
+        // In through the chorion and back out at the penetration speed.
+        let travel = self.cfg.manipulator_speed_um_s;
+        self.set_speed(self.cfg.pipette.penetrate_speed_um_s.unwrap_or(travel))
+            .map_err(|e| (State::Penetrate, e))?;
         let pts = match self.cfg.pipette.penetrate_step_um {
             Some(step) => line_points(approach, target, step * self.px_per_um()),
             None => vec![target],
@@ -740,8 +744,9 @@ where
         Ok(back)
     }
 
-    /// Raises the tip at `back` (outside the chorion) by the lift.
+    /// Raises the tip at `back` (outside the chorion) by the lift, at the travel speed.
     fn raise_at(&mut self, back: [f64; 3]) -> Result<(), StepError> {
+        self.set_speed(self.cfg.manipulator_speed_um_s)?;
         let z = self.working_z().unwrap_or(back[2]);
         let high = [back[0], back[1], back[2].max(z + self.cfg.pipette.lift_um)];
         if self.reachable(high) {

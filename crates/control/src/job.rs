@@ -103,6 +103,8 @@ pub struct Job<'s, C, F, M, S, I, K> {
     pub(crate) tip_lost_in_a_row: usize,
     /// Where the manipulator's started move goes, until it is awaited.
     pub(crate) manip_moving: Option<[f64; 3]>,
+    /// The manipulator speed last set, um/s.
+    pub(crate) speed_um_s: Option<f64>,
     /// The detection made on a focus check's first frame, for the field's
     /// detection step when the check confirms the plane.
     pub(crate) early_look: Option<Look>,
@@ -166,6 +168,7 @@ where
             curves: Vec::new(),
             tip_lost_in_a_row: 0,
             manip_moving: None,
+            speed_um_s: None,
             early_look: None,
         })
     }
@@ -281,11 +284,21 @@ where
     }
 
     fn prepare(&mut self) -> Result<(), StepError> {
-        let v = self.cfg.manipulator_speed_um_s;
+        self.set_speed(self.cfg.manipulator_speed_um_s)?;
+        self.home_um = self.manip_position()?;
+        Ok(())
+    }
+
+    /// Sets the manipulator's speed (um/s) unless it is set already.
+    pub(crate) fn set_speed(&mut self, v: f64) -> Result<(), StepError> {
+        if self.speed_um_s == Some(v) {
+            return Ok(());
+        }
+        self.wait_manip()?;
         let r = self.rig.manipulator.set_velocity_um_s(v);
         self.drain_manipulator();
         r.map_err(|e| StepError::device(Device::Manipulator, &e))?;
-        self.home_um = self.manip_position()?;
+        self.speed_um_s = Some(v);
         Ok(())
     }
 

@@ -361,3 +361,37 @@ fn the_tip_travels_out_of_view_while_a_field_s_focus_is_checked_and_comes_down_i
         "{descents:?}"
     );
 }
+
+#[test]
+fn the_penetration_speed_is_set_for_the_way_in_and_out_and_the_travel_speed_restored() {
+    let opts = SimOptions {
+        embryos: 2,
+        two_per_field: 0.0,
+        ..SimOptions::default()
+    };
+    let mut sim = SimRig::new(7, &opts).expect("sim opens");
+    let mut cfg = config(&sim);
+    cfg.pipette.penetrate_speed_um_s = Some(500.0);
+    let mut sink = MemorySink::new();
+    let (report, _) = run_with(&mut sim, cfg, &mut sink, Cancel::new());
+    assert!(report.all_ok(), "{:?} {:?}", report.stop_reason, report.rows);
+    // Each velocity command with the state it was sent in.
+    let mut state = State::Prepare;
+    let mut set = Vec::new();
+    for (_, e) in &sink.events {
+        match e {
+            control::sink::Recorded::State { state: s, .. } => state = *s,
+            control::sink::Recorded::Wire(w)
+                if w.device == "mp285" && w.sent && w.bytes.first() == Some(&b'V') =>
+            {
+                let word = u16::from_le_bytes([w.bytes[1], w.bytes[2]]);
+                set.push((state, word & 0x7fff));
+            }
+            _ => {}
+        }
+    }
+    let expected: Vec<(State, u16)> = std::iter::once((State::Prepare, 3000))
+        .chain((0..report.injected()).flat_map(|_| [(State::Penetrate, 500), (State::Withdraw, 3000)]))
+        .collect();
+    assert_eq!(set, expected);
+}
