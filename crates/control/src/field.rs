@@ -89,7 +89,12 @@ where
         // While the dish moves under the raised pipette, the tip leaves the
         // view for the field's autofocus: two devices, one wait.
         self.park().map_err(|e| (State::MoveStage, e))?;
+        // And the objective goes to the field's predicted focus: three devices.
+        if let Some(z) = self.predicted_focus(pos) {
+            self.move_focus(z).map_err(|e| (State::MoveStage, e))?;
+        }
         self.rig.stage.wait().map_err(|e| stage_err(&e))?;
+        self.wait_manip().map_err(|e| (State::MoveStage, e))?;
         self.log(
             Level::Info,
             &format!("field {field} at ({:.0}, {:.0}) um", pos[0], pos[1]),
@@ -179,6 +184,11 @@ where
         Ok(())
     }
 
+    /// The focus the dish's plane predicts at stage position `pos`, with the focus map on.
+    fn predicted_focus(&self, pos: [f64; 2]) -> Option<f64> {
+        self.cfg.focus_map.then(|| self.focus_map.predict(pos)).flatten()
+    }
+
     /// Updates what the report says about the field under way.
     fn note_search(&mut self, f: impl FnOnce(&mut FieldSearch)) {
         if let Some(last) = self.searched.last_mut() {
@@ -196,11 +206,7 @@ where
         pos: [f64; 2],
     ) -> Result<Result<FieldFocus, (NoFocusReason, usize)>, StepError> {
         let (lo, hi) = self.cfg.focus_range_um;
-        let predicted = if self.cfg.focus_map {
-            self.focus_map.predict(pos)
-        } else {
-            None
-        };
+        let predicted = self.predicted_focus(pos);
         let mut check_frames = 0;
         let mut source = FocusSource::Search;
         if let Some(p) = predicted {
@@ -405,7 +411,7 @@ where
         self.trackable(a).then_some(a)
     }
 
-    /// Moves the raised tip out of the view (calibrated rigs only), so the
+    /// Starts the raised tip out of the view (calibrated rigs only), so the
     /// field's autofocus sees the sample and not the pipette. The tip goes
     /// back along the pipette's axis only as far as it takes to leave the
     /// frame by a margin (its shaft lies further out still): every
@@ -431,7 +437,8 @@ where
             if (high - pos[2]).abs() > 1e-6 {
                 self.move_manip([pos[0], pos[1], high])?;
             }
-            self.move_manip([xy[0], xy[1], high])?;
+            // Started only: the caller waits for it before the view is used.
+            self.start_manip([xy[0], xy[1], high])?;
         }
         Ok(())
     }
