@@ -329,6 +329,7 @@ where
             clock: &self.rig.clock,
             frame: &mut self.frame,
             sink: &mut *self.sink,
+            cancel: Some(&self.cancel),
         };
         drive_plan(&mut scope, plan, None)
     }

@@ -10,6 +10,7 @@ use vision::{brenner, Rect};
 use crate::autofocus::{AutofocusConfig, AutofocusOutcome, AutofocusSearch, NoFocusReason};
 use crate::fault::{Device, StepError};
 use crate::focus_map::FocusCheck;
+use crate::job::Cancel;
 use crate::sink::{Event, FocusAxis, Sink};
 
 /// The result of [`run_autofocus`].
@@ -80,6 +81,9 @@ pub(crate) struct Scope<'a, C, F> {
     pub clock: &'a dyn Clock,
     pub frame: &'a mut Frame,
     pub sink: &'a mut dyn Sink,
+    /// A stop asked for ends the plan before its next sample (the job's:
+    /// another device may be moving meanwhile).
+    pub cancel: Option<&'a Cancel>,
 }
 
 /// Images every z `plan` asks for on the objective's focus drive and feeds
@@ -93,6 +97,9 @@ pub(crate) fn drive_plan<C: Camera, F: FocusDrive, P: FocusPlan>(
     roi: Option<Rect>,
 ) -> Result<(), StepError> {
     while let Some(z) = plan.next_z() {
+        if o.cancel.is_some_and(|c| c.count() > 0) {
+            return Err(StepError::Stopped);
+        }
         let moved = o.focus.move_z_um(z);
         drain_focus(o.focus, o.sink);
         moved.map_err(|e| StepError::device(Device::Focus, &e))?;
@@ -138,17 +145,27 @@ pub fn run_autofocus<C: Camera, F: FocusDrive>(
     frame: &mut Frame,
     sink: &mut dyn Sink,
 ) -> Result<AutofocusRun, StepError> {
-    let mut search = AutofocusSearch::new(cfg).map_err(|e| StepError::Config {
-        reason: e.to_string(),
-    })?;
     let mut o = Scope {
         camera,
         focus,
         clock,
         frame,
         sink,
+        cancel: None,
     };
-    drive_plan(&mut o, &mut search, roi)?;
+    autofocus_in(&mut o, cfg, roi)
+}
+
+/// [`run_autofocus`] over a scope.
+pub(crate) fn autofocus_in<C: Camera, F: FocusDrive>(
+    o: &mut Scope<'_, C, F>,
+    cfg: AutofocusConfig,
+    roi: Option<Rect>,
+) -> Result<AutofocusRun, StepError> {
+    let mut search = AutofocusSearch::new(cfg).map_err(|e| StepError::Config {
+        reason: e.to_string(),
+    })?;
+    drive_plan(o, &mut search, roi)?;
     let outcome = search.outcome().cloned().unwrap_or(AutofocusOutcome::NoFocus {
         reason: NoFocusReason::BudgetSpent,
         frames: search.frames(),

@@ -16,7 +16,7 @@ use crate::config::JobConfig;
 use crate::error::ControlError;
 use crate::fault::{Device, StepError};
 use crate::focus_map::FocusMap;
-use crate::focusing::{drain_focus, run_autofocus};
+use crate::focusing::{autofocus_in, drain_focus, Scope};
 use crate::geometry::field_order;
 use crate::report::{EmbryoReport, FieldSearch, JobReport, Outcome};
 use crate::sink::{Event, Level, Sink};
@@ -474,15 +474,15 @@ where
         cfg: AutofocusConfig,
         roi: Option<Rect>,
     ) -> Result<(AutofocusOutcome, Vec<(f64, f64)>), StepError> {
-        let run = run_autofocus(
-            &mut self.rig.camera,
-            &mut self.rig.focus,
-            &self.rig.clock,
-            cfg,
-            roi,
-            &mut self.frame,
-            &mut *self.sink,
-        )?;
+        let mut scope = Scope {
+            camera: &mut self.rig.camera,
+            focus: &mut self.rig.focus,
+            clock: &self.rig.clock,
+            frame: &mut self.frame,
+            sink: &mut *self.sink,
+            cancel: Some(&self.cancel),
+        };
+        let run = autofocus_in(&mut scope, cfg, roi)?;
         Ok((run.outcome, run.curve))
     }
 

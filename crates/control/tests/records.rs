@@ -367,3 +367,83 @@ fn a_tip_lost_under_the_cell_after_a_sighting_is_placed_by_the_map_not_failed() 
     let tally = Tally::of(&sim.truth().injections, Aim::Cell);
     assert_eq!((tally.shots, tally.into_cell), (4, 4), "{tally:?}");
 }
+
+/// Asks for a stop when the job starts a manipulator move during a focus check.
+struct StopInCheck {
+    inner: MemorySink,
+    state: State,
+    cancel: Cancel,
+    stop: std::sync::Arc<dyn rig::StopHandle>,
+    at_ns: Option<u64>,
+}
+
+impl Sink for StopInCheck {
+    fn event(&mut self, t: u64, e: &Event<'_>) {
+        match e {
+            Event::State { state, .. } => self.state = *state,
+            Event::Wire(w)
+                if self.state == State::Autofocus
+                    && self.at_ns.is_none()
+                    && w.device == "mp285"
+                    && w.sent
+                    && w.bytes.first() == Some(&b'm') =>
+            {
+                self.stop.stop();
+                self.cancel.request();
+                self.at_ns = Some(t);
+            }
+            _ => {}
+        }
+        self.inner.event(t, e);
+    }
+}
+
+#[test]
+fn a_stop_while_the_tip_travels_under_a_focus_check_interrupts_it_within_a_frame() {
+    use rig::Manipulator;
+    let opts = SimOptions {
+        embryos: 6,
+        two_per_field: 0.0,
+        ..SimOptions::default()
+    };
+    let mut sim = SimRig::new(4243, &opts).expect("sim opens");
+    let cfg = config(&sim);
+    let cancel = Cancel::new();
+    let mut sink = StopInCheck {
+        inner: MemorySink::new(),
+        state: State::Prepare,
+        cancel: cancel.clone(),
+        stop: sim.manipulator.stop_handle(),
+        at_ns: None,
+    };
+    let (report, _) = run_with(&mut sim, cfg, &mut sink, cancel);
+    let at = sink.at_ns.expect("a move started under a focus check");
+    assert!(report.safe_stopped, "{:?}", report.rows);
+    let ev = &sink.inner.events;
+    let after = ev.iter().skip_while(|(t, _)| *t < at);
+    let mut interrupt = None;
+    for (t, e) in after {
+        match e {
+            Recorded::FocusSample { .. } => panic!("a focus sample after the stop at {t} ns"),
+            Recorded::Wire(w) if w.device == "mp285" && w.sent && interrupt.is_none() && w.bytes == [3] => {
+                interrupt = Some(*t);
+            }
+            Recorded::Wire(w)
+                if w.device == "mp285"
+                    && w.sent
+                    && interrupt.is_none()
+                    && w.bytes.first() == Some(&b'm')
+                    && *t > at =>
+            {
+                panic!("a move before the interrupt: {w:?}")
+            }
+            _ => {}
+        }
+    }
+    let sent = interrupt.expect("0x03 sent");
+    assert!(
+        sent - at < 100_000_000,
+        "0x03 {} ms after the stop",
+        (sent - at) / 1_000_000
+    );
+}
