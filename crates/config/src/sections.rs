@@ -20,7 +20,7 @@ pub struct PipetteSection {
     pub angle_deg: f64,
     /// How far the pipette is raised to travel clear of the embryos, um.
     pub lift_um: f64,
-    /// The shaft's elevation above the dish, degrees (no lower than the real one).
+    /// The shaft's elevation above the dish, degrees (the real pipette's).
     pub elevation_deg: f64,
     /// How far outside the chorion the tip stops before it goes in, um.
     pub approach_margin_um: f64,
@@ -35,7 +35,7 @@ impl Default for PipetteSection {
             entry: EntrySide::Right,
             angle_deg: 0.0,
             lift_um: 800.0,
-            elevation_deg: 45.0,
+            elevation_deg: 30.0,
             approach_margin_um: 60.0,
             penetration_step_um: None,
         }

@@ -324,11 +324,11 @@ pub struct PipetteConfig {
     pub entry: EntrySide,
     /// How far above the working plane (um) the tip travels clear of the embryos.
     pub lift_um: f64,
-    /// The shaft's elevation above the dish, degrees (0 < e < 90): the tip
-    /// descends onto an approach point along a line at least this steep
-    /// when it comes from the shaft's side, which keeps the shaft above
-    /// where it will be at the end of the descent. Set it no lower than
-    /// the real pipette's: steeper than the pipette is safe, shallower not.
+    /// The shaft's elevation above the dish, degrees (0 < e < 90): the
+    /// pipette's shape for clearance. An embryo whose neighbour lies under
+    /// the shaft on the way in is skipped, and the tip comes down onto an
+    /// approach point along the shaft's line when no embryo of the field is
+    /// in the way. Set it to the real pipette's.
     pub elevation_deg: f64,
     /// Distance (px) outside the chorion of the approach point, where the
     /// tip is lowered and the servo takes it before penetrating.
@@ -350,7 +350,7 @@ impl Default for PipetteConfig {
             axis_deg: 0.0,
             entry: EntrySide::Right,
             lift_um: 800.0,
-            elevation_deg: 45.0,
+            elevation_deg: 30.0,
             approach_margin_px: 30.0,
             penetrate_step_um: None,
             penetrate_speed_um_s: None,

@@ -10,7 +10,7 @@ use vision::Embryo;
 use crate::calibrate::Calibration;
 use crate::fault::{Device, StepError};
 use crate::field::FieldFocus;
-use crate::geometry::{aim_point, approach_through, descent_start, dist, line_points};
+use crate::geometry::{aim_point, approach_through, descent_start, dist, line_points, path_meets, Body};
 use crate::job::{Job, Sightings};
 use crate::report::{EmbryoReport, Outcome};
 use crate::sink::{Event, Level};
@@ -25,6 +25,12 @@ type Sighting = ((f64, f64), [f64; 3]);
 /// 0.1 s to reach its top speed and as long to stop (the simulator's
 /// timing table); the path planner weighs a move's count by it.
 const MOVE_RAMP_S: f64 = 0.1;
+
+/// How far (um) the pipette keeps from an embryo it is not working on.
+const CLEARANCE_UM: f64 = 20.0;
+
+/// Step (um) at which a planned path's poses are checked.
+const PATH_STEP_UM: f64 = 10.0;
 
 /// Distance between two points in space.
 fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -112,10 +118,11 @@ where
         &mut self,
         index: usize,
         field: usize,
-        e: &Embryo,
+        (all, which): (&[Embryo], usize),
         focus: &FieldFocus,
         detect_ms: Option<f64>,
     ) -> Result<(), Fatal> {
+        let e = &all[which];
         let t0 = self.now();
         let mut row = EmbryoReport::new(index, field);
         row.autofocus_ok = true;
@@ -155,6 +162,25 @@ where
             self.skip(row, why);
             return Ok(());
         }
+        let others: Vec<Body> = (0..all.len())
+            .filter(|&k| k != which)
+            .map(|k| Body::of(&all[k], self.cfg.um_per_px))
+            .collect();
+        if let Some(k) = self.shaft_path_meets(approach, target, &others) {
+            let b = others[k];
+            let why = format!(
+                "on the way in the pipette (its tip, or its shaft at {} deg) would touch the embryo at \
+                 ({:.0}, {:.0}) px: not injected, so that one is not pressed",
+                self.cfg.pipette.elevation_deg,
+                b.center.0 / self.cfg.um_per_px,
+                b.center.1 / self.cfg.um_per_px
+            );
+            self.skip(row, why);
+            return Ok(());
+        }
+        // The descent onto the approach point keeps clear of the target too.
+        self.neighbours = others;
+        self.neighbours.push(Body::of(e, self.cfg.um_per_px));
         self.sightings = Some(Sightings::default());
         let steps = self.embryo_steps(index, &mut row, approach, target, t0);
         if let Some(seen) = self.sightings.take() {
@@ -302,6 +328,26 @@ where
         Ok(())
     }
 
+    /// Which of `bodies` the pipette meets on its way in from `approach` to
+    /// `target` (px, in the working plane), within [`CLEARANCE_UM`].
+    fn shaft_path_meets(&self, approach: (f64, f64), target: (f64, f64), bodies: &[Body]) -> Option<usize> {
+        let s = self.cfg.um_per_px;
+        let pip = &self.cfg.pipette;
+        let (a, t) = (
+            [approach.0 * s, approach.1 * s, 0.0],
+            [target.0 * s, target.1 * s, 0.0],
+        );
+        path_meets(
+            a,
+            t,
+            pip.axis(),
+            pip.elevation_deg,
+            bodies,
+            CLEARANCE_UM,
+            PATH_STEP_UM,
+        )
+    }
+
     /// True when the whole template fits in the frame with the tip at `p`.
     pub(crate) fn trackable(&self, p: (f64, f64)) -> bool {
         let t = self.finder.template();
@@ -426,7 +472,7 @@ where
                 let diagonal = cruise + dist3(q, um) + ramp * if cruise > 1.0 { 2.0 } else { 1.0 };
                 let square =
                     (pos[2] - high).abs() + dist((pos[0], pos[1]), (um[0], um[1])) + (high - z) + 3.0 * ramp;
-                if diagonal < square && self.reachable(q) {
+                if diagonal < square && self.reachable(q) && self.descent_clear(q, um, p)? {
                     if cruise > 1.0 {
                         self.move_manip(q)?;
                     }
@@ -706,6 +752,29 @@ where
         };
         self.servo_report(embryo, iteration, target_px, m.tip);
         Ok(Some(m.tip))
+    }
+
+    /// Whether the straight descent from `q` to `um` (manipulator um), ending
+    /// with the tip at pixel `p` in the working plane, keeps the pipette
+    /// clear of the embryos of the field ([`Job::neighbours`], the target
+    /// among them) at every pose.
+    fn descent_clear(&self, q: [f64; 3], um: [f64; 3], p: (f64, f64)) -> Result<bool, StepError> {
+        let cal = self.current_calibration()?;
+        let s = self.cfg.um_per_px;
+        let start = cal.map.to_px([q[0], q[1]]);
+        let from = [start[0] * s, start[1] * s, q[2] - um[2]];
+        let to = [p.0 * s, p.1 * s, 0.0];
+        let pip = &self.cfg.pipette;
+        let meets = path_meets(
+            from,
+            to,
+            pip.axis(),
+            pip.elevation_deg,
+            &self.neighbours,
+            CLEARANCE_UM,
+            PATH_STEP_UM,
+        );
+        Ok(meets.is_none())
     }
 
     /// The pipette's axis in the image (from the tip back up the shaft) as

@@ -179,7 +179,7 @@ where
                 break;
             }
             let index = self.rows.len() + 1;
-            self.embryo(index, field, &embryos[i], &focus, detect_ms)?;
+            self.embryo(index, field, (&embryos, i), &focus, detect_ms)?;
         }
         Ok(())
     }

@@ -159,6 +159,66 @@ pub fn descent_start(
     (sigma > 0.0).then(|| [end[0] + sigma * axis.0, end[1] + sigma * axis.1, start[2]])
 }
 
+/// An embryo as a solid for clearance: a ball with its centre in the
+/// working plane, in the image's axes scaled to micrometres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Body {
+    /// Centre (x, y) um.
+    pub center: (f64, f64),
+    /// Radius, um.
+    pub radius: f64,
+}
+
+impl Body {
+    /// The ball around `embryo`'s chorion (its major semi-axis) at `um_per_px`.
+    pub fn of(embryo: &Embryo, um_per_px: f64) -> Body {
+        Body {
+            center: (embryo.center.0 * um_per_px, embryo.center.1 * um_per_px),
+            radius: 0.5 * embryo.axes.0.max(embryo.axes.1) * um_per_px,
+        }
+    }
+}
+
+/// Whether the pipette with its tip at `tip` (x, y um in the image's axes,
+/// z um above the working plane) comes within `clearance` um of `body`:
+/// the tip a point, the shaft a ray from it along the image direction
+/// `axis` (unit, back up the pipette) rising at `elevation_deg`.
+pub fn pose_meets(tip: [f64; 3], axis: (f64, f64), elevation_deg: f64, body: &Body, clearance: f64) -> bool {
+    let e = elevation_deg.to_radians();
+    let u = [axis.0 * e.cos(), axis.1 * e.cos(), e.sin()];
+    let w = [body.center.0 - tip[0], body.center.1 - tip[1], -tip[2]];
+    let t = (w[0] * u[0] + w[1] * u[1] + w[2] * u[2]).max(0.0);
+    let d = [w[0] - t * u[0], w[1] - t * u[1], w[2] - t * u[2]];
+    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() < body.radius + clearance
+}
+
+/// The first of `bodies` that the pipette meets (within `clearance`) at any
+/// pose of the straight path of its tip from `from` to `to` (as in
+/// [`pose_meets`]), the path sampled every `step` um.
+pub fn path_meets(
+    from: [f64; 3],
+    to: [f64; 3],
+    axis: (f64, f64),
+    elevation_deg: f64,
+    bodies: &[Body],
+    clearance: f64,
+    step: f64,
+) -> Option<usize> {
+    let len = ((to[0] - from[0]).powi(2) + (to[1] - from[1]).powi(2) + (to[2] - from[2]).powi(2)).sqrt();
+    let n = if step > 0.0 && len.is_finite() {
+        ((len / step).ceil() as usize).max(1)
+    } else {
+        1
+    };
+    (0..=n).find_map(|k| {
+        let f = k as f64 / n as f64;
+        let p = [0, 1, 2].map(|i| from[i] + f * (to[i] - from[i]));
+        bodies
+            .iter()
+            .position(|b| pose_meets(p, axis, elevation_deg, b, clearance))
+    })
+}
+
 /// Euclidean distance between two points.
 pub fn dist(a: (f64, f64), b: (f64, f64)) -> f64 {
     ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt()
@@ -404,6 +464,75 @@ mod tests {
             let shallower = shaft_height_over(end, axis, elevation * 0.5, (q[0], q[1])).expect("on the line");
             assert!(q[2] - end[2] >= shallower);
         }
+    }
+
+    #[test]
+    fn the_shaft_meets_a_ball_it_passes_through_and_not_one_it_clears() {
+        // Against points sampled along the shaft: a second formulation.
+        let sampled = |tip: [f64; 3], axis: (f64, f64), deg: f64, b: &Body, c: f64| {
+            let e: f64 = deg.to_radians();
+            (0..20_000).any(|k| {
+                let s = k as f64 * 0.5;
+                let p = [
+                    tip[0] + s * axis.0 * e.cos(),
+                    tip[1] + s * axis.1 * e.cos(),
+                    tip[2] + s * e.sin(),
+                ];
+                ((p[0] - b.center.0).powi(2) + (p[1] - b.center.1).powi(2) + p[2].powi(2)).sqrt()
+                    < b.radius + c
+            })
+        };
+        let mut x = 7u64;
+        let mut r = |lo: f64, hi: f64| {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            lo + (x >> 11) as f64 / (1u64 << 53) as f64 * (hi - lo)
+        };
+        let mut both = [0, 0];
+        for _ in 0..400 {
+            let a: f64 = r(0.0, 360.0_f64).to_radians();
+            let axis = (a.cos(), a.sin());
+            let tip = [r(-1500.0, 1500.0), r(-1500.0, 1500.0), r(0.0, 400.0)];
+            // Somewhere beside or behind the tip, up the shaft's way.
+            let (along, across) = (r(-500.0, 2000.0), r(-900.0, 900.0));
+            let b = Body {
+                center: (
+                    tip[0] + along * axis.0 - across * axis.1,
+                    tip[1] + along * axis.1 + across * axis.0,
+                ),
+                radius: r(300.0, 700.0),
+            };
+            let deg = r(15.0, 75.0);
+            let exact = pose_meets(tip, axis, deg, &b, 10.0);
+            // Sampling every 0.5 um can miss a graze by a hair: compare away from it.
+            if pose_meets(tip, axis, deg, &b, 11.0) == pose_meets(tip, axis, deg, &b, 9.0) {
+                assert_eq!(
+                    exact,
+                    sampled(tip, axis, deg, &b, 10.0),
+                    "{tip:?} {axis:?} {deg} {b:?}"
+                );
+            }
+            both[usize::from(exact)] += 1;
+        }
+        assert!(both[0] > 50 && both[1] > 50, "{both:?}");
+        // A neighbour right behind the tip: under a 30 degree shaft, clear of a 60 degree one.
+        let b = Body {
+            center: (1100.0, 0.0),
+            radius: 600.0,
+        };
+        assert!(pose_meets([0.0, 0.0, 0.0], (1.0, 0.0), 30.0, &b, 0.0));
+        assert!(!pose_meets([0.0, 0.0, 0.0], (1.0, 0.0), 60.0, &b, 0.0));
+        let path = path_meets(
+            [0.0, 0.0, 0.0],
+            [0.0, 0.0, 900.0],
+            (1.0, 0.0),
+            30.0,
+            &[b],
+            0.0,
+            10.0,
+        );
+        assert_eq!(path, Some(0), "the path starts under it");
     }
 
     #[test]

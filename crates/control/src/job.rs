@@ -105,6 +105,9 @@ pub struct Job<'s, C, F, M, S, I, K> {
     pub(crate) manip_moving: Option<[f64; 3]>,
     /// The manipulator speed last set, um/s.
     pub(crate) speed_um_s: Option<f64>,
+    /// The embryos of the field as solids, the one under way among them:
+    /// what a planned path keeps clear of.
+    pub(crate) neighbours: Vec<crate::geometry::Body>,
     /// The detection made on a focus check's first frame, for the field's
     /// detection step when the check confirms the plane.
     pub(crate) early_look: Option<Look>,
@@ -169,6 +172,7 @@ where
             tip_lost_in_a_row: 0,
             manip_moving: None,
             speed_um_s: None,
+            neighbours: Vec::new(),
             early_look: None,
         })
     }

@@ -365,7 +365,9 @@ fn a_tip_lost_under_the_cell_after_a_sighting_is_placed_by_the_map_not_failed() 
         .count();
     assert!(unseen >= 1, "the case this test is about: {:?}", report.rows);
     let tally = Tally::of(&sim.truth().injections, Aim::Cell);
-    assert_eq!((tally.shots, tally.into_cell), (4, 4), "{tally:?}");
+    let fired = report.rows.iter().filter(|r| r.fired).count();
+    assert!(fired >= 3, "{:?}", report.rows);
+    assert_eq!((tally.shots, tally.into_cell), (fired, fired), "{tally:?}");
 }
 
 /// Asks for a stop when the job starts a manipulator move during a focus check.

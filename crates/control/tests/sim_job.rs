@@ -31,12 +31,17 @@ fn every_embryo_is_injected_into_its_yolk() {
             report.rows
         );
         // Every target gets a row; the ones the detector calls dead are skipped
-        // (the detector's call, not the sequence's), every other one injected.
+        // (the detector's call, not the sequence's), and so are those the
+        // pipette cannot reach without touching a neighbour; every other one
+        // is injected.
         assert_eq!(report.rows.len(), 3, "seed {seed}: {:?}", report.rows);
         let skipped = report
             .rows
             .iter()
-            .filter(|r| matches!(&r.outcome, Outcome::Skipped { reason } if reason.contains("dead")))
+            .filter(|r| {
+                matches!(&r.outcome, Outcome::Skipped { reason }
+                    if reason.contains("dead") || reason.contains("would touch the embryo at"))
+            })
             .count();
         assert_eq!(report.injected() + skipped, 3, "seed {seed}: {:?}", report.rows);
         assert!(report.injected() >= 2, "seed {seed}: {:?}", report.rows);
@@ -394,4 +399,36 @@ fn the_penetration_speed_is_set_for_the_way_in_and_out_and_the_travel_speed_rest
         .chain((0..report.injected()).flat_map(|_| [(State::Penetrate, 500), (State::Withdraw, 3000)]))
         .collect();
     assert_eq!(set, expected);
+}
+
+#[test]
+fn an_embryo_whose_neighbour_lies_under_the_shaft_is_skipped_and_said_so() {
+    // Seed 31000's dish holds touching pairs along the pipette's axis: the
+    // far one of a pair cannot be reached without the pipette pressing the
+    // near one (the approach point beside the far one lies in it).
+    let opts = SimOptions {
+        embryos: 12,
+        ..SimOptions::default()
+    };
+    let mut sim = SimRig::new(31000, &opts).expect("sim opens");
+    let cfg = config(&sim);
+    let mut sink = MemorySink::new();
+    let (report, _) = run_with(&mut sim, cfg, &mut sink, Cancel::new());
+    let blocked: Vec<_> = report
+        .rows
+        .iter()
+        .filter(|r| matches!(&r.outcome, Outcome::Skipped { reason } if reason.contains("would touch the embryo at")))
+        .collect();
+    assert!(!blocked.is_empty(), "{:?}", report.rows);
+    assert!(blocked.iter().all(|r| !r.fired));
+    let truth = sim.truth();
+    assert_eq!(
+        truth.injections.len(),
+        report.rows.iter().filter(|r| r.fired).count()
+    );
+    assert!(
+        truth.injections.iter().all(|i| i.site == Region::Yolk),
+        "{:?}",
+        truth.injections
+    );
 }
