@@ -16,7 +16,7 @@ use crate::config::JobConfig;
 use crate::error::ControlError;
 use crate::fault::{Device, StepError};
 use crate::focus_map::FocusMap;
-use crate::focusing::{drain_focus, run_autofocus};
+use crate::focusing::{autofocus_in, drain_focus, Scope};
 use crate::geometry::field_order;
 use crate::report::{EmbryoReport, FieldSearch, JobReport, Outcome};
 use crate::sink::{Event, Level, Sink};
@@ -103,6 +103,11 @@ pub struct Job<'s, C, F, M, S, I, K> {
     pub(crate) tip_lost_in_a_row: usize,
     /// Where the manipulator's started move goes, until it is awaited.
     pub(crate) manip_moving: Option<[f64; 3]>,
+    /// The manipulator speed last set, um/s.
+    pub(crate) speed_um_s: Option<f64>,
+    /// The embryos of the field as solids, the one under way among them:
+    /// what a planned path keeps clear of.
+    pub(crate) neighbours: Vec<crate::geometry::Body>,
     /// The detection made on a focus check's first frame, for the field's
     /// detection step when the check confirms the plane.
     pub(crate) early_look: Option<Look>,
@@ -166,6 +171,8 @@ where
             curves: Vec::new(),
             tip_lost_in_a_row: 0,
             manip_moving: None,
+            speed_um_s: None,
+            neighbours: Vec::new(),
             early_look: None,
         })
     }
@@ -281,11 +288,21 @@ where
     }
 
     fn prepare(&mut self) -> Result<(), StepError> {
-        let v = self.cfg.manipulator_speed_um_s;
+        self.set_speed(self.cfg.manipulator_speed_um_s)?;
+        self.home_um = self.manip_position()?;
+        Ok(())
+    }
+
+    /// Sets the manipulator's speed (um/s) unless it is set already.
+    pub(crate) fn set_speed(&mut self, v: f64) -> Result<(), StepError> {
+        if self.speed_um_s == Some(v) {
+            return Ok(());
+        }
+        self.wait_manip()?;
         let r = self.rig.manipulator.set_velocity_um_s(v);
         self.drain_manipulator();
         r.map_err(|e| StepError::device(Device::Manipulator, &e))?;
-        self.home_um = self.manip_position()?;
+        self.speed_um_s = Some(v);
         Ok(())
     }
 
@@ -461,15 +478,15 @@ where
         cfg: AutofocusConfig,
         roi: Option<Rect>,
     ) -> Result<(AutofocusOutcome, Vec<(f64, f64)>), StepError> {
-        let run = run_autofocus(
-            &mut self.rig.camera,
-            &mut self.rig.focus,
-            &self.rig.clock,
-            cfg,
-            roi,
-            &mut self.frame,
-            &mut *self.sink,
-        )?;
+        let mut scope = Scope {
+            camera: &mut self.rig.camera,
+            focus: &mut self.rig.focus,
+            clock: &self.rig.clock,
+            frame: &mut self.frame,
+            sink: &mut *self.sink,
+            cancel: Some(&self.cancel),
+        };
+        let run = autofocus_in(&mut scope, cfg, roi)?;
         Ok((run.outcome, run.curve))
     }
 
