@@ -39,12 +39,22 @@ fn a_simulated_run_injects_every_embryo_and_writes_its_files() {
         let stdout = String::from_utf8_lossy(&o.stdout);
         let stderr = String::from_utf8_lossy(&o.stderr);
         assert!(o.status.success(), "seed {seed}: {stdout}\n{stderr}");
-        assert!(stdout.contains("3 of 3 injected"), "{stdout}");
+        // Every embryo injected, but one the pipette cannot reach without
+        // touching its neighbour (seed 11: a touching pair along the axis).
         let rows: Vec<&str> = stdout
             .lines()
             .filter(|l| l.trim_end().ends_with("injected"))
             .collect();
-        assert_eq!(rows.len(), 3, "{stdout}");
+        let blocked = stdout
+            .lines()
+            .filter(|l| l.contains("would touch the embryo at"))
+            .count();
+        assert_eq!(rows.len() + blocked, 3, "{stdout}");
+        assert!(rows.len() >= 2, "{stdout}");
+        assert!(
+            stdout.contains(&format!("{} of 3 injected", rows.len())),
+            "{stdout}"
+        );
         // Progress lines per step on stderr.
         for step in [
             "autofocus",
@@ -65,8 +75,11 @@ fn a_simulated_run_injects_every_embryo_and_writes_its_files() {
         let json: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("table.json")).expect("json"))
                 .expect("valid json");
-        assert_eq!(json["injected"], 3);
+        assert_eq!(json["injected"], rows.len());
         for r in json["rows"].as_array().expect("rows") {
+            if r["outcome"] == "skipped" {
+                continue;
+            }
             assert_eq!(r["injected"], true);
             assert_eq!(r["tip_seen"], true, "{r}");
             assert_eq!(r["target"], "yolk", "{r}");

@@ -6,7 +6,7 @@
 //! `cargo run --release -p control --example sweep -- FIRST_SEED COUNT [EMBRYOS [ELEVATION_DEG]]`
 //!
 //! ELEVATION_DEG is the simulated pipette's elevation above the dish (the
-//! simulator's default when absent).
+//! simulator's default when absent); the job is told the same.
 
 use control::{Event, FocusAxis, Job, JobConfig, Rig, Sink, State};
 use sim::{Region, SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
@@ -153,12 +153,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         };
         let mut sim = SimRig::new(seed, &opts)?;
         let fields = sim.fields();
-        let cfg = JobConfig {
+        let mut cfg = JobConfig {
             um_per_px: UM_PER_PX,
             fields_um: sim.fields_um(),
             focus_range_um: FOCUS_RANGE_UM,
             ..JobConfig::default()
         };
+        // The rig's settings name its own pipette.
+        cfg.pipette.elevation_deg = elevation_deg;
         let mut sink = Count::default();
         let report = {
             let rig = Rig {
