@@ -10,7 +10,9 @@ use vision::Embryo;
 use crate::calibrate::Calibration;
 use crate::fault::{Device, StepError};
 use crate::field::FieldFocus;
-use crate::geometry::{aim_point, approach_through, descent_start, dist, line_points, path_meets, Body};
+use crate::geometry::{
+    aim_point, approach_through, descent_start, dist, in_view, line_points, path_meets, Body,
+};
 use crate::job::{Job, Sightings};
 use crate::report::{EmbryoReport, Outcome};
 use crate::sink::{Event, Level};
@@ -774,7 +776,21 @@ where
             CLEARANCE_UM,
             PATH_STEP_UM,
         );
-        Ok(meets.is_none())
+        // Outside the view no embryo is known: there the tip keeps above the
+        // tallest the detector accepts.
+        let size = (self.frame.width, self.frame.height);
+        let blind = (0..=50).any(|k| {
+            let f = f64::from(k) / 50.0;
+            let at = [0, 1, 2].map(|i| from[i] + f * (to[i] - from[i]));
+            !in_view((at[0] / s, at[1] / s), size, 0.0) && at[2] < self.unseen_top_um()
+        });
+        Ok(meets.is_none() && !blind)
+    }
+
+    /// The height (um above the working plane) that clears any embryo the
+    /// camera cannot see: the largest chorion the detector accepts, and the clearance.
+    pub(crate) fn unseen_top_um(&self) -> f64 {
+        0.5 * self.cfg.detect.diameter_um.1 + CLEARANCE_UM
     }
 
     /// The pipette's axis in the image (from the tip back up the shaft) as

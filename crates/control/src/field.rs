@@ -388,7 +388,19 @@ where
         let z = predicted_focus - offset;
         let run = (xy[0] - end[0]).hypot(xy[1] - end[1]);
         let rise = run * self.cfg.pipette.elevation_deg.to_radians().tan() + self.cfg.fine_um;
-        let height = (z + rise).max(z + self.cfg.pipette.lift_um).max(pos[2]);
+        // Where the descent from there leaves the unseen outside of the view
+        // it must still clear the tallest embryo that could be there.
+        let seen_run = exit_along([a.0, a.1], self.cfg.pipette.axis(), size, 0.0)
+            .and_then(|e| cal.map.to_um(e))
+            .map_or(0.0, |e| (e[0] - end[0]).hypot(e[1] - end[1]));
+        let blind = if seen_run > 1.0 {
+            (self.unseen_top_um() + self.cfg.fine_um) * run / seen_run
+        } else {
+            0.0
+        };
+        let height = (z + rise.max(blind))
+            .max(z + self.cfg.pipette.lift_um)
+            .max(pos[2]);
         let target = [xy[0], xy[1], height];
         if !self.reachable(target) {
             return Ok(());

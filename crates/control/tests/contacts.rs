@@ -61,3 +61,22 @@ fn a_steep_pipette_the_job_knows_touches_nothing_it_is_not_injecting() {
         assert_eq!(truth.contacts, [], "seed {seed}");
     }
 }
+
+#[test]
+fn at_30_degrees_the_tip_touches_nothing() {
+    // The job keeps its planned paths clear of every embryo it detected,
+    // and above the tallest acceptable one wherever the view cannot tell
+    // (seed 1's descent went through a neighbour before). A 30 degree
+    // shaft still reaches embryos beyond the frame's edge from the
+    // approach pose itself: those contacts are the shaft's.
+    for seed in [1u64, 31000] {
+        let (truth, report) = truth_of(seed, 30.0);
+        assert!(report.injected() >= 3, "seed {seed}: {:?}", report.rows);
+        let tip: Vec<_> = truth
+            .contacts
+            .iter()
+            .filter(|c| c.part == sim::ContactPart::Tip)
+            .collect();
+        assert!(tip.is_empty(), "seed {seed}: {tip:?}");
+    }
+}
