@@ -11,7 +11,7 @@ use crate::calibrate::Calibration;
 use crate::calibrate::{calibration_pattern, fit_affine_robust};
 use crate::fault::{Device, StepError};
 use crate::focus_map::{CheckFailure, CheckOutcome, FocusCheck};
-use crate::focusing::{drive_plan, FocusPlan, Scope};
+use crate::focusing::{drive_plan, FocusPlan};
 use crate::geometry::{aim_point, approach_through, segment_meets_rect, visiting_order};
 use crate::job::{Job, Look};
 use crate::process::{detect_timed, entry_point};
@@ -323,15 +323,7 @@ where
 
     /// Runs `plan` on the objective's focus drive, scoring whole frames.
     fn drive_check<P: FocusPlan>(&mut self, plan: &mut P) -> Result<(), StepError> {
-        let mut scope = Scope {
-            camera: &mut self.rig.camera,
-            focus: &mut self.rig.focus,
-            clock: &self.rig.clock,
-            frame: &mut self.frame,
-            sink: &mut *self.sink,
-            cancel: Some(&self.cancel),
-        };
-        drive_plan(&mut scope, plan, None)
+        drive_plan(&mut self.focus_scope(), plan, None)
     }
 
     /// The embryos in the current frame, the detector's time and the frame's number.

@@ -359,6 +359,17 @@ pub fn tour(
 mod tests {
     use super::*;
 
+    /// A seeded generator of numbers uniform in `lo..hi`, for random cases.
+    fn uniform(seed: u64) -> impl FnMut(f64, f64) -> f64 {
+        let mut x = seed;
+        move |lo, hi| {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            lo + (x >> 11) as f64 / (1u64 << 53) as f64 * (hi - lo)
+        }
+    }
+
     fn embryo(center: (f64, f64), axes: (f64, f64), angle_deg: f64) -> Embryo {
         Embryo {
             center,
@@ -398,13 +409,8 @@ mod tests {
             "across the corner"
         );
         // Against sampling the segment finely: an independent check on random cases.
-        let mut x = 12345u64;
-        let mut r = || {
-            x = x
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (x >> 11) as f64 / (1u64 << 53) as f64 * 300.0 - 100.0
-        };
+        let mut u = uniform(12345);
+        let mut r = || u(-100.0, 200.0);
         for _ in 0..2000 {
             let (a, b) = ((r(), r()), (r(), r()));
             let sampled = (0..=4000).any(|k| {
@@ -430,13 +436,7 @@ mod tests {
 
     #[test]
     fn every_pose_of_a_descent_is_the_end_pose_raised() {
-        let mut x = 99u64;
-        let mut r = |lo: f64, hi: f64| {
-            x = x
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            lo + (x >> 11) as f64 / (1u64 << 53) as f64 * (hi - lo)
-        };
+        let mut r = uniform(99);
         for _ in 0..500 {
             let deg = r(0.0, 360.0_f64).to_radians();
             let axis = (deg.cos(), deg.sin());
@@ -482,13 +482,7 @@ mod tests {
                     < b.radius + c
             })
         };
-        let mut x = 7u64;
-        let mut r = |lo: f64, hi: f64| {
-            x = x
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            lo + (x >> 11) as f64 / (1u64 << 53) as f64 * (hi - lo)
-        };
+        let mut r = uniform(7);
         let mut both = [0, 0];
         for _ in 0..400 {
             let a: f64 = r(0.0, 360.0_f64).to_radians();

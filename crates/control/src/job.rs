@@ -478,16 +478,21 @@ where
         cfg: AutofocusConfig,
         roi: Option<Rect>,
     ) -> Result<(AutofocusOutcome, Vec<(f64, f64)>), StepError> {
-        let mut scope = Scope {
+        let run = autofocus_in(&mut self.focus_scope(), cfg, roi)?;
+        Ok((run.outcome, run.curve))
+    }
+
+    /// The camera, the objective's focus drive and the record a focus plan
+    /// runs over, ended by the job's stop.
+    pub(crate) fn focus_scope(&mut self) -> Scope<'_, C, F> {
+        Scope {
             camera: &mut self.rig.camera,
             focus: &mut self.rig.focus,
             clock: &self.rig.clock,
             frame: &mut self.frame,
             sink: &mut *self.sink,
             cancel: Some(&self.cancel),
-        };
-        let run = autofocus_in(&mut scope, cfg, roi)?;
-        Ok((run.outcome, run.curve))
+        }
     }
 
     /// Moves the pipette to a safe place: straight back along its axis out
