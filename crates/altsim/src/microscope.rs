@@ -3,7 +3,7 @@
 
 use crate::optics;
 use crate::raster::{self, Layer};
-use crate::scene::{Pipette, Scene};
+use crate::scene::{Lighting, Pipette, Scene};
 use crate::sensor;
 use crate::truth::Truth;
 
@@ -40,6 +40,43 @@ pub struct Microscope {
     light: Vec<f32>,
     work: Vec<f32>,
     pip: Vec<f32>,
+}
+
+impl Pipette {
+    /// A template of this pipette as a user cuts one on their rig: the tip
+    /// in focus on a clear, evenly lit 200 x 200 field at `um_per_px`
+    /// (sensor noise of `seed`), `size` (w, h) px with the apex at `apex`
+    /// inside it; `None` when that box does not fit the field around its centre.
+    pub fn template(
+        &self,
+        um_per_px: f64,
+        size: (usize, usize),
+        apex: (usize, usize),
+        seed: u64,
+    ) -> Option<Vec<u8>> {
+        const SIDE: usize = 200;
+        let half = SIDE / 2;
+        if apex.0 > half || apex.1 > half || size.0 > half + apex.0 || size.1 > half + apex.1 {
+            return None;
+        }
+        let mut scene = Scene::empty(SIDE, SIDE, seed);
+        scene.optics.um_per_px = um_per_px;
+        scene.lighting = Lighting {
+            level: 190.0,
+            ..Lighting::default()
+        };
+        let mut q = self.clone();
+        q.tip_px = (half as f64, half as f64);
+        q.height_um = 0.0;
+        scene.pipette = Some(q);
+        let frame = Microscope::new(scene).render(0.0, 1);
+        let (x0, y0) = (half - apex.0, half - apex.1);
+        let mut t = Vec::with_capacity(size.0 * size.1);
+        for y in y0..y0 + size.1 {
+            t.extend_from_slice(&frame[y * SIDE + x0..y * SIDE + x0 + size.0]);
+        }
+        Some(t)
+    }
 }
 
 impl Microscope {

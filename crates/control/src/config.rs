@@ -7,6 +7,7 @@
 use numfmt::Num;
 use vision::DetectConfig;
 
+use crate::autofocus::AutofocusConfig;
 use crate::calibrate::Calibration;
 use crate::error::ControlError;
 
@@ -43,11 +44,12 @@ pub struct JobConfig {
     /// step apart; the full search runs only when the check fails.
     #[serde(default = "yes")]
     pub focus_map: bool,
-    /// Pipette-focus coarse step along manipulator z, um.
+    /// Coarse step of the tip's focus search (made with the objective), um.
     pub tip_coarse_um: f64,
-    /// Pipette-focus fine step, um.
+    /// Fine step of the tip's focus search, um.
     pub tip_fine_um: f64,
-    /// How far (um) the pipette-focus search may go down and up from the start z.
+    /// How far (um) above and below the sample's focus the tip's focus
+    /// search looks for the tip (the pipette does not move during it).
     pub tip_search_um: (f64, f64),
     /// Side of the square region around the tip scored for its sharpness, px.
     pub tip_roi_px: usize,
@@ -130,6 +132,26 @@ impl Default for JobConfig {
 }
 
 impl JobConfig {
+    /// The search of the objective for the pipette tip's plane, with the
+    /// sample in focus at `focus_z` um: from there upward (the tip starts
+    /// above the dish) over `tip_search_um`, within the focus range.
+    pub fn tip_focus_search(&self, focus_z: f64) -> AutofocusConfig {
+        let (above, below) = self.tip_search_um;
+        let (lo, hi) = self.focus_range_um;
+        let mut cfg = AutofocusConfig::new((focus_z - below).max(lo), (focus_z + above).min(hi));
+        // Not clamp: a focus outside the range leaves an empty window, which
+        // the search refuses as a setting, where clamp would panic.
+        cfg.start_um = focus_z.max(cfg.min_um).min(cfg.max_um);
+        cfg.coarse_um = self.tip_coarse_um;
+        cfg.fine_um = self.tip_fine_um;
+        cfg.frame_budget = self.focus_frame_budget;
+        // Scored by the tip's template match, which a blurred tip still
+        // scores a little: a smaller rise than the sample's sharpness still
+        // means the tip.
+        cfg.min_rise = 0.02;
+        cfg
+    }
+
     /// Checks every setting.
     ///
     /// # Errors

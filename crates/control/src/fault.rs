@@ -68,6 +68,31 @@ pub enum StepError {
         /// The score threshold that was not reached.
         min_score: f64,
     },
+    /// The tip's focus search settled in the sample's own plane: no tip
+    /// stands above the dish in view (or one stands among the embryos).
+    #[error(
+        "the tip's focus search found nothing above the sample: its best match lies {height_um:.0} um from the \
+         sample's focus, within the {min_um} um of the sample's own plane; raise the pipette above the dish, its \
+         tip in view, and start again"
+    )]
+    TipNotAbove {
+        /// Where the search settled, um above the sample's focus.
+        height_um: f64,
+        /// The least height accepted, um.
+        min_um: f64,
+    },
+    /// The best matches of the tip's focus search wandered from frame to
+    /// frame: the sample's texture, not a tip, which would stay put.
+    #[error(
+        "the tip's focus search matched something that moved {spread_px:.1} px between its best frames (a tip \
+         stays within {max_px} px while the objective moves): no pipette tip in view"
+    )]
+    TipUnsteady {
+        /// The largest distance between the best matches, px.
+        spread_px: f64,
+        /// The most accepted, px.
+        max_px: f64,
+    },
     /// The calibration was rejected.
     #[error("{reason}")]
     Calibration {

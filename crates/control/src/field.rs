@@ -4,7 +4,6 @@
 
 use clock::Clock;
 use rig::{Camera, FocusDrive, Injector, Manipulator, Stage};
-use vision::Rect;
 
 use crate::autofocus::{AutofocusConfig, AutofocusOutcome, AutofocusSearch, NoFocusReason};
 use crate::calibrate::Calibration;
@@ -18,15 +17,7 @@ use crate::process::{detect_timed, entry_point};
 use crate::report::{EmbryoReport, FieldSearch, FocusSource, Outcome};
 use crate::sink::{Event, FocusAxis, Level};
 use crate::state::State;
-
-/// What a frame is scored by while the tip is brought into focus.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum TipFocusScore {
-    /// Brenner over the region.
-    Sharpness,
-    /// The best match of the tip's template in the region.
-    Match,
-}
+use crate::tip_focus::{judge, TipSample};
 
 /// What the field's autofocus found, copied into each embryo's row.
 #[derive(Debug, Clone)]
@@ -466,133 +457,80 @@ where
         Some(self.focus_z? - self.tip_focus_offset?)
     }
 
-    /// Searches manipulator z for the sharpest tip region; the pipette is
-    /// lowered from its start, so the search runs on `-z`.
+    /// Finds how far above the sample's focus the tip stands, without
+    /// moving the pipette: the objective searches upward from the sample's
+    /// focus `focus_z` for the plane where the tip's template matches best.
+    /// The tip is sharp only in its own plane, and the sample is blurred
+    /// there, so the match follows the tip whatever lies beneath it.
+    /// Leaves the tip where the operator put it and the objective back at
+    /// `focus_z`; the working plane is then known ([`Job::working_z`]).
+    /// A tip found within a fine step of the sample's plane, or one whose
+    /// best matches wander, is refused ([`judge`]).
+    ///
+    /// Searching with the pipette instead would lower the glass, half a
+    /// millimetre and more, beside embryos it cannot yet see.
     fn tip_to_focus(&mut self, focus_z: f64) -> Result<(), StepError> {
         let pos = self.manip_position()?;
-        self.grab()?;
-        let loose = self.cfg.tip_min_score * 0.8;
-        let tip = self.find_tip(None, 0, loose)?.map(|m| m.tip);
-        // Without a sighting, score the side of the frame the pipette enters
-        // from: its shaft dominates there, whatever its tip looks like.
-        let roi = Some(tip.map_or_else(|| self.side_roi(), |t| self.tip_roi(t)));
-        let (down, up) = self.cfg.tip_search_um;
-        let env = self.rig.manipulator.envelope_um()[2];
-        let window = ((pos[2] - down).max(env.0), (pos[2] + up).min(env.1));
-        let z = match self.tip_focus_search(pos, window, roi, TipFocusScore::Sharpness)? {
-            Ok(z) => z,
-            // Over a textured embryo the region's sharpness hardly follows
-            // the thin tip (and a blurred tip may have been matched on the
-            // embryo instead). The tip's template match does follow it: the
-            // match with the sharp tip the template shows peaks where the tip
-            // is in focus, whatever lies beneath it, anywhere in the frame.
-            Err(reason) => {
-                self.log(
-                    Level::Warn,
-                    &format!(
-                        "tip-to-focus: the sharpness of the pipette's region gave no focus ({}): searching again by the tip's template match",
-                        reason.describe()
-                    ),
-                );
-                self.tip_focus_search(pos, window, None, TipFocusScore::Match)?
-                    .map_err(|reason| StepError::NoFocus { reason })?
-            }
-        };
-        self.move_manip([pos[0], pos[1], z])?;
-        self.tip_focus_offset = Some(focus_z - z);
+        let (found, samples) = self.tip_focus_search(focus_z)?;
+        let z = judge(found, &samples, focus_z, self.cfg.tip_fine_um)?;
+        self.move_focus(z)?;
         self.grab()?;
         let min = self.cfg.tip_min_score;
-        if self
-            .find_tip(tip, self.cfg.tip_track_radius_px * 2, min)?
-            .is_none()
-        {
+        if self.find_tip(None, 0, min)?.is_none() {
             return Err(StepError::TipLost { min_score: min });
         }
+        self.tip_focus_offset = Some(z - pos[2]);
+        self.move_focus(focus_z)?;
         self.log(
             Level::Info,
-            &format!("pipette tip in focus at manipulator z {z:.1} um"),
+            &format!(
+                "pipette tip in focus with the objective at z {z:.1} um, {:.0} um above the sample's focus: \
+                 its working plane is manipulator z {:.1} um",
+                z - focus_z,
+                pos[2] - (z - focus_z)
+            ),
         );
         Ok(())
     }
 
-    /// One two-phase search of manipulator z over `window` (um, from
-    /// `pos`), each frame scored by `by` over `roi`: the z of the tip's
-    /// focus, or why there is none.
+    /// The two-phase search of the objective over the heights the tip may
+    /// stand at above the sample's focus `focus_z`
+    /// ([`crate::config::JobConfig::tip_focus_search`]), each frame scored by
+    /// the tip's template match: the objective z that focuses the tip, or
+    /// why there is none; and every frame's (z, score, where the match was).
+    #[allow(clippy::type_complexity)]
     fn tip_focus_search(
         &mut self,
-        pos: [f64; 3],
-        window: (f64, f64),
-        roi: Option<Rect>,
-        by: TipFocusScore,
-    ) -> Result<Result<f64, NoFocusReason>, StepError> {
-        // The pipette is lowered from its start, so the search runs on -z.
-        let mut cfg = AutofocusConfig::new(-window.1, -window.0);
-        cfg.start_um = -pos[2];
-        cfg.coarse_um = self.cfg.tip_coarse_um;
-        cfg.fine_um = self.cfg.tip_fine_um;
-        cfg.frame_budget = self.cfg.focus_frame_budget;
-        // The background adds a constant to the score (the thin tip is a small
-        // part of its region): a smaller rise than the objective's still means the tip.
-        cfg.min_rise = 0.02;
+        focus_z: f64,
+    ) -> Result<(Result<f64, NoFocusReason>, Vec<TipSample>), StepError> {
+        let cfg = self.cfg.tip_focus_search(focus_z);
         let mut search = AutofocusSearch::new(cfg).map_err(|e| StepError::Config {
             reason: e.to_string(),
         })?;
-        while let Some(w) = search.next_z() {
-            self.move_manip([pos[0], pos[1], -w])?;
+        let mut samples = Vec::new();
+        while let Some(z) = search.next_z() {
+            self.move_focus(z)?;
             self.grab()?;
-            let score = match by {
-                TipFocusScore::Sharpness => self.score(roi)?,
-                TipFocusScore::Match => self.match_score(roi)?,
-            };
+            let view = self.frame.view()?;
+            let best = self.finder.find(&view, -1.0)?;
+            // (1 + NCC) / 2 stays positive, as a focus score does.
+            let score = best.as_ref().map_or(0.0, |m| (1.0 + m.score) / 2.0);
+            samples.push((z, score, best.map(|m| m.tip)));
             let seq = self.frame.seq;
             self.emit(&Event::FocusSample {
                 axis: FocusAxis::Pipette,
-                z_um: -w,
+                z_um: z,
                 score,
                 frame_seq: seq,
             });
             search.feed(score);
         }
-        Ok(match search.outcome() {
-            Some(AutofocusOutcome::Focused { z_um, .. }) => Ok(-*z_um),
+        let outcome = match search.outcome() {
+            Some(AutofocusOutcome::Focused { z_um, .. }) => Ok(*z_um),
             Some(AutofocusOutcome::NoFocus { reason, .. }) => Err(*reason),
             None => Err(NoFocusReason::BudgetSpent),
-        })
-    }
-
-    /// The best tip-template match over `roi` of the current frame, as
-    /// (1 + NCC) / 2 so that it stays positive as a focus score does.
-    fn match_score(&mut self, roi: Option<Rect>) -> Result<f64, StepError> {
-        let view = self.frame.view()?;
-        let v = match roi {
-            Some(r) => view.clipped(r),
-            None => view,
         };
-        let best = self.finder.find(&v, -1.0)?;
-        Ok(best.map_or(0.0, |m| (1.0 + m.score) / 2.0))
-    }
-
-    /// The part of the frame on the pipette's side (the 45 % nearest its entry edge).
-    fn side_roi(&self) -> Rect {
-        let (w, h) = (self.frame.width, self.frame.height);
-        let (pw, ph) = (w * 45 / 100, h * 45 / 100);
-        match self.cfg.pipette.entry {
-            crate::config::EntrySide::Right => Rect::new(w - pw, 0, pw, h),
-            crate::config::EntrySide::Left => Rect::new(0, 0, pw, h),
-            crate::config::EntrySide::Top => Rect::new(0, 0, w, ph),
-            crate::config::EntrySide::Bottom => Rect::new(0, h - ph, w, ph),
-        }
-    }
-
-    /// The region scored for the tip's sharpness: a square reaching back up the pipette.
-    pub(crate) fn tip_roi(&self, tip: (f64, f64)) -> Rect {
-        let side = self.cfg.tip_roi_px as f64;
-        let (ax, ay) = self.cfg.pipette.axis();
-        let cx = tip.0 + ax * side / 4.0;
-        let cy = tip.1 + ay * side / 4.0;
-        let x = (cx - side / 2.0).max(0.0) as usize;
-        let y = (cy - side / 2.0).max(0.0) as usize;
-        Rect::new(x, y, self.cfg.tip_roi_px, self.cfg.tip_roi_px)
+        Ok((outcome, samples))
     }
 
     /// Known moves around the current position, the tip found in each frame,
@@ -670,10 +608,12 @@ where
         Ok(())
     }
 
-    /// Moves the tip, raised with the focus raised alike, to each offset of
-    /// `offsets` (um) from where it stands, and finds it there; back where
-    /// it was afterwards. Returns each manipulator x, y with the tip seen
-    /// there (`None`: not found, logged).
+    /// Moves the tip, raised the travel lift above the working plane with
+    /// the objective following it, to each offset of `offsets` (um) from
+    /// where it stands, and finds it there; back where it was afterwards.
+    /// Returns each manipulator x, y with the tip seen there (`None`: not
+    /// found, logged); when the tip is not seen at the first offset, that
+    /// one alone.
     ///
     /// Raised, the tip stays sharp, it cannot touch an embryo, and the
     /// blurred embryos cannot be mistaken for it; the x, y map does not
@@ -682,13 +622,24 @@ where
     fn sight_raised(&mut self, offsets: &[[f64; 2]]) -> Result<Vec<([f64; 2], Option<[f64; 2]>)>, StepError> {
         let pos = self.manip_position()?;
         let min = self.cfg.tip_min_score;
-        let lift = self.cfg.pipette.lift_um;
         let focus0 = self.focus_position()?;
-        let raised = self.reachable([pos[0], pos[1], pos[2] + lift]);
-        let z = if raised { pos[2] + lift } else { pos[2] };
-        if raised {
+        // The objective z that focuses the tip at manipulator z `z`.
+        let offset = self.tip_focus_offset.unwrap_or(focus0 - pos[2]);
+        let high = self
+            .working_z()
+            .map_or(pos[2], |w| w + self.cfg.pipette.lift_um)
+            .max(pos[2]);
+        let seen_at = |z: f64| z + offset <= self.cfg.focus_range_um.1;
+        let z = if self.reachable([pos[0], pos[1], high]) && seen_at(high) {
+            high
+        } else {
+            pos[2]
+        };
+        if z > pos[2] {
             self.move_manip([pos[0], pos[1], z])?;
-            self.move_focus(focus0 + lift)?;
+        }
+        if (z + offset - focus0).abs() > 1e-6 {
+            self.move_focus(z + offset)?;
         }
         let mut seen = Vec::new();
         for o in offsets {
@@ -702,11 +653,19 @@ where
                     &format!("calibration: no tip at ({:.0}, {:.0}) um", p[0], p[1]),
                 );
             }
+            let first_unseen = seen.is_empty() && tip.is_none();
             seen.push((p, tip));
+            if first_unseen {
+                // Not even where it stands: no move away from here would
+                // be seen either (the moves are blind without the tip).
+                break;
+            }
         }
         self.move_manip([pos[0], pos[1], z])?;
-        if raised {
+        if (z + offset - focus0).abs() > 1e-6 {
             self.move_focus(focus0)?;
+        }
+        if z > pos[2] {
             self.move_manip(pos)?;
         }
         Ok(seen)

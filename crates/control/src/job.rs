@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use clock::{Clock, Nanos};
 use rig::{Camera, FocusDrive, Frame, Injector, Manipulator, Stage};
-use vision::{brenner, Detector, ImageView, Rect, TipFinder, TipMatch};
+use vision::{Detector, Rect, TipFinder, TipMatch};
 
 use crate::autofocus::{AutofocusConfig, AutofocusOutcome};
 use crate::calibrate::Calibration;
@@ -460,16 +460,6 @@ where
             }
         }
         Ok(found)
-    }
-
-    /// Brenner over `roi` of the current frame (clipped to it); the whole frame without one.
-    pub(crate) fn score(&self, roi: Option<Rect>) -> Result<f64, StepError> {
-        let view: ImageView<'_> = self.frame.view()?;
-        let v = match roi {
-            Some(r) => view.clipped(r),
-            None => view,
-        };
-        Ok(brenner(&v) as f64)
     }
 
     /// The two-phase autofocus on the objective over `cfg`, scoring `roi`.

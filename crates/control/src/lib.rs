@@ -43,6 +43,7 @@ pub mod process;
 mod report;
 pub mod sink;
 mod state;
+pub mod tip_focus;
 
 pub use config::{EntrySide, JobConfig, PipetteConfig, Target, MAX_EMBRYOS};
 pub use error::ControlError;

@@ -18,7 +18,7 @@ use crate::state::State;
 pub enum FocusAxis {
     /// The microscope focus drive (the sample's focus).
     Objective,
-    /// The manipulator's z (the pipette tip's focus).
+    /// The pipette tip's focus, searched with the objective (z is the focus drive's).
     Pipette,
 }
 

@@ -73,21 +73,10 @@ fn pipette(rng: &mut Stream, side: Side, tip: (f64, f64), shaft: bool) -> Pipett
 /// The template: the same pipette on a clear, evenly lit field, in focus, other noise.
 fn template(p: &Pipette, side: Side, seed: u64) -> (Vec<u8>, usize, usize, (usize, usize)) {
     let (tw, th, off) = template_box(side);
-    let mut scene = Scene::empty(200, 200, seed ^ 0x7E57);
-    scene.lighting = Lighting {
-        level: 190.0,
-        ..Lighting::default()
-    };
-    let mut q = p.clone();
-    q.tip_px = (100.0, 100.0);
-    q.height_um = 0.0;
-    scene.pipette = Some(q);
-    let frame = Microscope::new(scene).render(0.0, 1);
-    let (x0, y0) = (100 - off.0, 100 - off.1);
-    let mut t = Vec::with_capacity(tw * th);
-    for y in y0..y0 + th {
-        t.extend_from_slice(&frame[y * 200 + x0..y * 200 + x0 + tw]);
-    }
+    let um_per_px = altsim::Optics::default().um_per_px;
+    let t = p
+        .template(um_per_px, (tw, th), off, seed ^ 0x7E57)
+        .expect("the template box fits");
     (t, tw, th, off)
 }
 
