@@ -129,12 +129,15 @@ where
         }
 
         self.enter(State::Detect, None);
-        // A confirmed check's first frame was taken at the plane focused
-        // now, within a fine step: its detection stands.
+        // A check confirmed within a fine step of its prediction took its
+        // first frame at the plane focused now: that detection stands.
         // (Logged when made, right after its frame.)
         let early = self.early_look.take();
+        let sharp = |p: &f64| (focus.z_um - p).abs() <= self.cfg.fine_um;
         let ((found, detect_ms, seq), logged) = match early {
-            Some(look) if matches!(focus.source, FocusSource::Map { .. }) => (look, true),
+            Some(look) if matches!(&focus.source, FocusSource::Map { predicted_um } if sharp(predicted_um)) => {
+                (look, true)
+            }
             _ => {
                 self.grab().map_err(|e| (State::Detect, e))?;
                 (self.detect_here().map_err(|e| (State::Detect, e))?, false)
@@ -291,13 +294,16 @@ where
         predicted: f64,
     ) -> Result<(Result<f64, CheckFailure>, Vec<(f64, f64)>), StepError> {
         self.early_look = None;
+        // A field off the plane by up to a coarse step is found by climbing
+        // fine steps from the check; further off, the full search runs.
+        let climb = ((self.cfg.coarse_um / self.cfg.fine_um).round() as usize).saturating_sub(1);
         let mut check = match FocusCheck::new(
             predicted,
             self.cfg.fine_um,
             self.cfg.focus_range_um,
             CHECK_MIN_FALL,
         ) {
-            Ok(c) => c,
+            Ok(c) => c.with_climb(climb),
             Err(why) => return Ok((Err(why), Vec::new())),
         };
         self.drive_check(&mut First::new(&mut check))?;

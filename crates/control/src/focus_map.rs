@@ -7,8 +7,11 @@
 //! far; in a new field, a [`FocusCheck`] images the predicted z and one
 //! step below and above it. When the predicted z is the best of the three
 //! and the curve falls on both sides (a peak), the field is focused at the
-//! vertex of a Gaussian through the three samples; otherwise the caller
-//! runs the full two-phase search ([`crate::autofocus::AutofocusSearch`]).
+//! vertex of a Gaussian through the three samples. When an outer plane is
+//! the best, a check allowed to climb ([`FocusCheck::with_climb`]) steps on
+//! beyond it until a score falls and focuses at the vertex through the best
+//! and its neighbours; otherwise the caller runs the full two-phase search
+//! ([`crate::autofocus::AutofocusSearch`]).
 //!
 //! ```
 //! use control::focus_map::{CheckOutcome, FocusCheck, FocusMap};
@@ -244,24 +247,34 @@ impl CheckFailure {
 pub enum CheckOutcome {
     /// The prediction holds: the field is in focus at `z_um`.
     Confirmed {
-        /// The vertex of the Gaussian through the three samples, um.
+        /// The vertex of the Gaussian through the best sample and its two neighbours, um.
         z_um: f64,
     },
     /// The prediction failed: run the full search.
     Failed(CheckFailure),
 }
 
-/// The 3-frame check of a predicted focus z: drive it with `next_z` / `feed`
-/// (the same shape as [`crate::autofocus::AutofocusSearch`]).
+/// The check of a predicted focus z: drive it with `next_z` / `feed` (the
+/// same shape as [`crate::autofocus::AutofocusSearch`]). Three frames:
+/// the prediction, one step below and one above. When an outer plane
+/// scores best, the focus lies beyond it, and (with
+/// [`FocusCheck::with_climb`]) the check steps on that way until a score
+/// falls, so a field a little off the dish's plane costs a frame or two
+/// more, not a full search.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FocusCheck {
     predicted: f64,
+    step: f64,
+    range: (f64, f64),
     /// The planes in the order imaged: the prediction first (its frame is
     /// the field's first sharp look, the one the job plans from while the
-    /// others are taken), then one step below and one step above.
-    planes: [f64; 3],
+    /// others are taken), then one step below and one step above, then
+    /// any climbed beyond the better of those.
+    planes: Vec<f64>,
     scores: Vec<f64>,
     min_fall: f64,
+    /// Planes the check may add beyond the first three.
+    climb: usize,
     outcome: Option<CheckOutcome>,
 }
 
@@ -279,7 +292,7 @@ impl FocusCheck {
         range_um: (f64, f64),
         min_fall: f64,
     ) -> Result<Self, CheckFailure> {
-        let planes = [predicted_um, predicted_um - step_um, predicted_um + step_um];
+        let planes = vec![predicted_um, predicted_um - step_um, predicted_um + step_um];
         let sane = step_um.is_finite() && step_um > 0.0 && min_fall.is_finite();
         if !sane
             || planes
@@ -290,11 +303,21 @@ impl FocusCheck {
         }
         Ok(Self {
             predicted: predicted_um,
+            step: step_um,
+            range: range_um,
             planes,
             scores: Vec::with_capacity(3),
             min_fall,
+            climb: 0,
             outcome: None,
         })
+    }
+
+    /// The same check allowed up to `planes` more, one step at a time
+    /// beyond the outer plane that scored best (none by default).
+    pub fn with_climb(mut self, planes: usize) -> Self {
+        self.climb = planes;
+        self
     }
 
     /// The predicted z under check.
@@ -312,12 +335,12 @@ impl FocusCheck {
 
     /// Takes the score measured at [`FocusCheck::next_z`]; ignored once the check is over.
     pub fn feed(&mut self, score: f64) {
-        if self.outcome.is_some() {
+        if self.outcome.is_some() || self.scores.len() >= self.planes.len() {
             return;
         }
         self.scores.push(score);
-        if self.scores.len() == 3 {
-            self.outcome = Some(self.judge());
+        if self.scores.len() == self.planes.len() {
+            self.judge();
         }
     }
 
@@ -330,32 +353,51 @@ impl FocusCheck {
             .collect()
     }
 
-    /// The verdict, once three scores are in.
+    /// The verdict, once the scores are in.
     pub fn outcome(&self) -> Option<&CheckOutcome> {
         self.outcome.as_ref()
     }
 
-    fn judge(&self) -> CheckOutcome {
-        let [mid, lo, hi] = [self.scores[0], self.scores[1], self.scores[2]];
-        if ![lo, mid, hi].iter().all(|s| s.is_finite()) {
-            return CheckOutcome::Failed(CheckFailure::NoVertex);
+    /// With every plane so far scored: concludes, or plans one more plane.
+    fn judge(&mut self) {
+        if !self.scores.iter().all(|s| s.is_finite()) {
+            self.outcome = Some(CheckOutcome::Failed(CheckFailure::NoVertex));
+            return;
         }
-        if lo >= mid || hi >= mid {
-            let best = if lo >= hi { self.planes[1] } else { self.planes[2] };
-            return CheckOutcome::Failed(CheckFailure::NotBest { best_um: best });
+        let mut curve = self.curve();
+        curve.sort_by(|a, b| a.0.total_cmp(&b.0));
+        // The best sample; a tie goes to the prediction's side (the first found).
+        let k = (0..curve.len()).fold(0, |b, i| if curve[i].1 > curve[b].1 { i } else { b });
+        if k == 0 || k + 1 == curve.len() {
+            let best_um = curve[k].0;
+            let beyond = best_um + if k == 0 { -self.step } else { self.step };
+            let climbed = self.planes.len() - 3;
+            let inside = beyond >= self.range.0 && beyond <= self.range.1;
+            if climbed < self.climb && inside {
+                self.planes.push(beyond);
+            } else {
+                self.outcome = Some(CheckOutcome::Failed(CheckFailure::NotBest { best_um }));
+            }
+            return;
+        }
+        let ((z0, lo), (z1, mid), (z2, hi)) = (curve[k - 1], curve[k], curve[k + 1]);
+        if hi >= mid {
+            // A tie: no vertex between them to trust.
+            self.outcome = Some(CheckOutcome::Failed(CheckFailure::NotBest { best_um: z2 }));
+            return;
         }
         let fall = (2.0 * mid - lo - hi) / mid.abs().max(f64::MIN_POSITIVE);
         if fall < self.min_fall {
-            return CheckOutcome::Failed(CheckFailure::NoPeak { fall });
+            self.outcome = Some(CheckOutcome::Failed(CheckFailure::NoPeak { fall }));
+            return;
         }
         // A Gaussian through the raw scores (no floor: three samples cannot
         // tell it from the width); the middle sample is the best, so the
         // vertex lies between the outer planes.
-        let [z1, z0, z2] = self.planes;
-        match three_point_fit((z0, lo), (z1, mid), (z2, hi), 0.0) {
+        self.outcome = Some(match three_point_fit((z0, lo), (z1, mid), (z2, hi), 0.0) {
             Some(z) => CheckOutcome::Confirmed { z_um: z },
             None => CheckOutcome::Failed(CheckFailure::NoVertex),
-        }
+        });
     }
 }
 
@@ -500,5 +542,56 @@ mod tests {
             FocusCheck::new(f64::NAN, 50.0, (0.0, 12_000.0), 0.05),
             Err(CheckFailure::OutOfRange)
         );
+    }
+
+    /// Runs a check to its end; returns the outcome and the planes imaged.
+    fn run_all(check: &mut FocusCheck, curve: impl Fn(f64) -> f64) -> (CheckOutcome, Vec<f64>) {
+        let mut seen = Vec::new();
+        while let Some(z) = check.next_z() {
+            seen.push(z);
+            check.feed(curve(z));
+        }
+        (*check.outcome().expect("over"), seen)
+    }
+
+    #[test]
+    fn a_check_that_may_climb_follows_the_focus_beyond_its_planes() {
+        // One plane more than it takes to pass the peak.
+        for (peak, frames) in [(4070.0, 4), (4090.0, 5), (3840.0, 6)] {
+            let mut c = FocusCheck::new(4000.0, 50.0, (0.0, 12_000.0), 0.05)
+                .expect("in range")
+                .with_climb(3);
+            let (outcome, seen) = run_all(&mut c, lorentz(peak, 40.0));
+            match outcome {
+                CheckOutcome::Confirmed { z_um } => assert!((z_um - peak).abs() < 12.0, "{peak}: {z_um}"),
+                other => panic!("{peak}: {other:?}"),
+            }
+            assert_eq!(seen.len(), frames, "{peak}: {seen:?}");
+            assert_eq!(&seen[..3], &[4000.0, 3950.0, 4050.0]);
+        }
+    }
+
+    #[test]
+    fn a_climb_ends_at_its_limit_or_the_range() {
+        // Four steps beyond: not bracketed after 3 more planes.
+        let mut c = FocusCheck::new(4000.0, 50.0, (0.0, 12_000.0), 0.05)
+            .expect("in range")
+            .with_climb(3);
+        let (outcome, seen) = run_all(&mut c, lorentz(4300.0, 40.0));
+        assert_eq!(
+            outcome,
+            CheckOutcome::Failed(CheckFailure::NotBest { best_um: 4200.0 })
+        );
+        assert_eq!(seen, vec![4000.0, 3950.0, 4050.0, 4100.0, 4150.0, 4200.0]);
+        // The range ends at 4060 um: no plane beyond it.
+        let mut c = FocusCheck::new(4000.0, 50.0, (0.0, 4060.0), 0.05)
+            .expect("in range")
+            .with_climb(3);
+        let (outcome, seen) = run_all(&mut c, lorentz(4090.0, 40.0));
+        assert_eq!(
+            outcome,
+            CheckOutcome::Failed(CheckFailure::NotBest { best_um: 4050.0 })
+        );
+        assert_eq!(seen.len(), 3);
     }
 }

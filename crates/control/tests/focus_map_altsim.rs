@@ -72,8 +72,9 @@ enum By {
     SearchAfterCheck,
 }
 
-/// Focuses every field in order; returns, per field, how and where, and the frames taken.
-fn focus_dish(fields: &mut [Field]) -> Vec<(By, f64, u64)> {
+/// Focuses every field in order, the check allowed to climb `climb` fine
+/// steps; returns, per field, how and where, and the frames taken.
+fn focus_dish(fields: &mut [Field], climb: usize) -> Vec<(By, f64, u64)> {
     let mut map = FocusMap::with_outliers_beyond(STEP_UM);
     let mut last: Option<f64> = None;
     let mut out = Vec::new();
@@ -82,7 +83,9 @@ fn focus_dish(fields: &mut [Field]) -> Vec<(By, f64, u64)> {
         let predicted = map.predict(f.stage_um);
         let mut z = None;
         if let Some(p) = predicted {
-            let mut check = FocusCheck::new(p, STEP_UM, RANGE_UM, 0.05).expect("inside the range");
+            let mut check = FocusCheck::new(p, STEP_UM, RANGE_UM, 0.05)
+                .expect("inside the range")
+                .with_climb(climb);
             while let Some(t) = check.next_z() {
                 let s = f.score(t);
                 check.feed(s);
@@ -130,7 +133,7 @@ fn assert_in_focus(fields: &[Field], got: &[(By, f64, u64)]) {
 #[test]
 fn on_a_tilted_dish_the_map_replaces_the_search_and_stays_in_focus() {
     let mut fields = dish([0.008, -0.006], 0.0);
-    let got = focus_dish(&mut fields);
+    let got = focus_dish(&mut fields, 0);
     let by_map = got.iter().filter(|g| g.0 == By::Map).count();
     assert_eq!(got[0].0, By::Search, "nothing to predict from on the first field");
     assert!(
@@ -155,11 +158,34 @@ fn on_a_tilted_dish_the_map_replaces_the_search_and_stays_in_focus() {
 fn a_step_in_the_dish_fails_the_check_and_the_search_finds_it() {
     // The last column sits 150 um higher: the plane cannot know it.
     let mut fields = dish([0.008, -0.006], 150.0);
-    let got = focus_dish(&mut fields);
+    let got = focus_dish(&mut fields, 0);
     for (k, g) in got.iter().enumerate().skip(2) {
         // The plane of the level fields predicts the others; a field on the step fails its check.
         let want = if k % 4 == 3 { By::SearchAfterCheck } else { By::Map };
         assert_eq!(g.0, want, "field {k}: {got:?}");
     }
     assert_in_focus(&fields, &got);
+}
+
+#[test]
+fn a_check_that_climbs_finds_a_step_in_the_dish_in_a_few_frames_more() {
+    // The same step, 3 fine steps high: the check climbs onto it.
+    let mut fields = dish([0.008, -0.006], 150.0);
+    let got = focus_dish(&mut fields, 3);
+    for (k, g) in got.iter().enumerate().skip(2) {
+        assert_eq!(g.0, By::Map, "field {k}: {got:?}");
+        // At most 3 frames and 3 climbed (the step is 3 fine steps high,
+        // less what the plane's fit already leans towards it).
+        assert!(g.2 <= 6, "field {k}: {got:?}");
+    }
+    assert_in_focus(&fields, &got);
+    let mut without = dish([0.008, -0.006], 150.0);
+    let searched = focus_dish(&mut without, 0);
+    let frames = |g: &[(By, f64, u64)]| g.iter().map(|f| f.2).sum::<u64>();
+    assert!(
+        frames(&got) < frames(&searched),
+        "climbing {} frames, searching after the check {}",
+        frames(&got),
+        frames(&searched)
+    );
 }

@@ -1,7 +1,8 @@
 //! The focus map in the whole job on the simulated rig (sim, whose dish
 //! bottom is a tilted plane with some unevenness from field to field): the
 //! fields after the first are focused from the plane's prediction with a
-//! 3-frame check wherever it holds, each field says in the report and the
+//! 3-frame check wherever it holds (climbing a fine step at a time, up to a
+//! coarse step, when the focus lies beyond it), each field says in the report and the
 //! log how it was focused, and the job takes fewer focus frames than with
 //! the full search in every field, for the same injections.
 
@@ -56,6 +57,7 @@ fn a_tilted_dish_is_focused_from_its_plane_after_the_first_fields() {
     );
     assert_eq!(report.searched[0].focus_source, Some(FocusSource::Search));
     let mut by_map = 0;
+    let mut climbed = 0;
     for f in &report.searched {
         let source = f.focus_source.as_ref().expect("every field focused");
         let got = *f.focus.as_ref().expect("focused");
@@ -66,16 +68,24 @@ fn a_tilted_dish_is_focused_from_its_plane_after_the_first_fields() {
             "field {}: {source:?}: {err:.1} um from focus",
             f.field
         );
-        if let FocusSource::Map { .. } = source {
+        if let FocusSource::Map { predicted_um } = source {
             by_map += 1;
+            // Three frames; a frame more for each fine step climbed
+            // (up to a coarse step) when the focus lay beyond the check.
+            let fine = JobConfig::default().fine_um;
             for r in report.rows.iter().filter(|r| r.field == f.field) {
-                assert_eq!(r.autofocus_frames, 3, "{r:?}");
+                assert!((3..=6).contains(&r.autofocus_frames), "{r:?}");
+                if r.autofocus_frames > 3 {
+                    climbed += 1;
+                    assert!((got - predicted_um).abs() > 0.5 * fine, "{r:?}");
+                }
             }
         }
     }
     // The first fields teach the plane (one field gives no tilt, one row no
     // tilt across it); the sim's +/-15 um of unevenness fails some checks.
     assert!(by_map >= 2, "fields from the plane: {:?}", report.searched);
+    println!("{by_map} fields from the plane, {climbed} rows of them climbed");
     let said = sink
         .events
         .iter()
