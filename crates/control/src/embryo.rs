@@ -1,7 +1,11 @@
 //! One embryo: re-check the map's offset on the tip, travel (raised) to the
 //! approach point beside the embryo, servo onto it, push through the chorion
 //! along the pipette's axis to the yolk target with visual correction,
-//! inject, and withdraw the way it came.
+//! inject, and withdraw the way it came. Where that path in the working
+//! plane would press a neighbour (touching embryos along the pipette's
+//! axis), the tip comes down the pipette's own line from above instead, so
+//! the shaft passes over the neighbour; where neither is clear the embryo
+//! is skipped, the neighbour named.
 
 use clock::{Clock, Nanos};
 use rig::{Camera, FocusDrive, Injector, Manipulator, Stage};
@@ -11,7 +15,8 @@ use crate::calibrate::Calibration;
 use crate::fault::{Device, StepError};
 use crate::field::FieldFocus;
 use crate::geometry::{
-    aim_point, approach_through, descent_start, dist, in_view, line_points, path_meets, Body,
+    aim_point, approach_through, descent_start, dist, in_view, leaves_body_at, line_points, path_meets,
+    up_the_shaft, Body,
 };
 use crate::job::{Job, Sightings};
 use crate::report::{EmbryoReport, Outcome};
@@ -33,6 +38,16 @@ const CLEARANCE_UM: f64 = 20.0;
 
 /// Step (um) at which a planned path's poses are checked.
 const PATH_STEP_UM: f64 = 10.0;
+
+/// How the tip goes into an embryo.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Insertion {
+    /// In the working plane, from the approach point (px) beside the chorion.
+    Level { approach: (f64, f64) },
+    /// Down the pipette's own line: from `top` (at the travel height) to
+    /// `entry` (just outside the chorion), then through it (manipulator um).
+    Axial { top: [f64; 3], entry: [f64; 3] },
+}
 
 /// Distance between two points in space.
 fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -168,23 +183,39 @@ where
             .filter(|&k| k != which)
             .map(|k| Body::of(&all[k], self.cfg.um_per_px))
             .collect();
+        let mut insertion = Insertion::Level { approach };
         if let Some(k) = self.shaft_path_meets(approach, target, &others) {
             let b = others[k];
-            let why = format!(
-                "on the way in the pipette (its tip, or its shaft at {} deg) would touch the embryo at \
-                 ({:.0}, {:.0}) px: not injected, so that one is not pressed",
-                self.cfg.pipette.elevation_deg,
-                b.center.0 / self.cfg.um_per_px,
-                b.center.1 / self.cfg.um_per_px
-            );
-            self.skip(row, why);
-            return Ok(());
+            let (bx, by) = (b.center.0 / self.cfg.um_per_px, b.center.1 / self.cfg.um_per_px);
+            let axial = self
+                .axial_insertion(e, target, &others)
+                .map_err(|err| (State::LocateTip, err))?;
+            match axial {
+                Some(a) => {
+                    let msg = format!(
+                        "embryo {index}: in the working plane the pipette would touch the embryo at ({bx:.0}, {by:.0}) \
+                         px: inserted down the pipette's own line instead, its shaft clear above that one"
+                    );
+                    self.log(Level::Info, &msg);
+                    insertion = a;
+                }
+                None => {
+                    let why = format!(
+                        "on the way in the pipette (its tip, or its shaft at {} deg) would touch the embryo at \
+                         ({bx:.0}, {by:.0}) px, in the working plane and down its own line: not injected, so that \
+                         one is not pressed",
+                        self.cfg.pipette.elevation_deg,
+                    );
+                    self.skip(row, why);
+                    return Ok(());
+                }
+            }
         }
         // The descent onto the approach point keeps clear of the target too.
         self.neighbours = others;
         self.neighbours.push(Body::of(e, self.cfg.um_per_px));
         self.sightings = Some(Sightings::default());
-        let steps = self.embryo_steps(index, &mut row, approach, target, t0);
+        let steps = self.embryo_steps(index, &mut row, insertion, target, t0);
         if let Some(seen) = self.sightings.take() {
             row.tip_start_px = seen.first;
             row.tip_px = seen.last;
@@ -215,7 +246,7 @@ where
                 }
                 // Leave the embryo the way the pipette came, raised.
                 self.enter(State::Withdraw, Some(index));
-                if let Err(w) = self.withdraw_from(approach) {
+                if let Err(w) = self.withdraw_from(insertion) {
                     return Err((State::Withdraw, w));
                 }
                 self.tip_lost_in_a_row = if lost { self.tip_lost_in_a_row + 1 } else { 0 };
@@ -236,7 +267,7 @@ where
         &mut self,
         index: usize,
         row: &mut EmbryoReport,
-        approach: (f64, f64),
+        insertion: Insertion,
         target: (f64, f64),
         t0: Nanos,
     ) -> Result<(), Fatal> {
@@ -247,6 +278,12 @@ where
                     reason: crate::autofocus::NoFocusReason::Flat,
                 },
             ));
+        };
+        let approach = match insertion {
+            Insertion::Level { approach } => approach,
+            Insertion::Axial { top, entry } => {
+                return self.axial_steps(index, row, (top, entry), (target, z), t0)
+            }
         };
         self.enter(State::LocateTip, Some(index));
         let near_edge = !self.trackable(approach);
@@ -303,6 +340,18 @@ where
             .map_err(|e| (State::Penetrate, e))?;
         self.budget(t0).map_err(|e| (State::Penetrate, e))?;
 
+        self.fire_and_withdraw(index, row, seen, Insertion::Level { approach })
+    }
+
+    /// Fires the injector with the tip at the target (`seen` there, or
+    /// placed by the map) and takes the tip back out the way it came in.
+    fn fire_and_withdraw(
+        &mut self,
+        index: usize,
+        row: &mut EmbryoReport,
+        seen: Option<(f64, f64)>,
+        insertion: Insertion,
+    ) -> Result<(), Fatal> {
         self.enter(State::Inject, Some(index));
         let (p, d) = (self.cfg.inject_pressure_kpa, self.cfg.inject_duration_ms);
         let r = self.rig.injector.pulse(p, d);
@@ -324,9 +373,100 @@ where
         self.enter(State::Withdraw, Some(index));
         // The frame for the record (the bolus in the yolk) is taken as the
         // tip starts back out: the camera works while the pipette moves.
-        let back = self.start_back_out(approach).map_err(|e| (State::Withdraw, e))?;
+        let back = self.start_back_out(insertion).map_err(|e| (State::Withdraw, e))?;
         self.grab().map_err(|e| (State::Withdraw, e))?;
         self.raise_at(back).map_err(|e| (State::Withdraw, e))?;
+        Ok(())
+    }
+
+    /// The steps of an insertion down the pipette's own line: raised travel
+    /// to `top` (the line at the travel height), down the line to `entry`
+    /// (just outside the chorion) at the travel speed, through the chorion
+    /// to the target pixel in working plane `z` at the penetration speed
+    /// with visual correction there, inject, and back up the line.
+    fn axial_steps(
+        &mut self,
+        index: usize,
+        row: &mut EmbryoReport,
+        (top, entry): ([f64; 3], [f64; 3]),
+        (target, z): ((f64, f64), f64),
+        t0: Nanos,
+    ) -> Result<(), Fatal> {
+        self.enter(State::LocateTip, Some(index));
+        self.travel_high_to(top).map_err(|e| (State::LocateTip, e))?;
+        self.budget(t0).map_err(|e| (State::LocateTip, e))?;
+
+        self.enter(State::Approach, Some(index));
+        self.move_manip(entry).map_err(|e| (State::Approach, e))?;
+        self.budget(t0).map_err(|e| (State::Approach, e))?;
+
+        self.enter(State::Penetrate, Some(index));
+        let travel = self.cfg.manipulator_speed_um_s;
+        self.set_speed(self.cfg.pipette.penetrate_speed_um_s.unwrap_or(travel))
+            .map_err(|e| (State::Penetrate, e))?;
+        // The servo's first move goes from the entry to the target: down
+        // the same line, through the chorion.
+        let seen = self
+            .servo(index, target, z, Accuracy::ClosedOrMapped)
+            .map_err(|e| (State::Penetrate, e))?;
+        self.budget(t0).map_err(|e| (State::Penetrate, e))?;
+        self.fire_and_withdraw(index, row, seen, Insertion::Axial { top, entry })
+    }
+
+    /// The insertion down the pipette's own line into `embryo` at pixel
+    /// `target`, when it keeps clear of `others`: the line from the travel
+    /// height to the target, where every pose has the shaft on the final
+    /// pose's ray ([`up_the_shaft`]), so that pose decides; outside the view
+    /// the tip keeps above the tallest chorion the detector accepts; both
+    /// ends within the envelope. `None` when it does not.
+    fn axial_insertion(
+        &self,
+        embryo: &Embryo,
+        target: (f64, f64),
+        others: &[Body],
+    ) -> Result<Option<Insertion>, StepError> {
+        let (Some(z), s) = (self.working_z(), self.cfg.um_per_px) else {
+            return Ok(None);
+        };
+        let pip = &self.cfg.pipette;
+        let (axis, elevation) = (pip.axis(), pip.elevation_deg);
+        let t = (target.0 * s, target.1 * s);
+        let own = Body::of(embryo, s);
+        let Some(s_in) = leaves_body_at(t, axis, elevation, &own, CLEARANCE_UM) else {
+            return Ok(None);
+        };
+        let s_top = (pip.lift_um / elevation.to_radians().sin()).max(s_in);
+        let (high, low) = (
+            up_the_shaft(t, axis, elevation, s_top),
+            up_the_shaft(t, axis, elevation, s_in),
+        );
+        let end = [t.0, t.1, 0.0];
+        if path_meets(high, end, axis, elevation, others, CLEARANCE_UM, PATH_STEP_UM).is_some()
+            || self.blind_below_top(high, low)
+        {
+            return Ok(None);
+        }
+        let manip = |p: [f64; 3]| self.px_to_um((p[0] / s, p[1] / s), z + p[2]);
+        let (top, entry) = (manip(high)?, manip(low)?);
+        if !(self.reachable(top) && self.reachable(entry)) {
+            return Ok(None);
+        }
+        Ok(Some(Insertion::Axial { top, entry }))
+    }
+
+    /// Raised travel to `top`: up (never down) to its height or the
+    /// current one, across, then down to it if the tip was higher. Above
+    /// the travel height every move is clear of the dish.
+    fn travel_high_to(&mut self, top: [f64; 3]) -> Result<(), StepError> {
+        let pos = self.manip_position()?;
+        let h = pos[2].max(top[2]);
+        if (h - pos[2]).abs() > 1e-6 {
+            self.move_manip([pos[0], pos[1], h])?;
+        }
+        self.move_manip([top[0], top[1], h])?;
+        if (h - top[2]).abs() > 1e-6 {
+            self.move_manip(top)?;
+        }
         Ok(())
     }
 
@@ -776,15 +916,21 @@ where
             CLEARANCE_UM,
             PATH_STEP_UM,
         );
-        // Outside the view no embryo is known: there the tip keeps above the
-        // tallest the detector accepts.
+        Ok(meets.is_none() && !self.blind_below_top(from, to))
+    }
+
+    /// Whether the tip, on the straight path `from` -> `to` (um in the
+    /// image's axes, z above the working plane), is ever outside the view
+    /// below the tallest chorion the detector accepts: there no embryo is
+    /// known, so none may be pressed.
+    fn blind_below_top(&self, from: [f64; 3], to: [f64; 3]) -> bool {
+        let s = self.cfg.um_per_px;
         let size = (self.frame.width, self.frame.height);
-        let blind = (0..=50).any(|k| {
+        (0..=50).any(|k| {
             let f = f64::from(k) / 50.0;
             let at = [0, 1, 2].map(|i| from[i] + f * (to[i] - from[i]));
             !in_view((at[0] / s, at[1] / s), size, 0.0) && at[2] < self.unseen_top_um()
-        });
-        Ok(meets.is_none() && !blind)
+        })
     }
 
     /// The height (um above the working plane) that clears any embryo the
@@ -813,18 +959,24 @@ where
     }
 
     /// Straight back out to the approach point, then raised.
-    fn withdraw_from(&mut self, approach: (f64, f64)) -> Result<(), StepError> {
-        let back = self.start_back_out(approach)?;
+    fn withdraw_from(&mut self, insertion: Insertion) -> Result<(), StepError> {
+        let back = self.start_back_out(insertion)?;
         self.raise_at(back)
     }
 
-    /// Starts the tip straight back out along the insertion line to the
-    /// approach point, in its own plane; returns where it goes.
-    fn start_back_out(&mut self, approach: (f64, f64)) -> Result<[f64; 3], StepError> {
-        let pos = self.manip_position()?;
-        let z = self.working_z().unwrap_or(pos[2]);
-        let xy = self.px_to_um(approach, z)?;
-        let back = [xy[0], xy[1], pos[2]];
+    /// Starts the tip straight back out along the insertion line: to the
+    /// approach point in its own plane, or up the pipette's line to the
+    /// entry; returns where it goes.
+    fn start_back_out(&mut self, insertion: Insertion) -> Result<[f64; 3], StepError> {
+        let back = match insertion {
+            Insertion::Level { approach } => {
+                let pos = self.manip_position()?;
+                let z = self.working_z().unwrap_or(pos[2]);
+                let xy = self.px_to_um(approach, z)?;
+                [xy[0], xy[1], pos[2]]
+            }
+            Insertion::Axial { entry, .. } => entry,
+        };
         self.start_manip(back)?;
         Ok(back)
     }

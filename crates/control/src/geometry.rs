@@ -219,6 +219,44 @@ pub fn path_meets(
     })
 }
 
+/// The point `s` um up the pipette's own line from a tip at `target` (x, y
+/// um in the image's axes, in the working plane): back along the image
+/// direction `axis` (unit) and up at `elevation_deg`, as the shaft lies.
+///
+/// A pipette sliding along this line keeps its shaft on the ray of the
+/// pose at `target`: every pose on the way in sweeps nothing that pose
+/// does not occupy ([`pose_meets`] of the final pose decides the path).
+pub fn up_the_shaft(target: (f64, f64), axis: (f64, f64), elevation_deg: f64, s: f64) -> [f64; 3] {
+    let e = elevation_deg.to_radians();
+    [
+        target.0 + s * axis.0 * e.cos(),
+        target.1 + s * axis.1 * e.cos(),
+        s * e.sin(),
+    ]
+}
+
+/// How far up the pipette's own line from `target` ([`up_the_shaft`]) it
+/// leaves `body` grown by `margin` um: the distance along the line, um;
+/// `None` when `target` lies outside the grown body.
+pub fn leaves_body_at(
+    target: (f64, f64),
+    axis: (f64, f64),
+    elevation_deg: f64,
+    body: &Body,
+    margin: f64,
+) -> Option<f64> {
+    let u = up_the_shaft((0.0, 0.0), axis, elevation_deg, 1.0);
+    let w = [target.0 - body.center.0, target.1 - body.center.1, 0.0];
+    let r = body.radius + margin;
+    let c = w[0] * w[0] + w[1] * w[1] - r * r;
+    if c >= 0.0 {
+        return None;
+    }
+    // |w + s u|^2 = r^2 with |u| = 1: the positive root (c < 0).
+    let b = w[0] * u[0] + w[1] * u[1] + w[2] * u[2];
+    Some(-b + (b * b - c).sqrt())
+}
+
 /// Euclidean distance between two points.
 pub fn dist(a: (f64, f64), b: (f64, f64)) -> f64 {
     ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt()
@@ -717,5 +755,44 @@ mod tests {
         assert_eq!(visiting_order(&pair, (0.0, 500.0), (-1.0, 0.0), 10.0), vec![1, 0]);
         assert!(in_view((10.0, 10.0), (100, 100), 5.0));
         assert!(!in_view((96.0, 10.0), (100, 100), 5.0));
+    }
+
+    #[test]
+    fn the_line_up_the_shaft_leaves_a_body_on_its_surface() {
+        let axis = (0.8, 0.6);
+        let b = Body {
+            center: (100.0, -50.0),
+            radius: 600.0,
+        };
+        for target in [(100.0, -50.0), (350.0, 40.0), (-200.0, -300.0)] {
+            let s = leaves_body_at(target, axis, 30.0, &b, 20.0).expect("inside");
+            let p = up_the_shaft(target, axis, 30.0, s);
+            let r = ((p[0] - b.center.0).powi(2) + (p[1] - b.center.1).powi(2) + p[2] * p[2]).sqrt();
+            assert!((r - 620.0).abs() < 1e-6, "{target:?}: {r}");
+            assert!(s > 0.0);
+        }
+        assert_eq!(leaves_body_at((800.0, -50.0), axis, 30.0, &b, 20.0), None);
+    }
+
+    /// The claim the axial insertion rests on, checked pose by pose: a
+    /// pipette sliding down its own line meets a body on the way only when
+    /// its final pose meets it.
+    #[test]
+    fn sliding_along_its_own_line_the_pipette_meets_only_what_its_final_pose_meets() {
+        let mut r = uniform(11);
+        for _ in 0..300 {
+            let a = r(0.0, std::f64::consts::TAU);
+            let axis = (a.cos(), a.sin());
+            let elevation = r(10.0, 80.0);
+            let target = (r(-500.0, 500.0), r(-500.0, 500.0));
+            let b = Body {
+                center: (r(-1500.0, 1500.0), r(-1500.0, 1500.0)),
+                radius: r(300.0, 700.0),
+            };
+            let end = pose_meets([target.0, target.1, 0.0], axis, elevation, &b, 20.0);
+            let top = up_the_shaft(target, axis, elevation, 2000.0);
+            let path = path_meets(top, [target.0, target.1, 0.0], axis, elevation, &[b], 20.0, 5.0);
+            assert_eq!(path.is_some(), end, "{axis:?} {elevation} {target:?} {b:?}");
+        }
     }
 }

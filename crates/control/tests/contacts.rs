@@ -80,3 +80,92 @@ fn at_30_degrees_the_tip_touches_nothing() {
         assert!(tip.is_empty(), "seed {seed}: {tip:?}");
     }
 }
+
+/// The insertion down the pipette's own line, as the job accepts it
+/// (`geometry::path_meets` of its ray-and-balls model, 20 um clear),
+/// refereed by the simulator's own formulation (ellipsoid chorions, a cone
+/// shaft with a round tip): on random touching pairs along the pipette's
+/// axis, no pose from the travel height down to the far one's yolk
+/// touches the near one. In the working plane the referee does see the
+/// level path's tip press the near one, which is why the job goes down
+/// the line there.
+#[test]
+fn down_the_line_the_job_accepts_the_referee_sees_no_contact() {
+    use control::geometry::{leaves_body_at, path_meets, up_the_shaft, Body};
+    use sim::contact::{touching, Pose, Shaft};
+    let mut x = 7u64;
+    let mut r = move |lo: f64, hi: f64| {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        lo + (x >> 11) as f64 / (1u64 << 53) as f64 * (hi - lo)
+    };
+    let (mut accepted, mut level_pressed) = (0, 0);
+    for _ in 0..200 {
+        let angle = r(0.0, 360.0);
+        let elevation = r(25.0, 60.0);
+        let axis = (angle.to_radians().cos(), angle.to_radians().sin());
+        let (a_far, b_far) = (r(500.0, 700.0), r(450.0, 700.0));
+        let (a_near, b_near) = (r(500.0, 700.0), r(450.0, 700.0));
+        let far = sim::contact::Body {
+            id: 0,
+            center: [0.0, 0.0, 0.0],
+            semi: [a_far.max(b_far), a_far.min(b_far), 0.5 * (a_far + b_far)],
+            angle_rad: r(0.0, std::f64::consts::PI),
+        };
+        // The near one touches the far one, on the pipette's side.
+        let gap = far.semi[0] + a_near.max(b_near);
+        let near = sim::contact::Body {
+            id: 1,
+            center: [axis.0 * gap, axis.1 * gap, 0.0],
+            semi: [a_near.max(b_near), a_near.min(b_near), 0.5 * (a_near + b_near)],
+            angle_rad: r(0.0, std::f64::consts::PI),
+        };
+        let ball = |b: &sim::contact::Body| Body {
+            center: (b.center[0], b.center[1]),
+            radius: b.semi[0].max(b.semi[2]),
+        };
+        // The yolk's centre, somewhere in the middle of the far one.
+        let target = (r(-150.0, 150.0), r(-150.0, 150.0));
+        let s_in = leaves_body_at(target, axis, elevation, &ball(&far), 20.0).expect("inside");
+        let top = up_the_shaft(
+            target,
+            axis,
+            elevation,
+            (800.0 / elevation.to_radians().sin()).max(s_in),
+        );
+        let end = [target.0, target.1, 0.0];
+        let shaft = Shaft::new(angle, elevation);
+        let pose = |p: [f64; 3]| Pose {
+            t_ns: 0,
+            manipulator_um: p,
+            tip: p,
+        };
+        let level_start = up_the_shaft(target, axis, 0.0, s_in);
+        if (0..=100).any(|k| {
+            let f = f64::from(k) / 100.0;
+            let p = [0, 1, 2].map(|i| level_start[i] + f * (end[i] - level_start[i]));
+            touching(&near, &pose(p), &shaft).is_some()
+        }) {
+            level_pressed += 1;
+        }
+        if path_meets(top, end, axis, elevation, &[ball(&near)], 20.0, 10.0).is_some() {
+            continue;
+        }
+        accepted += 1;
+        for k in 0..=400 {
+            let f = f64::from(k) / 400.0;
+            let p = [0, 1, 2].map(|i| top[i] + f * (end[i] - top[i]));
+            assert_eq!(
+                touching(&near, &pose(p), &shaft),
+                None,
+                "angle {angle:.1} elevation {elevation:.1} target {target:?} at {p:?}"
+            );
+        }
+    }
+    println!(
+        "{accepted} of 200 accepted down the line; the level path pressed the near one in {level_pressed}"
+    );
+    assert!(accepted >= 40, "{accepted} accepted");
+    assert!(level_pressed >= 150, "{level_pressed} level paths pressed");
+}

@@ -300,11 +300,19 @@ fn the_tip_travels_out_of_view_while_a_field_s_focus_is_checked_and_comes_down_i
     let mut sent_in_check = false;
     let mut last_pos: Option<[f64; 3]> = None;
     let mut locate_moves = 0;
+    let mut axial_next = false;
     for (_, e) in &sink.events {
         match e {
+            Recorded::Log { message, .. } if message.contains("inserted down the pipette's own line") => {
+                axial_next = true;
+            }
             Recorded::State { state: s, .. } => {
                 if state == State::LocateTip && *s != State::LocateTip {
-                    descents.push(locate_moves);
+                    // An insertion down the pipette's line travels raised first.
+                    if !axial_next {
+                        descents.push(locate_moves);
+                    }
+                    axial_next = false;
                 }
                 if *s == State::Autofocus {
                     samples = 0;
@@ -326,7 +334,8 @@ fn the_tip_travels_out_of_view_while_a_field_s_focus_is_checked_and_comes_down_i
                 sent_in_check = true;
             }
             Recorded::Manipulator { position_um } => {
-                if state == State::Autofocus && sent_in_check && samples == 3 {
+                // Waited for after the check's last plane (3, or more when it climbs).
+                if state == State::Autofocus && sent_in_check && samples >= 3 {
                     overlapped += 1;
                     let from = last_pos.expect("the tip was somewhere before");
                     assert!(
@@ -360,11 +369,24 @@ fn the_tip_travels_out_of_view_while_a_field_s_focus_is_checked_and_comes_down_i
         .count();
     assert!(mapped >= 3, "{:?}", report.searched);
     assert_eq!(overlapped, checked, "a trip under every check");
-    // After such a trip the tip comes down along the shaft's line in one move.
-    assert!(
-        descents.iter().filter(|&&n| n == 1).count() >= mapped,
-        "{descents:?}"
-    );
+    // After such a trip the tip comes down along the shaft's line in one
+    // move, where the check confirmed the plane it planned from (a check
+    // that climbed away from it detects again), and where that line keeps
+    // clear of the embryo: the clearance model's ball (the chorion's major
+    // semi-axis) can hold an approach point beside an embryo lying across
+    // the axis, and then the tip comes down square (seed 4243's field 3).
+    let fine = control::JobConfig::default().fine_um;
+    let planned = report
+        .searched
+        .iter()
+        .filter(|f| match (&f.focus_source, &f.focus) {
+            (Some(control::FocusSource::Map { predicted_um }), Ok(z)) => (z - predicted_um).abs() <= fine,
+            _ => false,
+        })
+        .count();
+    assert!(planned >= 3, "{:?}", report.searched);
+    let ones = descents.iter().filter(|&&n| n == 1).count();
+    assert!(4 * ones >= 3 * planned, "{descents:?} for {planned} fields");
 }
 
 #[test]
@@ -402,10 +424,11 @@ fn the_penetration_speed_is_set_for_the_way_in_and_out_and_the_travel_speed_rest
 }
 
 #[test]
-fn an_embryo_whose_neighbour_lies_under_the_shaft_is_skipped_and_said_so() {
-    // Seed 31000's dish holds touching pairs along the pipette's axis: the
-    // far one of a pair cannot be reached without the pipette pressing the
-    // near one (the approach point beside the far one lies in it).
+fn the_far_one_of_a_touching_pair_is_injected_down_the_pipette_s_line_over_the_near_one() {
+    // Seed 31000's dish holds touching pairs along the pipette's axis: in
+    // the working plane the far one of a pair cannot be reached without
+    // pressing the near one (the approach point beside the far one lies in
+    // it). Down the pipette's own line the shaft passes over the near one.
     let opts = SimOptions {
         embryos: 12,
         ..SimOptions::default()
@@ -414,14 +437,47 @@ fn an_embryo_whose_neighbour_lies_under_the_shaft_is_skipped_and_said_so() {
     let cfg = config(&sim);
     let mut sink = MemorySink::new();
     let (report, _) = run_with(&mut sim, cfg, &mut sink, Cancel::new());
-    let blocked: Vec<_> = report
-        .rows
+    let axial: Vec<usize> = sink
+        .events
         .iter()
-        .filter(|r| matches!(&r.outcome, Outcome::Skipped { reason } if reason.contains("would touch the embryo at")))
+        .filter_map(|(_, e)| match e {
+            control::sink::Recorded::Log { message, .. }
+                if message.contains("inserted down the pipette's own line") =>
+            {
+                message
+                    .strip_prefix("embryo ")
+                    .and_then(|m| m.split(':').next())
+                    .and_then(|k| k.parse().ok())
+            }
+            _ => None,
+        })
         .collect();
-    assert!(!blocked.is_empty(), "{:?}", report.rows);
-    assert!(blocked.iter().all(|r| !r.fired));
+    assert!(!axial.is_empty(), "no insertion down the line: {:?}", report.rows);
+    for k in &axial {
+        let row = &report.rows[k - 1];
+        assert!(row.injected, "embryo {k}: {row:?}");
+    }
+    // No contact while an embryo inserted down the line is worked on (the
+    // dish's other contacts are the shaft's with embryos beyond the
+    // frame's edge, which no path of the job avoids).
     let truth = sim.truth();
+    let mut working_on = Vec::new();
+    for (t, e) in &sink.events {
+        if let control::sink::Recorded::State { embryo, .. } = e {
+            working_on.push((*t, *embryo));
+        }
+    }
+    for c in &truth.contacts {
+        let during = working_on
+            .iter()
+            .rev()
+            .find(|(t, _)| *t <= c.t_ns)
+            .and_then(|w| w.1);
+        assert!(
+            during.is_none_or(|k| !axial.contains(&k)),
+            "a contact while embryo {during:?} went in down the line: {c:?}"
+        );
+    }
     assert_eq!(
         truth.injections.len(),
         report.rows.iter().filter(|r| r.fired).count()
@@ -431,4 +487,12 @@ fn an_embryo_whose_neighbour_lies_under_the_shaft_is_skipped_and_said_so() {
         "{:?}",
         truth.injections
     );
+    // What neither way can reach is skipped, unfired, with the reason.
+    for r in &report.rows {
+        if let Outcome::Skipped { reason } = &r.outcome {
+            if reason.contains("would touch the embryo at") {
+                assert!(!r.fired && reason.contains("down its own line"), "{r:?}");
+            }
+        }
+    }
 }
