@@ -132,6 +132,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     } = parse_args(&args).map_err(|e| format!("sweep: {e}"))?;
     let (mut targets, mut yolk, mut fired, mut skipped_dead, mut failed) =
         (0usize, 0usize, 0usize, 0usize, 0usize);
+    // Embryos not injected because the pipette would have touched another.
+    let mut skipped_clearance = 0usize;
     let mut sim_s = 0.0;
     let mut failed_runs = 0usize;
     let (mut af_n, mut af_frames_max, mut af_frames_sum) = (0usize, 0usize, 0usize);
@@ -231,6 +233,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .iter()
             .filter(|r| r.outcome.reason().contains("dead"))
             .count();
+        skipped_clearance += report
+            .rows
+            .iter()
+            .filter(|r| r.outcome.word() == "skipped" && r.outcome.reason().contains("would touch"))
+            .count();
         failed += report.rows.iter().filter(|r| r.outcome.is_failure()).count();
         stops += usize::from(report.safe_stopped);
         failed_runs += usize::from(
@@ -281,7 +288,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         100.0 * yolk as f64 / targets.max(1) as f64,
         100.0 * yolk as f64 / fired.max(1) as f64
     );
-    println!("skipped as dead by the detector {skipped_dead}, failed {failed}, safe stops {stops}");
+    println!(
+        "skipped as dead by the detector {skipped_dead}, skipped for clearance {skipped_clearance}, failed {failed}, safe stops {stops}"
+    );
     println!(
         "contacts with embryos not being worked on {contacts} (failures: {contact_runs} runs, {contact_embryos} embryos touched), pierced without a sample {pierced_without_sample}, over {moves_checked} moves checked"
     );
