@@ -8,20 +8,27 @@
 //! that embryos touching each other, a glass edge or the pipette come apart),
 //! and arcs lying on a common ellipse are grouped and fitted. An ellipse is
 //! a candidate when its size matches the expected diameter, it lies wholly
-//! inside the frame (partial embryos at the border are not reported), and
+//! inside the frame (embryos cut by the border are reported apart, below), and
 //! dark borders support most of its perimeter (a neighbour's arc does not).
 //! Candidates found at several (block, param1) are merged, keeping the best
 //! supported; each survivor is refitted at full resolution on the membrane
 //! found along its normals, scored, and tested for opacity (dead embryos).
+//!
+//! Embryos cut by the border are reported apart ([`Detector::partial`]): a
+//! circle through the arcs that end at the frame's edge, supported over the
+//! in-frame part of its perimeter, and a disc that conservatively holds it.
+//! They are obstacles for the pipette, never targets.
 
 mod arcs;
 mod inner;
 mod pairs;
 mod paper;
+mod partial;
 mod refine;
 
 pub use pairs::{band_px, fit_pair, reproduces_pair, PairScratch, MIN_COVER, MIN_OBJECT};
 pub use paper::PaperRun;
+pub use partial::PartialEmbryo;
 
 use crate::contour::{Contour, ContourTracer};
 use crate::ellipse::Ellipse;
@@ -29,6 +36,7 @@ use crate::threshold::{check_block, BoxSums, Thresholder};
 use crate::{ImageView, VisionError};
 
 use arcs::{group_arcs, split_into_arcs, Arc, Scale};
+use partial::{find_partial, merge_partial, PartialCandidate, PartialScratch};
 
 /// Which loop finds the embryos.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -206,6 +214,11 @@ pub struct Detector {
     thresholder: Thresholder,
     pairs: PairScratch,
     last_paper: Option<PaperRun>,
+    /// Whether the loop under way looks for embryos cut by the border (not inside a chorion).
+    seek_partial: bool,
+    partial_candidates: Vec<PartialCandidate>,
+    partial_scratch: PartialScratch,
+    partial: Vec<PartialEmbryo>,
 }
 
 impl Detector {
@@ -222,7 +235,7 @@ impl Detector {
     pub fn detect(&mut self, view: &ImageView, cfg: &DetectConfig) -> Result<Vec<Embryo>, VisionError> {
         let mut found = match cfg.method {
             DetectMethod::Fast => {
-                let mut found = self.outlines(view, cfg)?;
+                let mut found = self.outlines(view, cfg, true)?;
                 for e in &mut found {
                     self.choose_pair(view, cfg, e)?;
                 }
@@ -230,6 +243,7 @@ impl Detector {
                 found
             }
             DetectMethod::Paper => {
+                self.partial.clear();
                 let (mut found, run) = self.paper(view, cfg)?;
                 for e in &mut found {
                     e.reproduces = reproduces_pair(view, &e.ellipse(), e.block, e.param1, &mut self.pairs)?;
@@ -244,6 +258,13 @@ impl Detector {
             e.cell = inside.cell;
         }
         Ok(found)
+    }
+
+    /// The embryos cut by the frame's border in the last [`Detector::detect`], best supported
+    /// first: obstacles, never targets. Found by [`DetectMethod::Fast`] only (empty after
+    /// [`DetectMethod::Paper`]).
+    pub fn partial(&self) -> &[PartialEmbryo] {
+        &self.partial
     }
 
     /// How the paper's loop ended in the last [`Detector::detect`] with [`DetectMethod::Paper`].
@@ -277,9 +298,17 @@ impl Detector {
         Ok(())
     }
 
-    /// The membrane ellipses, without looking inside them.
-    fn outlines(&mut self, view: &ImageView, cfg: &DetectConfig) -> Result<Vec<Embryo>, VisionError> {
+    /// The membrane ellipses, without looking inside them; with `partial`, the embryos cut
+    /// by the border too ([`Detector::partial`]).
+    fn outlines(
+        &mut self,
+        view: &ImageView,
+        cfg: &DetectConfig,
+        partial: bool,
+    ) -> Result<Vec<Embryo>, VisionError> {
         cfg.validate()?;
+        self.partial.clear();
+        self.seek_partial = partial;
         let d_min = cfg.diameter_um.0 / cfg.um_per_px;
         let d_max = cfg.diameter_um.1 / cfg.um_per_px;
         // An embryo about 50 px across after downscaling keeps the ring, loses
@@ -303,6 +332,7 @@ impl Detector {
         self.binary.resize(sw * sh, 0);
         self.edges.resize(sw * sh, 0);
         self.candidates.clear();
+        self.partial_candidates.clear();
         for &(b_small, b_full) in &blocks {
             for &p1 in &cfg.param1s {
                 self.sums.threshold_into(&small, b_small, p1, &mut self.binary)?;
@@ -310,7 +340,10 @@ impl Detector {
             }
         }
         self.small = small_buf;
-        Ok(self.finish(view, cfg, factor, (d_min, d_max)))
+        let found = self.finish(view, cfg, factor, (d_min, d_max));
+        let whole: Vec<((f64, f64), f64)> = found.iter().map(|e| (e.center, e.axes.1)).collect();
+        self.partial = merge_partial(&mut self.partial_candidates, factor, &whole);
+        Ok(found)
     }
 
     /// Traces, splits and fits one binary image; pushes the accepted candidates.
@@ -371,6 +404,18 @@ impl Detector {
                 });
             }
         }
+        if !self.seek_partial {
+            return Ok(());
+        }
+        find_partial(
+            &self.arcs,
+            &self.edges,
+            (sw, sh),
+            scale,
+            min_support,
+            &mut self.partial_scratch,
+            &mut self.partial_candidates,
+        );
         Ok(())
     }
 

@@ -10,7 +10,7 @@
 //! - [`threshold`]: OpenCV's `adaptiveThreshold` MEAN_C, bit for bit, at a
 //!   cost independent of the block size.
 //! - [`detect`]: every whole embryo (chorion ellipse), its yolk and its cell
-//!   cap; the paper's own loop too ([`DetectMethod::Paper`]); each reported
+//!   cap, and apart from them the embryos cut by the border (obstacles only); the paper's own loop too ([`DetectMethod::Paper`]); each reported
 //!   (block, param1) checked to give its ellipse back ([`reproduces_pair`]).
 //! - [`tip`]: the pipette tip as the exact global maximum of the zero-mean
 //!   NCC, found by bound-based pruning, with ambiguity reported.
@@ -45,6 +45,7 @@ mod zncc;
 pub use contour::{trace_outer_contours, Contour, ContourTracer};
 pub use detect::{
     detect_embryos, reproduces_pair, DetectConfig, DetectMethod, Detector, Embryo, PairScratch, PaperRun,
+    PartialEmbryo,
 };
 pub use ellipse::{fit_ellipse, Ellipse, PreparedEllipse};
 pub use error::VisionError;

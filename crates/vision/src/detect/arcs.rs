@@ -20,7 +20,8 @@ pub(crate) struct Arc {
 }
 
 impl Arc {
-    fn new(points: Vec<(f64, f64)>) -> Self {
+    /// An arc of `points`, with its bounding box's centre and half diagonal.
+    pub(crate) fn new(points: Vec<(f64, f64)>) -> Self {
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
         for p in &points {
             x0 = x0.min(p.0);
@@ -47,7 +48,7 @@ pub(crate) struct Scale {
 
 impl Scale {
     /// Chord step for measuring turning: a few percent of the perimeter.
-    fn step(&self) -> usize {
+    pub(crate) fn step(&self) -> usize {
         ((std::f64::consts::PI * self.d_min / 24.0).round() as usize).max(4)
     }
 }

@@ -207,7 +207,7 @@ fn find_yolk(
         ..cfg.clone()
     };
     let rings = s.rings.get_or_insert_with(Box::default);
-    let found = rings.outlines(roi, &rings_cfg).ok()?;
+    let found = rings.outlines(roi, &rings_cfg, false).ok()?;
     let inner_chorion = Ellipse {
         axes: (chorion.axes.0 * 0.97, chorion.axes.1 * 0.97),
         ..*chorion
