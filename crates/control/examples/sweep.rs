@@ -3,10 +3,12 @@
 //! was not working on (each a failure of its run), simulated embryos per
 //! minute, and the autofocus frames and error against the true focal plane.
 //!
-//! `cargo run --release -p control --example sweep -- FIRST_SEED COUNT [EMBRYOS [ELEVATION_DEG]]`
+//! `cargo run --release -p control --example sweep -- FIRST_SEED COUNT [EMBRYOS [ELEVATION_DEG [EDGE]]]`
 //!
 //! ELEVATION_DEG is the simulated pipette's elevation above the dish (the
-//! simulator's default when absent); the job is told the same.
+//! simulator's default when absent); the job is told the same. EDGE `edge`
+//! puts a partial neighbour at a border of every field, the right border
+//! (the pipette's side, where the shaft passes over it) among them.
 
 use control::{Event, FocusAxis, Job, JobConfig, Rig, Sink, State};
 use sim::{Region, SimOptions, SimRig, FOCUS_RANGE_UM, UM_PER_PX};
@@ -73,14 +75,16 @@ struct Args {
     count: u64,
     embryos: usize,
     elevation_deg: f64,
+    /// Partial neighbours at every field's border, the pipette's side included.
+    edge: bool,
 }
 
-/// `FIRST_SEED COUNT [EMBRYOS [ELEVATION_DEG]]`, the first three whole
+/// `FIRST_SEED COUNT [EMBRYOS [ELEVATION_DEG [edge]]]`, the first three whole
 /// numbers; EMBRYOS 1..=MAX_EMBRYOS; ELEVATION_DEG within the simulator's range.
 fn parse_args(args: &[String]) -> Result<Args, String> {
-    if args.len() > 4 {
+    if args.len() > 5 {
         return Err(format!(
-            "{} arguments: expected FIRST_SEED COUNT [EMBRYOS [ELEVATION_DEG]]",
+            "{} arguments: expected FIRST_SEED COUNT [EMBRYOS [ELEVATION_DEG [edge]]]",
             args.len()
         ));
     }
@@ -114,11 +118,17 @@ fn parse_args(args: &[String]) -> Result<Args, String> {
             "ELEVATION_DEG {elevation_deg}: must be between {lo} and {hi}"
         ));
     }
+    let edge = match args.get(4).map(String::as_str) {
+        None => false,
+        Some("edge") => true,
+        Some(a) => return Err(format!("'{a}': the fifth argument can only be 'edge'")),
+    };
     Ok(Args {
         first,
         count,
         embryos: embryos as usize,
         elevation_deg,
+        edge,
     })
 }
 
@@ -129,6 +139,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         count,
         embryos,
         elevation_deg,
+        edge,
     } = parse_args(&args).map_err(|e| format!("sweep: {e}"))?;
     let (mut targets, mut yolk, mut fired, mut skipped_dead, mut failed) =
         (0usize, 0usize, 0usize, 0usize, 0usize);
@@ -148,11 +159,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut focus_by: Vec<(&'static str, usize)> = Vec::new();
     let mut by_state: Vec<(State, u64)> = Vec::new();
     for seed in first..first + count {
-        let opts = SimOptions {
+        let mut opts = SimOptions {
             embryos,
             pipette_elevation_deg: elevation_deg,
             ..SimOptions::default()
         };
+        if edge {
+            opts.partial_neighbours = 1.0;
+            opts.partial_on_pipette_side = true;
+        }
         let mut sim = SimRig::new(seed, &opts)?;
         let fields = sim.fields();
         let mut cfg = JobConfig {
@@ -333,10 +348,18 @@ mod tests {
             count,
             embryos,
             elevation_deg,
+            edge: false,
         };
         assert_eq!(parse_args(&args(&[])), Ok(a(0, 20, 4, 30.0)));
         assert_eq!(parse_args(&args(&["5", "2", "200"])), Ok(a(5, 2, 200, 30.0)));
         assert_eq!(parse_args(&args(&["5", "2", "3", "60"])), Ok(a(5, 2, 3, 60.0)));
+        assert_eq!(
+            parse_args(&args(&["5", "2", "3", "60", "edge"])),
+            Ok(Args {
+                edge: true,
+                ..a(5, 2, 3, 60.0)
+            })
+        );
         for (bad, want) in [
             (&["0", "1", "0"][..], "EMBRYOS 0: must be between 1 and 200"),
             (
@@ -345,7 +368,8 @@ mod tests {
             ),
             (&["0", "ten"][..], "COUNT 'ten' is not a whole number"),
             (&["-1"][..], "FIRST_SEED '-1' is not a whole number"),
-            (&["1", "2", "3", "4", "5"][..], "5 arguments"),
+            (&["1", "2", "3", "4", "5", "6"][..], "6 arguments"),
+            (&["1", "2", "3", "30", "left"][..], "can only be 'edge'"),
             (
                 &["1", "2", "3", "4"][..],
                 "ELEVATION_DEG 4: must be between 5 and 85",

@@ -164,25 +164,30 @@ where
             self.skip(row, why);
             return Ok(());
         }
-        let others: Vec<Body> = (0..all.len())
+        let s = self.cfg.um_per_px;
+        // The whole embryos first, then those cut by the frame's border.
+        let mut others: Vec<Body> = (0..all.len())
             .filter(|&k| k != which)
-            .map(|k| Body::of(&all[k], self.cfg.um_per_px))
+            .map(|k| Body::of(&all[k], s))
             .collect();
+        let whole = others.len();
+        others.extend(self.partial.iter().map(|p| Body::around(p, s)));
         if let Some(k) = self.shaft_path_meets(approach, target, &others) {
-            let b = others[k];
+            let (what, at) = match k.checked_sub(whole) {
+                None => ("the embryo", (others[k].center.0 / s, others[k].center.1 / s)),
+                Some(j) => ("the embryo partly out of view", self.partial[j].center),
+            };
             let why = format!(
-                "on the way in the pipette (its tip, or its shaft at {} deg) would touch the embryo at \
+                "on the way in the pipette (its tip, or its shaft at {} deg) would touch {what} at \
                  ({:.0}, {:.0}) px: not injected, so that one is not pressed",
-                self.cfg.pipette.elevation_deg,
-                b.center.0 / self.cfg.um_per_px,
-                b.center.1 / self.cfg.um_per_px
+                self.cfg.pipette.elevation_deg, at.0, at.1
             );
             self.skip(row, why);
             return Ok(());
         }
         // The descent onto the approach point keeps clear of the target too.
         self.neighbours = others;
-        self.neighbours.push(Body::of(e, self.cfg.um_per_px));
+        self.neighbours.push(Body::of(e, s));
         self.sightings = Some(Sightings::default());
         let steps = self.embryo_steps(index, &mut row, approach, target, t0);
         if let Some(seen) = self.sightings.take() {

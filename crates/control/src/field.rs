@@ -142,13 +142,20 @@ where
         // now, within a fine step: its detection stands.
         // (Logged when made, right after its frame.)
         let early = self.early_look.take();
-        let ((found, detect_ms, seq), logged) = match early {
+        let (look, logged) = match early {
             Some(look) if matches!(focus.source, FocusSource::Map { .. }) => (look, true),
             _ => {
                 self.grab().map_err(|e| (State::Detect, e))?;
                 (self.detect_here().map_err(|e| (State::Detect, e))?, false)
             }
         };
+        let Look {
+            found,
+            partial,
+            ms: detect_ms,
+            seq,
+        } = look;
+        self.partial = partial;
         let embryos = match found {
             Ok(e) => e,
             Err(e) => {
@@ -167,7 +174,11 @@ where
         }
         self.log(
             Level::Info,
-            &format!("field {field}: {} embryos detected", embryos.len()),
+            &format!(
+                "field {field}: {} embryos detected, {} more partly out of view (kept clear of, not injected)",
+                embryos.len(),
+                self.partial.len()
+            ),
         );
         let (w, h) = (self.frame.width, self.frame.height);
         let tip = self
@@ -335,7 +346,16 @@ where
             &self.cfg.detect,
             self.stopwatch.as_deref(),
         );
-        Ok((found, ms, self.frame.seq))
+        let partial = match found {
+            Ok(_) => self.detector.partial().to_vec(),
+            Err(_) => Vec::new(),
+        };
+        Ok(Look {
+            found,
+            partial,
+            ms,
+            seq: self.frame.seq,
+        })
     }
 
     /// On a field after the first (calibrated, the tip's plane known), with
@@ -350,13 +370,13 @@ where
             return Ok(());
         };
         let look = self.detect_here()?;
-        if let Ok(embryos) = &look.0 {
+        if let Ok(embryos) = &look.found {
             self.emit(&Event::Detections {
-                frame_seq: look.2,
+                frame_seq: look.seq,
                 embryos,
             });
         }
-        let first = look.0.as_ref().ok().and_then(|e| self.first_approach(e));
+        let first = look.found.as_ref().ok().and_then(|e| self.first_approach(e));
         self.early_look = Some(look);
         let Some(a) = first else {
             return Ok(());

@@ -2,7 +2,7 @@
 //! sample goes to, where the approach point beside it lies, the points
 //! along the insertion line, and the order in which embryos are visited.
 
-use vision::Embryo;
+use vision::{Embryo, PartialEmbryo};
 
 use crate::config::Target;
 
@@ -175,6 +175,17 @@ impl Body {
         Body {
             center: (embryo.center.0 * um_per_px, embryo.center.1 * um_per_px),
             radius: 0.5 * embryo.axes.0.max(embryo.axes.1) * um_per_px,
+        }
+    }
+
+    /// The ball around an embryo cut by the frame's border: its conservative
+    /// bound ([`PartialEmbryo::bound`]), which holds all that was seen of it and
+    /// any chorion the detector accepts, at `um_per_px`.
+    pub fn around(partial: &PartialEmbryo, um_per_px: f64) -> Body {
+        let ((x, y), r) = partial.bound;
+        Body {
+            center: (x * um_per_px, y * um_per_px),
+            radius: r * um_per_px,
         }
     }
 }

@@ -108,14 +108,25 @@ pub struct Job<'s, C, F, M, S, I, K> {
     /// The embryos of the field as solids, the one under way among them:
     /// what a planned path keeps clear of.
     pub(crate) neighbours: Vec<crate::geometry::Body>,
+    /// The embryos of the field cut by the frame's border: obstacles, never targets.
+    pub(crate) partial: Vec<vision::PartialEmbryo>,
     /// The detection made on a focus check's first frame, for the field's
     /// detection step when the check confirms the plane.
     pub(crate) early_look: Option<Look>,
 }
 
-/// Embryos detected on one frame: what the detector said, its time (ms)
-/// and the frame's sequence number.
-pub(crate) type Look = (Result<Vec<vision::Embryo>, vision::VisionError>, Option<f64>, u64);
+/// Embryos detected on one frame.
+#[derive(Debug)]
+pub(crate) struct Look {
+    /// The whole embryos, as the detector said.
+    pub found: Result<Vec<vision::Embryo>, vision::VisionError>,
+    /// The embryos cut by the frame's border (empty when detection failed).
+    pub partial: Vec<vision::PartialEmbryo>,
+    /// The detector's time, ms.
+    pub ms: Option<f64>,
+    /// The frame's sequence number.
+    pub seq: u64,
+}
 
 impl<C, F, M, S, I, K> std::fmt::Debug for Job<'_, C, F, M, S, I, K> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -173,6 +184,7 @@ where
             manip_moving: None,
             speed_um_s: None,
             neighbours: Vec::new(),
+            partial: Vec::new(),
             early_look: None,
         })
     }

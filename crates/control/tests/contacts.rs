@@ -11,11 +11,20 @@ use sim::{Mover, SimOptions, SimRig};
 /// The ground truth after the job on `seed`'s default dish with the
 /// pipette at `elevation_deg`, the job told that elevation.
 fn truth_of(seed: u64, elevation_deg: f64) -> (sim::Truth, control::JobReport) {
-    let opts = SimOptions {
-        pipette_elevation_deg: elevation_deg,
-        ..SimOptions::default()
-    };
-    let mut sim = SimRig::new(seed, &opts).expect("sim opens");
+    truth_with(
+        seed,
+        &SimOptions {
+            pipette_elevation_deg: elevation_deg,
+            ..SimOptions::default()
+        },
+    )
+}
+
+/// The ground truth after the job on `seed`'s dish built with `opts`, the
+/// job told the pipette's elevation.
+fn truth_with(seed: u64, opts: &SimOptions) -> (sim::Truth, control::JobReport) {
+    let elevation_deg = opts.pipette_elevation_deg;
+    let mut sim = SimRig::new(seed, opts).expect("sim opens");
     let mut cfg = config(&sim);
     cfg.pipette.elevation_deg = elevation_deg;
     let mut sink = MemorySink::new();
@@ -79,4 +88,38 @@ fn at_30_degrees_the_tip_touches_nothing() {
             .collect();
         assert!(tip.is_empty(), "seed {seed}: {tip:?}");
     }
+}
+
+#[test]
+fn the_shaft_keeps_clear_of_embryos_the_frame_cuts_on_the_pipettes_side() {
+    // A partial neighbour at a border of every field, the right one (the
+    // pipette's side) among them: the 30 degree shaft, reaching about 1.1 mm
+    // back behind the tip before it clears a chorion's top, passes over it.
+    // With only whole embryos as obstacles the referee counted shaft
+    // contacts on these dishes; the embryos cut by the border are obstacles
+    // now, so it counts none, and an embryo that cannot be reached without
+    // pressing one is skipped, naming it as partly out of view.
+    let opts = SimOptions {
+        embryos: 12,
+        partial_neighbours: 1.0,
+        partial_on_pipette_side: true,
+        pipette_elevation_deg: 30.0,
+        ..SimOptions::default()
+    };
+    // Seed 31001: the old job's shaft pressed the partial neighbour at the
+    // right border of a field in four moves (locate-tip, penetrate, withdraw).
+    let seed = 31001;
+    let (truth, report) = truth_with(seed, &opts);
+    assert_eq!(truth.contacts, [], "seed {seed}");
+    assert!(report.injected() >= 6, "seed {seed}: {:?}", report.rows);
+    let partly = report
+        .rows
+        .iter()
+        .filter(|r| {
+            r.outcome
+                .reason()
+                .contains("would touch the embryo partly out of view")
+        })
+        .count();
+    assert!(partly >= 1, "no embryo was skipped for one partly out of view");
 }

@@ -22,6 +22,10 @@ pub struct SimOptions {
     pub touching: f64,
     /// Probability of a partial neighbour embryo at a field's border.
     pub partial_neighbours: f64,
+    /// Whether a partial neighbour may also sit at the right border, the
+    /// pipette's side, where the shaft passes over it (off by default: the
+    /// top, bottom or left border only).
+    pub partial_on_pipette_side: bool,
     /// Largest illumination gradient (brightest / darkest).
     pub max_gradient_ratio: f64,
     /// Vignetting at the frame corners (0-1).
@@ -52,6 +56,7 @@ impl Default for SimOptions {
             two_per_field: 0.4,
             touching: 0.5,
             partial_neighbours: 0.5,
+            partial_on_pipette_side: false,
             max_gradient_ratio: 2.0,
             vignetting: 0.15,
             glass_edge: 0.2,

@@ -106,6 +106,20 @@ fn crosses((tip, angle_deg): ((f64, f64), f64), seen: &[(f64, f64)]) -> bool {
     })
 }
 
+/// A synth scene drawn from `seed` and `opts` with the pipette in view, and its frame in focus.
+fn synth_frame(seed: u64, opts: synth::SceneOptions) -> (synth::Scene, Vec<u8>) {
+    let scene = synth::Scene::random(
+        seed,
+        &synth::SceneOptions {
+            pipette: true,
+            ..opts
+        },
+    );
+    let mut px = Vec::new();
+    synth::render(&scene, 0.0, &mut px);
+    (scene, px)
+}
+
 fn synth_chorions(scene: &synth::Scene) -> Vec<Chorion> {
     scene
         .embryos
@@ -139,17 +153,14 @@ fn synth_embryos_cut_by_the_border_are_held_by_their_bounds() {
     // one, the pipette in view and uneven light.
     let mut required = 0;
     for seed in 0..24u64 {
-        let scene = synth::Scene::random(
+        let (scene, px) = synth_frame(
             700 + seed,
-            &synth::SceneOptions {
+            synth::SceneOptions {
                 embryos: 1,
                 partial_neighbours: true,
-                pipette: true,
                 ..synth::SceneOptions::default()
             },
         );
-        let mut px = Vec::new();
-        synth::render(&scene, 0.0, &mut px);
         let (_, found) = partial_of(&px, scene.width, scene.height, scene.um_per_px);
         let what = format!("synth seed {}", 700 + seed);
         let shaft = scene.pipette.as_ref().map(|p| (p.tip_px, p.angle_deg));
@@ -235,17 +246,14 @@ fn a_pipette_or_a_glass_edge_at_the_border_is_no_partial_embryo() {
     // Model: synth (pipette from the right, glass edges) and altsim
     // (pipette from every side). No embryo is cut by the border.
     for seed in 0..6u64 {
-        let scene = synth::Scene::random(
+        let (scene, px) = synth_frame(
             800 + seed,
-            &synth::SceneOptions {
+            synth::SceneOptions {
                 embryos: 2,
-                pipette: true,
                 glass_edge_probability: 1.0,
                 ..synth::SceneOptions::default()
             },
         );
-        let mut px = Vec::new();
-        synth::render(&scene, 0.0, &mut px);
         let (_, found) = partial_of(&px, scene.width, scene.height, scene.um_per_px);
         assert_eq!(found, [], "synth seed {}", 800 + seed);
     }

@@ -180,7 +180,9 @@ pub(super) fn layout(rng: &mut Rng, opts: &SimOptions) -> (Vec<DishEmbryo>, Vec<
             embryos: ids,
         });
     }
-    // Partial neighbours: arcs at the top, bottom or left border, never over a target.
+    // Partial neighbours: arcs at the top, bottom or left border (or the
+    // right, when asked), never over a target.
+    let sides = if opts.partial_on_pipette_side { 4 } else { 3 };
     for f in &fields {
         if !rng.chance(opts.partial_neighbours) {
             continue;
@@ -188,9 +190,10 @@ pub(super) fn layout(rng: &mut Rng, opts: &SimOptions) -> (Vec<DishEmbryo>, Vec<
         let mut n = new_embryo(rng, false);
         let a = n.spec.semi_axes_px().0;
         let out = a * rng.range(0.45, 0.75);
-        let p = match rng.below(3) {
+        let p = match rng.below(sides) {
             0 => (rng.range(0.1 * w, 0.9 * w), -out),
             1 => (rng.range(0.1 * w, 0.9 * w), h + out),
+            3 => (w + out, rng.range(0.1 * h, 0.9 * h)),
             _ => (-out, rng.range(0.1 * h, 0.9 * h)),
         };
         let c = to_um(f.center_um, p);

@@ -211,7 +211,7 @@ fn fit_centre(points: &[(f64, f64)], r: f64, towards: (f64, f64)) -> Option<(f64
     let m = *points.get(points.len() / 2)?;
     let (ux, uy) = (towards.0 - m.0, towards.1 - m.1);
     let n = ux.hypot(uy);
-    if !(n > 1e-9) {
+    if n.is_nan() || n <= 1e-9 {
         return None;
     }
     let (mut cx, mut cy) = (m.0 + r * ux / n, m.1 + r * uy / n);
@@ -231,7 +231,7 @@ fn fit_centre(points: &[(f64, f64)], r: f64, towards: (f64, f64)) -> Option<(f64
             g1 -= jy * e;
         }
         let det = a * d - b * b;
-        if !(det.abs() > 1e-12) {
+        if det.is_nan() || det.abs() <= 1e-12 {
             return None;
         }
         let (sx, sy) = ((g0 * d - g1 * b) / det, (g1 * a - g0 * b) / det);
@@ -268,7 +268,7 @@ pub(crate) fn fit_circle(points: &[(f64, f64)]) -> Option<(f64, f64, f64)> {
         svz += v * z;
     }
     let det = suu * svv - suv * suv;
-    if !(det.abs() > 1e-9 * (suu * svv).max(1e-12)) {
+    if det.is_nan() || det.abs() <= 1e-9 * (suu * svv).max(1e-12) {
         return None;
     }
     let a = 0.5 * (suz * svv - svz * suv) / det;
@@ -314,7 +314,7 @@ fn solve3(m: [[f64; 3]; 3], g: [f64; 3]) -> Option<[f64; 3]> {
             + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
     };
     let d = det(m);
-    if !(d.abs() > 1e-12) {
+    if d.is_nan() || d.abs() <= 1e-12 {
         return None;
     }
     let mut x = [0.0; 3];
@@ -419,17 +419,21 @@ mod tests {
                 }
             }
         }
-        let arcs = vec![Arc::new(pts.clone())];
-        let mut out = Vec::new();
-        find_partial(
-            &arcs,
-            &edges,
-            (sw, sh),
-            scale,
-            0.6,
-            &mut PartialScratch::default(),
-            &mut out,
-        );
+        let find = |points: Vec<(f64, f64)>| {
+            let mut out = Vec::new();
+            let mut scratch = PartialScratch::default();
+            find_partial(
+                &[Arc::new(points)],
+                &edges,
+                (sw, sh),
+                scale,
+                0.6,
+                &mut scratch,
+                &mut out,
+            );
+            out
+        };
+        let out = find(pts.clone());
         assert_eq!(out.len(), 1, "{out:?}");
         let c = out[0];
         assert!(
@@ -442,18 +446,8 @@ mod tests {
         for p in &pts {
             assert!((p.0 - bx).hypot(p.1 - by) <= br + 1e-9, "{p:?} outside {c:?}");
         }
-        // The same circle wholly inside the frame is not partial.
-        let mut out = Vec::new();
-        let moved: Vec<(f64, f64)> = pts.iter().map(|p| (p.0 - 60.0, p.1)).collect();
-        find_partial(
-            &[Arc::new(moved)],
-            &edges,
-            (sw, sh),
-            scale,
-            0.6,
-            &mut PartialScratch::default(),
-            &mut out,
-        );
+        // The same arc moved well inside the frame is not partial.
+        let out = find(pts.iter().map(|p| (p.0 - 60.0, p.1)).collect());
         assert!(out.is_empty(), "{out:?}");
     }
 }
