@@ -93,7 +93,16 @@ fn an_unfocusable_field_fails_alone_and_the_run_goes_on() {
     assert!(
         matches!(&failed[0].outcome, Outcome::Failed { step: State::Autofocus, reason } if reason.contains("no focus"))
     );
-    assert_eq!(report.injected(), 2);
+    // Field 0's embryo lies so near the border on the pipette's side that
+    // the shaft, on its way in, would press the embryo cut by that border
+    // (the job before obstacles partly out of view did press it): skipped.
+    let skipped: Vec<_> = report
+        .rows
+        .iter()
+        .filter(|r| r.outcome.reason().contains("would touch the embryo partly out of view"))
+        .collect();
+    assert_eq!(skipped.len(), 1, "{:?}", report.rows);
+    assert_eq!(report.injected(), 1);
 }
 
 #[test]
