@@ -99,7 +99,11 @@ fn an_unfocusable_field_fails_alone_and_the_run_goes_on() {
     let skipped: Vec<_> = report
         .rows
         .iter()
-        .filter(|r| r.outcome.reason().contains("would touch the embryo partly out of view"))
+        .filter(|r| {
+            r.outcome
+                .reason()
+                .contains("would touch the embryo partly out of view")
+        })
         .collect();
     assert_eq!(skipped.len(), 1, "{:?}", report.rows);
     assert_eq!(report.injected(), 1);
