@@ -11,16 +11,39 @@ use sim::{Mover, SimOptions, SimRig};
 /// The ground truth after the job on `seed`'s default dish with the
 /// pipette at `elevation_deg`, the job told that elevation.
 fn truth_of(seed: u64, elevation_deg: f64) -> (sim::Truth, control::JobReport) {
-    let opts = SimOptions {
-        pipette_elevation_deg: elevation_deg,
-        ..SimOptions::default()
-    };
-    let mut sim = SimRig::new(seed, &opts).expect("sim opens");
+    truth_with(
+        seed,
+        &SimOptions {
+            pipette_elevation_deg: elevation_deg,
+            ..SimOptions::default()
+        },
+    )
+}
+
+/// The ground truth after the job on `seed`'s dish built with `opts`, the
+/// job told the pipette's elevation.
+fn truth_with(seed: u64, opts: &SimOptions) -> (sim::Truth, control::JobReport) {
+    let (truth, report, _) = truth_and_log(seed, opts);
+    (truth, report)
+}
+
+/// As [`truth_with`], with the job's log lines.
+fn truth_and_log(seed: u64, opts: &SimOptions) -> (sim::Truth, control::JobReport, Vec<String>) {
+    let elevation_deg = opts.pipette_elevation_deg;
+    let mut sim = SimRig::new(seed, opts).expect("sim opens");
     let mut cfg = config(&sim);
     cfg.pipette.elevation_deg = elevation_deg;
     let mut sink = MemorySink::new();
     let (report, _) = run_with(&mut sim, cfg, &mut sink, Cancel::new());
-    (sim.truth(), report)
+    let log = sink
+        .events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            control::sink::Recorded::Log { message, .. } => Some(message.clone()),
+            _ => None,
+        })
+        .collect();
+    (sim.truth(), report, log)
 }
 
 #[test]
@@ -168,4 +191,35 @@ fn down_the_line_the_job_accepts_the_referee_sees_no_contact() {
     );
     assert!(accepted >= 40, "{accepted} accepted");
     assert!(level_pressed >= 150, "{level_pressed} level paths pressed");
+}
+
+#[test]
+fn the_shaft_keeps_clear_of_embryos_the_frame_cuts_on_the_pipettes_side() {
+    // A partial neighbour at a border of every field, the right one (the
+    // pipette's side) among them: the 30 degree shaft, reaching about 1.1 mm
+    // back behind the tip before it clears a chorion's top, passes over it.
+    // With only whole embryos as obstacles the referee counted shaft
+    // contacts on these dishes; the embryos cut by the border are obstacles
+    // now, so it counts none, and an embryo that cannot be reached without
+    // pressing one is skipped, naming it as partly out of view.
+    let opts = SimOptions {
+        embryos: 12,
+        partial_neighbours: 1.0,
+        partial_on_pipette_side: true,
+        pipette_elevation_deg: 30.0,
+        ..SimOptions::default()
+    };
+    // Seed 31001: the old job's shaft pressed the partial neighbour at the
+    // right border of a field in four moves (locate-tip, penetrate, withdraw).
+    let seed = 31001;
+    let (truth, report, log) = truth_and_log(seed, &opts);
+    assert_eq!(truth.contacts, [], "seed {seed}");
+    assert!(report.injected() >= 6, "seed {seed}: {:?}", report.rows);
+    // Each embryo the level path cannot reach for one partly out of view
+    // is skipped or goes in down the pipette's line, naming it.
+    let partly = log
+        .iter()
+        .filter(|m| m.contains("would touch the embryo partly out of view"))
+        .count();
+    assert!(partly >= 1, "no path was refused for one partly out of view");
 }

@@ -85,7 +85,7 @@ fn an_unfocusable_field_fails_alone_and_the_run_goes_on() {
         },
         ..SimOptions::default()
     };
-    let (_, report, _) = run(3, &opts);
+    let (sim, report, sink) = run(3, &opts);
     assert!(!report.safe_stopped, "{:?} {:?}", report.stop_reason, report.rows);
     let failed: Vec<_> = report.rows.iter().filter(|r| r.outcome.is_failure()).collect();
     assert_eq!(failed.len(), 1, "{:?}", report.rows);
@@ -93,7 +93,21 @@ fn an_unfocusable_field_fails_alone_and_the_run_goes_on() {
     assert!(
         matches!(&failed[0].outcome, Outcome::Failed { step: State::Autofocus, reason } if reason.contains("no focus"))
     );
-    assert_eq!(report.injected(), 2);
+    // One embryo lies so near the border on the pipette's side that the
+    // shaft, on its way in in the working plane, would press the embryo cut
+    // by that border (the job before obstacles partly out of view did press
+    // it): it goes in down the pipette's line instead, pressing nothing.
+    let refused = sink
+        .events
+        .iter()
+        .filter(|(_, e)| {
+            matches!(e, control::sink::Recorded::Log { message, .. }
+                if message.contains("would touch the embryo partly out of view"))
+        })
+        .count();
+    assert_eq!(refused, 1, "{:?}", report.rows);
+    assert_eq!(report.injected(), 2, "{:?}", report.rows);
+    assert_eq!(sim.truth().contacts, []);
 }
 
 #[test]
