@@ -40,7 +40,7 @@ fn a_simulated_run_injects_every_embryo_and_writes_its_files() {
         let stderr = String::from_utf8_lossy(&o.stderr);
         assert!(o.status.success(), "seed {seed}: {stdout}\n{stderr}");
         // Every embryo injected, but one the pipette cannot reach without
-        // touching its neighbour (seed 11: a touching pair along the axis).
+        // touching its neighbour, in the working plane or down its line.
         let rows: Vec<&str> = stdout
             .lines()
             .filter(|l| l.trim_end().ends_with("injected"))
@@ -92,10 +92,14 @@ fn a_simulated_run_injects_every_embryo_and_writes_its_files() {
             };
             let (t, start, tip) = (xy("target_px"), xy("tip_start_px"), xy("tip_px"));
             // Beside the embryo, unless its approach point was out of view
-            // (placed by the map): then the first sighting is at the target.
+            // (placed by the map) or it went in down the pipette's line (no
+            // approach point): then the first sighting is at the target.
             let unseen = format!("embryo {}: approach point out of view", r["embryo"]);
+            let axial = format!("embryo {}: in the working plane", r["embryo"]);
             assert!(
-                (t.0 - start.0).hypot(t.1 - start.1) > 100.0 || stderr.contains(&unseen),
+                (t.0 - start.0).hypot(t.1 - start.1) > 100.0
+                    || stderr.contains(&unseen)
+                    || stderr.contains(&axial),
                 "{r}"
             );
             assert!((t.0 - tip.0).hypot(t.1 - tip.1) <= 3.0, "{r}");

@@ -167,9 +167,10 @@ fn a_simulated_run_keeps_the_rig_files_envelope_as_a_real_one_does() {
     let a = args(&wide_log);
     run_config(&wide, &a.iter().map(String::as_str).collect::<Vec<_>>());
     let zs = logged_z(&wide_log);
+    // (Beyond the narrow envelope below: the start may lie outside it.)
     assert!(
-        zs.iter().any(|z| *z > 1.0 && *z != zs[0]),
-        "the wide run never left z {}: {zs:?}",
+        zs.iter().any(|z| !(0.0..=1.0).contains(z) && *z != zs[0]),
+        "the wide run never left [0, 1] but at its start z {}: {zs:?}",
         zs[0]
     );
 

@@ -198,12 +198,15 @@ where
                 .map_err(|err| (State::LocateTip, err))?;
             match axial {
                 Some(a) => {
+                    // A warning: the path relies on pipette.elevation_deg
+                    // being the real pipette's angle.
                     let msg = format!(
                         "embryo {index}: in the working plane the pipette would touch {what} at ({:.0}, {:.0}) \
-                         px: inserted down the pipette's own line instead, its shaft clear above that one",
-                        at.0, at.1
+                         px: inserted down the pipette's own line instead, its shaft clear above that one at \
+                         the {} deg set for it",
+                        at.0, at.1, self.cfg.pipette.elevation_deg
                     );
-                    self.log(Level::Info, &msg);
+                    self.log(Level::Warn, &msg);
                     insertion = a;
                 }
                 None => {
