@@ -51,7 +51,8 @@ pub struct JobConfig {
     /// How far (um) above and below the sample's focus the tip's focus
     /// search looks for the tip (the pipette does not move during it).
     pub tip_search_um: (f64, f64),
-    /// Side of the square region around the tip scored for its sharpness, px.
+    /// Size of the raised, blurred tip's halo, px: how far beyond the frame's
+    /// edge the tip is parked for a field's autofocus.
     pub tip_roi_px: usize,
     /// Minimum template score for the tip to count as found.
     pub tip_min_score: f64,
