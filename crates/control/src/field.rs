@@ -485,7 +485,9 @@ where
 
     /// Finds how far above the sample's focus the tip stands, without
     /// moving the pipette: the objective searches upward from the sample's
-    /// focus `focus_z` for the plane where the tip's template matches best.
+    /// focus `focus_z` for the plane where the tip's template matches best,
+    /// then refines it by the sharpness of the tip's region
+    /// ([`Job::sharpen_tip_focus`]).
     /// The tip is sharp only in its own plane, and the sample is blurred
     /// there, so the match follows the tip whatever lies beneath it.
     /// Leaves the tip where the operator put it and the objective back at
@@ -499,6 +501,7 @@ where
         let pos = self.manip_position()?;
         let (found, samples) = self.tip_focus_search(focus_z)?;
         let z = judge(found, &samples, focus_z, self.cfg.tip_fine_um)?;
+        let z = self.sharpen_tip_focus(z, focus_z, &samples)?;
         self.move_focus(z)?;
         self.grab()?;
         let min = self.cfg.tip_min_score;
@@ -517,6 +520,64 @@ where
             ),
         );
         Ok(())
+    }
+
+    /// Refines the tip's plane `z` found by the template match: the match
+    /// of a blurred tip falls off slowly and unevenly, so its peak can lie
+    /// a few fine steps from the tip's focus. Near `z` the sample (in focus
+    /// at `focus_z`, further down) is blurred away, and the sharpness of
+    /// the region around the tip follows the tip alone: a search over
+    /// `z` +/- 3 fine steps, kept a fine step above the sample, scored by
+    /// it. Returns `z` unchanged when that search finds no peak.
+    fn sharpen_tip_focus(&mut self, z: f64, focus_z: f64, samples: &[TipSample]) -> Result<f64, StepError> {
+        let Some(tip) = samples
+            .iter()
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .and_then(|s| s.2)
+        else {
+            return Ok(z);
+        };
+        let fine = self.cfg.tip_fine_um;
+        let (lo, hi) = self.cfg.focus_range_um;
+        let floor = if z > focus_z { focus_z + fine } else { lo };
+        let mut cfg = AutofocusConfig::new((z - 3.0 * fine).max(floor).max(lo), (z + 3.0 * fine).min(hi));
+        cfg.start_um = cfg.min_um;
+        cfg.coarse_um = fine;
+        cfg.fine_um = fine / 4.0;
+        cfg.frame_budget = self.cfg.focus_frame_budget;
+        let Ok(mut search) = AutofocusSearch::new(cfg) else {
+            return Ok(z);
+        };
+        let roi = self.tip_roi(tip);
+        while let Some(w) = search.next_z() {
+            self.move_focus(w)?;
+            self.grab()?;
+            let view = self.frame.view()?;
+            let score = vision::brenner(&view.clipped(roi)) as f64;
+            let seq = self.frame.seq;
+            self.emit(&Event::FocusSample {
+                axis: FocusAxis::Pipette,
+                z_um: w,
+                score,
+                frame_seq: seq,
+            });
+            search.feed(score);
+        }
+        Ok(match search.outcome() {
+            Some(AutofocusOutcome::Focused { z_um, .. }) => *z_um,
+            _ => z,
+        })
+    }
+
+    /// The region scored for the tip's sharpness: a square reaching back up the pipette.
+    fn tip_roi(&self, tip: (f64, f64)) -> vision::Rect {
+        let side = self.cfg.tip_roi_px as f64;
+        let (ax, ay) = self.cfg.pipette.axis();
+        let cx = tip.0 + ax * side / 4.0;
+        let cy = tip.1 + ay * side / 4.0;
+        let x = (cx - side / 2.0).max(0.0) as usize;
+        let y = (cy - side / 2.0).max(0.0) as usize;
+        vision::Rect::new(x, y, self.cfg.tip_roi_px, self.cfg.tip_roi_px)
     }
 
     /// The two-phase search of the objective over the heights the tip may

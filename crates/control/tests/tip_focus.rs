@@ -1,6 +1,7 @@
 //! Bringing the tip into focus: the objective, not the pipette, searches for
-//! the plane where the tip is sharp, so the glass does not move until the
-//! working plane is known. Dish 5055 (of the CLI soak) starts the tip over
+//! the plane where the tip is sharp (by the tip template's match, then by
+//! the sharpness of the tip's region near it), so the glass does not move
+//! until the working plane is known. Dish 5055 (of the CLI soak) starts the tip over
 //! a textured embryo at the frame's edge, where the sharpness of the
 //! pipette's region once gave no focus; dish 31003 once pressed a
 //! neighbour with the shaft while the pipette was lowered in the search.
@@ -28,7 +29,11 @@ fn moves_in(sink: &MemorySink, state: State) -> Vec<[f64; 3]> {
 
 #[test]
 fn the_tip_is_focused_by_the_objective_and_the_first_shot_is_in_its_plane() {
-    for seed in [5055, 31003, 17, 4242] {
+    // 40026, 40231 and 40315 (of the 10,000-embryo soak): the template
+    // match alone put the tip's plane about 100 um off, and every shot that
+    // far below the embryos' plane; the sharpness of the tip's region near
+    // the match's plane finds the focus.
+    for seed in [5055, 31003, 17, 4242, 40026, 40231, 40315] {
         let opts = SimOptions {
             embryos: 8,
             ..SimOptions::default()
