@@ -10,7 +10,7 @@ use crate::calibrate::Calibration;
 use crate::calibrate::{calibration_pattern, fit_affine_robust};
 use crate::fault::{Device, StepError};
 use crate::focus_map::{CheckFailure, CheckOutcome, FocusCheck};
-use crate::focusing::{drive_plan, FocusPlan};
+use crate::focusing::{drive_plan, drive_plan_scored, FocusPlan};
 use crate::geometry::{aim_point, approach_through, segment_meets_rect, visiting_order};
 use crate::job::{Job, Look};
 use crate::process::{detect_timed, entry_point};
@@ -549,20 +549,12 @@ where
             return Ok(z);
         };
         let roi = self.tip_roi(tip);
-        while let Some(w) = search.next_z() {
-            self.move_focus(w)?;
-            self.grab()?;
-            let view = self.frame.view()?;
-            let score = vision::brenner(&view.clipped(roi)) as f64;
-            let seq = self.frame.seq;
-            self.emit(&Event::FocusSample {
-                axis: FocusAxis::Pipette,
-                z_um: w,
-                score,
-                frame_seq: seq,
-            });
-            search.feed(score);
-        }
+        drive_plan_scored(
+            &mut self.focus_scope(),
+            &mut search,
+            FocusAxis::Pipette,
+            |_, frame| Ok(vision::brenner(&frame.view()?.clipped(roi)) as f64),
+        )?;
         Ok(match search.outcome() {
             Some(AutofocusOutcome::Focused { z_um, .. }) => *z_um,
             _ => z,
@@ -595,23 +587,14 @@ where
             reason: e.to_string(),
         })?;
         let mut samples = Vec::new();
-        while let Some(z) = search.next_z() {
-            self.move_focus(z)?;
-            self.grab()?;
-            let view = self.frame.view()?;
-            let best = self.finder.find(&view, -1.0)?;
+        let (mut scope, finder) = self.focus_scope_and_finder();
+        drive_plan_scored(&mut scope, &mut search, FocusAxis::Pipette, |z, frame| {
+            let best = finder.find(&frame.view()?, -1.0)?;
             // (1 + NCC) / 2 stays positive, as a focus score does.
             let score = best.as_ref().map_or(0.0, |m| (1.0 + m.score) / 2.0);
             samples.push((z, score, best.map(|m| m.tip)));
-            let seq = self.frame.seq;
-            self.emit(&Event::FocusSample {
-                axis: FocusAxis::Pipette,
-                z_um: z,
-                score,
-                frame_seq: seq,
-            });
-            search.feed(score);
-        }
+            Ok(score)
+        })?;
         let outcome = match search.outcome() {
             Some(AutofocusOutcome::Focused { z_um, .. }) => Ok(*z_um),
             Some(AutofocusOutcome::NoFocus { reason, .. }) => Err(*reason),

@@ -96,6 +96,21 @@ pub(crate) fn drive_plan<C: Camera, F: FocusDrive, P: FocusPlan>(
     plan: &mut P,
     roi: Option<Rect>,
 ) -> Result<(), StepError> {
+    drive_plan_scored(o, plan, FocusAxis::Objective, |_, frame| frame_score(frame, roi))
+}
+
+/// Images every z `plan` asks for on the objective's focus drive and feeds
+/// it `score(z, frame)`; every frame, and every sample as one of `axis`,
+/// goes to the sink.
+///
+/// # Errors
+/// A device error, or what `score` returns.
+pub(crate) fn drive_plan_scored<C: Camera, F: FocusDrive, P: FocusPlan>(
+    o: &mut Scope<'_, C, F>,
+    plan: &mut P,
+    axis: FocusAxis,
+    mut score: impl FnMut(f64, &Frame) -> Result<f64, StepError>,
+) -> Result<(), StepError> {
     while let Some(z) = plan.next_z() {
         if o.cancel.is_some_and(|c| c.count() > 0) {
             return Err(StepError::Stopped);
@@ -107,12 +122,12 @@ pub(crate) fn drive_plan<C: Camera, F: FocusDrive, P: FocusPlan>(
             .grab(o.frame)
             .map_err(|e| StepError::device(Device::Camera, &e))?;
         o.sink.event(o.clock.now_ns(), &Event::Frame(o.frame));
-        let score = frame_score(o.frame, roi)?;
+        let score = score(z, o.frame)?;
         let frame_seq = o.frame.seq;
         o.sink.event(
             o.clock.now_ns(),
             &Event::FocusSample {
-                axis: FocusAxis::Objective,
+                axis,
                 z_um: z,
                 score,
                 frame_seq,

@@ -487,14 +487,21 @@ where
     /// The camera, the objective's focus drive and the record a focus plan
     /// runs over, ended by the job's stop.
     pub(crate) fn focus_scope(&mut self) -> Scope<'_, C, F> {
-        Scope {
+        self.focus_scope_and_finder().0
+    }
+
+    /// [`Job::focus_scope`] and the tip finder beside it, for a plan that
+    /// scores frames by the tip's match.
+    pub(crate) fn focus_scope_and_finder(&mut self) -> (Scope<'_, C, F>, &mut TipFinder) {
+        let scope = Scope {
             camera: &mut self.rig.camera,
             focus: &mut self.rig.focus,
             clock: &self.rig.clock,
             frame: &mut self.frame,
             sink: &mut *self.sink,
             cancel: Some(&self.cancel),
-        }
+        };
+        (scope, &mut self.finder)
     }
 
     /// Moves the pipette to a safe place: straight back along its axis out
