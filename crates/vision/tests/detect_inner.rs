@@ -19,6 +19,9 @@ struct Tally {
     yolk_centre: Vec<f64>,
     yolk_axes: Vec<f64>,
     cell_centre: Vec<f64>,
+    /// Cells found on synth, and those whose centre lies in synth's cap.
+    cell_aims: usize,
+    cell_aims_in_cap: usize,
 }
 
 impl Tally {
@@ -66,6 +69,10 @@ impl Tally {
             Self::median(&self.cell_centre),
             cc
         );
+        eprintln!(
+            "{name}: cell centres in the cap {}/{}",
+            self.cell_aims_in_cap, self.cell_aims
+        );
         assert!(
             self.embryos >= 8,
             "{name}: too few embryos detected to judge: {self:?}"
@@ -74,6 +81,16 @@ impl Tally {
         assert!(yc <= 0.02 && ya <= 0.04, "{name}: {self:?}");
         assert!(self.cell_found * 10 >= self.cells * 7, "{name}: {self:?}");
         assert!(cc <= 0.15, "{name}: {self:?}");
+        // The centroid of a cap showing as a crescent round the yolk can lie
+        // off it: 1 of 8 on altsim today (none of 10 on synth). Aiming at
+        // the detected region's deepest point instead was tried and did
+        // worse: the region leaks past the cap.
+        assert!(
+            self.cell_aims_in_cap * 5 >= self.cell_aims * 4,
+            "{name}: cell centres in the cap {}/{}",
+            self.cell_aims_in_cap,
+            self.cell_aims
+        );
     }
 
     fn worst(v: &[f64]) -> f64 {
@@ -100,6 +117,7 @@ fn yolk_and_cell_on_altsim_dishes() {
         };
         let scene = altsim::Scene::random(100 + seed, &opts);
         let truth = scene.truth();
+        let scene_embryos = scene.embryos.clone();
         let frame = altsim::Microscope::new(scene).render(0.0, seed);
         let view = ImageView::packed(&frame, 960, 800).expect("frame fits");
         let cfg = DetectConfig {
@@ -107,13 +125,22 @@ fn yolk_and_cell_on_altsim_dishes() {
             ..DetectConfig::default()
         };
         let found = detector.detect(&view, &cfg).expect("valid config");
-        for e in &truth.embryos {
+        for (e, spec) in truth.embryos.iter().zip(&scene_embryos) {
             let Some(d) = found
                 .iter()
                 .find(|d| dist(d.center, e.chorion.center) < 0.1 * e.chorion.axes.1)
             else {
                 continue;
             };
+            // Where a pipette aimed at the cell goes: into the cap, never the
+            // yolk (where enough of the cap shows to be a target).
+            let big = e.cell.axes.1 > 0.15 * e.yolk.axes.1;
+            if let Some(c) = d.cell.filter(|_| big) {
+                let ((cx, cy), r) = spec.cap;
+                t.cell_aims += 1;
+                t.cell_aims_in_cap +=
+                    usize::from(dist(c.center, (cx, cy)) <= r && !spec.yolk.contains(c.center));
+            }
             let cell = (e.cell.axes.1 > 0.15 * e.yolk.axes.1).then_some(e.cell.center);
             t.add(
                 d.yolk,
@@ -152,6 +179,12 @@ fn yolk_and_cell_on_synth_dishes() {
             let y = e.yolk_center_px();
             let r = e.yolk_diameter_px;
             t.add(d.yolk, d.cell, (y.0, y.1, r, r), synth_cap_centroid(e));
+            // Where a pipette aimed at the cell goes: into the cap, never the
+            // yolk (where enough of the cap shows to be a target).
+            if let Some(c) = d.cell.filter(|_| synth_cap_centroid(e).is_some()) {
+                t.cell_aims += 1;
+                t.cell_aims_in_cap += usize::from(e.region_at(c.center, 0.0) == synth::Region::Cap);
+            }
         }
     }
     t.check("synth");
