@@ -272,6 +272,9 @@ impl RigConfig {
             inject_pressure_kpa: self.injection.pressure_kpa,
             inject_duration_ms: self.injection.duration_ms,
             manipulator_speed_um_s: self.manipulator.speed_um_s,
+            // Only a motorised stage can make the stage map's small probe
+            // moves and come back to a field where it was.
+            dish_memory: self.stage.kind == StageKind::Mp285,
             ..control::JobConfig::default()
         };
         let p = &self.pipette;

@@ -44,6 +44,13 @@ pub struct JobConfig {
     /// step apart; the full search runs only when the check fails.
     #[serde(default = "yes")]
     pub focus_map: bool,
+    /// Measure how the image moves with the stage (two 250 um stage moves
+    /// on the first field holding a whole embryo), keep every embryo seen
+    /// as an obstacle for the other fields, and visit the fields on the
+    /// pipette's side of each field before it: the shaft, which leaves the
+    /// view low on that side, then passes only embryos already seen.
+    #[serde(default = "yes")]
+    pub dish_memory: bool,
     /// Coarse step of the tip's focus search (made with the objective), um.
     pub tip_coarse_um: f64,
     /// Fine step of the tip's focus search, um.
@@ -108,6 +115,7 @@ impl Default for JobConfig {
             fine_um: 50.0,
             focus_frame_budget: 20,
             focus_map: true,
+            dish_memory: true,
             tip_coarse_um: 200.0,
             tip_fine_um: 50.0,
             tip_search_um: (1500.0, 500.0),

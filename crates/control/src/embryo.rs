@@ -12,11 +12,12 @@ use rig::{Camera, FocusDrive, Injector, Manipulator, Stage};
 use vision::Embryo;
 
 use crate::calibrate::Calibration;
+use crate::config::Target;
 use crate::fault::{Device, StepError};
 use crate::field::FieldFocus;
 use crate::geometry::{
     aim_point, approach_through, descent_start, dist, in_view, leaves_body_at, line_points, path_meets,
-    up_the_shaft, Body,
+    up_the_shaft, yolk_aims, Body,
 };
 use crate::job::{Job, Sightings};
 use crate::report::{EmbryoReport, Outcome};
@@ -155,7 +156,7 @@ where
             self.skip(row, "dead (opaque) embryo".into());
             return Ok(());
         }
-        let target = match aim_point(e, self.cfg.target) {
+        let mut target = match aim_point(e, self.cfg.target) {
             Some((t, false)) => t,
             Some((t, true)) => {
                 let msg = format!("embryo {index}: no yolk outlined: aimed at the chorion's centre");
@@ -168,59 +169,97 @@ where
                 return Ok(());
             }
         };
-        row.target_px = Some(target);
-        let pip = &self.cfg.pipette;
-        let approach = approach_through(e, target, pip.axis_deg, pip.approach_margin_px);
         if !self.trackable(target) {
             let why = format!(
                 "target ({:.0}, {:.0}) px is too near the frame's edge to see the tip there",
                 target.0, target.1
             );
+            row.target_px = Some(target);
             self.skip(row, why);
             return Ok(());
         }
         let s = self.cfg.um_per_px;
-        // The whole embryos first, then those cut by the frame's border.
+        // The whole embryos first, then those cut by the frame's border,
+        // then those of other fields beyond the view.
         let mut others: Vec<Body> = (0..all.len())
             .filter(|&k| k != which)
             .map(|k| Body::of(&all[k], s))
             .collect();
         let whole = others.len();
         others.extend(self.partial.iter().map(|p| Body::around(p, s)));
-        let mut insertion = Insertion::Level { approach };
-        if let Some(k) = self.shaft_path_meets(approach, target, &others) {
-            let (what, at) = match k.checked_sub(whole) {
-                None => ("the embryo", (others[k].center.0 / s, others[k].center.1 / s)),
-                Some(j) => ("the embryo partly out of view", self.partial[j].center),
-            };
-            let axial = self
-                .axial_insertion(e, target, &others)
-                .map_err(|err| (State::LocateTip, err))?;
-            match axial {
-                Some(a) => {
-                    // A warning: the path relies on pipette.elevation_deg
-                    // being the real pipette's angle.
-                    let msg = format!(
-                        "embryo {index}: in the working plane the pipette would touch {what} at ({:.0}, {:.0}) \
-                         px: inserted down the pipette's own line instead, its shaft clear above that one at \
-                         the {} deg set for it",
-                        at.0, at.1, self.cfg.pipette.elevation_deg
-                    );
-                    self.log(Level::Warn, &msg);
-                    insertion = a;
-                }
-                None => {
-                    let why = format!(
-                        "on the way in the pipette (its tip, or its shaft at {} deg) would touch {what} at \
-                         ({:.0}, {:.0}) px, in the working plane and down its own line: not injected, so that \
-                         one is not pressed",
-                        self.cfg.pipette.elevation_deg, at.0, at.1
-                    );
-                    self.skip(row, why);
-                    return Ok(());
+        let seen = others.len();
+        others.extend(self.beyond.iter().map(|r| r.at_zero));
+        let mut planned = self
+            .plan_insertion(e, target, &others)
+            .map_err(|err| (State::LocateTip, err))?;
+        // A yolk has room to spare: off its centre, the pipette may pass
+        // what it would touch on the way to the centre.
+        if planned.is_err() && self.cfg.target == Target::Yolk {
+            if let Some(yolk) = e.yolk {
+                for t in yolk_aims(&yolk, self.cfg.pipette.axis()) {
+                    if !self.trackable(t) {
+                        continue;
+                    }
+                    let p = self
+                        .plan_insertion(e, t, &others)
+                        .map_err(|err| (State::LocateTip, err))?;
+                    if p.is_ok() {
+                        let msg = format!(
+                            "embryo {index}: aimed at ({:.0}, {:.0}) px, {:.0} um off the yolk's centre, where \
+                             the way in keeps clear of what the way to the centre would touch",
+                            t.0,
+                            t.1,
+                            dist(t, target) * s
+                        );
+                        self.log(Level::Warn, &msg);
+                        (target, planned) = (t, p);
+                        break;
+                    }
                 }
             }
         }
+        let name = |k: usize| -> (String, (f64, f64)) {
+            let at = (others[k].center.0 / s, others[k].center.1 / s);
+            match (k.checked_sub(whole), k.checked_sub(seen)) {
+                (None, _) => ("the embryo".to_string(), at),
+                (Some(j), None) => (
+                    "the embryo partly out of view".to_string(),
+                    self.partial[j].center,
+                ),
+                (_, Some(j)) => (
+                    format!("the embryo seen in field {}, out of view", self.beyond[j].field),
+                    at,
+                ),
+            }
+        };
+        row.target_px = Some(target);
+        let insertion = match planned {
+            Ok((insertion, None)) => insertion,
+            Ok((insertion, Some(k))) => {
+                // A warning: the path relies on pipette.elevation_deg
+                // being the real pipette's angle.
+                let (what, at) = name(k);
+                let msg = format!(
+                    "embryo {index}: in the working plane the pipette would touch {what} at ({:.0}, {:.0}) \
+                     px: inserted down the pipette's own line instead, its shaft clear above that one at \
+                     the {} deg set for it",
+                    at.0, at.1, self.cfg.pipette.elevation_deg
+                );
+                self.log(Level::Warn, &msg);
+                insertion
+            }
+            Err(k) => {
+                let (what, at) = name(k);
+                let why = format!(
+                    "on the way in the pipette (its tip, or its shaft at {} deg) would touch {what} at \
+                     ({:.0}, {:.0}) px, in the working plane and down its own line: not injected, so that \
+                     one is not pressed",
+                    self.cfg.pipette.elevation_deg, at.0, at.1
+                );
+                self.skip(row, why);
+                return Ok(());
+            }
+        };
         // The descent onto the approach point keeps clear of the target too.
         self.neighbours = others;
         self.neighbours.push(Body::of(e, s));
@@ -421,6 +460,28 @@ where
             .map_err(|e| (State::Penetrate, e))?;
         self.budget(t0).map_err(|e| (State::Penetrate, e))?;
         self.fire_and_withdraw(index, row, seen, Insertion::Axial { top, entry })
+    }
+
+    /// How the pipette goes into `embryo` to reach `target` past `others`:
+    /// in the working plane when that way is clear, else down the pipette's
+    /// own line (with the index of what the working plane would touch).
+    /// `Err` with the index of what the working plane touches when neither
+    /// way is clear.
+    fn plan_insertion(
+        &self,
+        embryo: &Embryo,
+        target: (f64, f64),
+        others: &[Body],
+    ) -> Result<Result<(Insertion, Option<usize>), usize>, StepError> {
+        let pip = &self.cfg.pipette;
+        let approach = approach_through(embryo, target, pip.axis_deg, pip.approach_margin_px);
+        let Some(k) = self.shaft_path_meets(approach, target, others) else {
+            return Ok(Ok((Insertion::Level { approach }, None)));
+        };
+        Ok(match self.axial_insertion(embryo, target, others)? {
+            Some(a) => Ok((a, Some(k))),
+            None => Err(k),
+        })
     }
 
     /// The insertion down the pipette's own line into `embryo` at pixel

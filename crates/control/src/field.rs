@@ -2,6 +2,8 @@
 //! the focal plane, calibrate (first field), detect the embryos, then visit
 //! them one by one.
 
+use std::collections::VecDeque;
+
 use clock::Clock;
 use rig::{Camera, FocusDrive, Injector, Manipulator, Stage};
 
@@ -11,7 +13,7 @@ use crate::calibrate::{calibration_pattern, fit_affine_robust};
 use crate::fault::{Device, StepError};
 use crate::focus_map::{CheckFailure, CheckOutcome, FocusCheck};
 use crate::focusing::{drive_plan, drive_plan_scored, FocusPlan};
-use crate::geometry::{aim_point, approach_through, segment_meets_rect, visiting_order};
+use crate::geometry::{aim_point, approach_through, segment_meets_rect, visiting_order, Body};
 use crate::job::{Job, Look};
 use crate::process::{detect_timed, entry_point};
 use crate::report::{EmbryoReport, FieldSearch, FocusSource, Outcome};
@@ -69,7 +71,12 @@ where
     I: Injector,
     K: Clock,
 {
-    pub(crate) fn field(&mut self, field: usize, pos: [f64; 2]) -> Result<(), Fatal> {
+    pub(crate) fn field(
+        &mut self,
+        field: usize,
+        pos: [f64; 2],
+        pending: &mut VecDeque<usize>,
+    ) -> Result<(), Fatal> {
         // Never move the dish under a lowered pipette.
         if self.calibration.is_some() {
             self.lift().map_err(|e| (State::MoveStage, e))?;
@@ -174,6 +181,19 @@ where
                 self.partial.len()
             ),
         );
+        let s = self.cfg.um_per_px;
+        let centres: Vec<(f64, f64)> = embryos.iter().map(|e| (e.center.0 * s, e.center.1 * s)).collect();
+        let bodies: Vec<Body> = embryos
+            .iter()
+            .map(|e| Body::of(e, s))
+            .chain(self.partial.iter().map(|p| Body::around(p, s)))
+            .collect();
+        let waits = self
+            .know_the_dish(field, pos, &centres, &bodies, pending)
+            .map_err(|e| (State::Detect, e))?;
+        if waits {
+            return Ok(());
+        }
         let (w, h) = (self.frame.width, self.frame.height);
         let tip = self
             .last_tip
@@ -335,7 +355,7 @@ where
     }
 
     /// The embryos in the current frame, the detector's time and the frame's number.
-    fn detect_here(&mut self) -> Result<Look, StepError> {
+    pub(crate) fn detect_here(&mut self) -> Result<Look, StepError> {
         let view = self.frame.view()?;
         let (found, ms) = detect_timed(
             &mut self.detector,

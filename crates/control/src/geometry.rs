@@ -29,6 +29,34 @@ pub fn aim_point(embryo: &Embryo, target: Target) -> Option<((f64, f64), bool)> 
     }
 }
 
+/// Aim points inside `yolk` off its centre, for when the way to the centre
+/// is blocked, the nearest first: a quarter and then half of the yolk's
+/// radius towards the far side from the pipette (`axis`, the image
+/// direction from the tip back up the shaft: deeper, so the shaft passes
+/// higher over what lies on its side), obliquely deeper, and across it.
+/// Half the radius keeps the tip well inside the yolk, the servo's
+/// tolerance and the map's error included.
+pub fn yolk_aims(yolk: &vision::Ellipse, axis: (f64, f64)) -> Vec<(f64, f64)> {
+    let (deep, side) = ((-axis.0, -axis.1), (-axis.1, axis.0));
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    let dirs = [
+        deep,
+        (h * (deep.0 + side.0), h * (deep.1 + side.1)),
+        (h * (deep.0 - side.0), h * (deep.1 - side.1)),
+        side,
+        (-side.0, -side.1),
+    ];
+    [0.25, 0.5]
+        .iter()
+        .flat_map(|f| {
+            dirs.iter().map(move |d| {
+                let r = f * ellipse_radius(yolk.axes, yolk.angle_deg, d.1.atan2(d.0));
+                (yolk.center.0 + r * d.0, yolk.center.1 + r * d.1)
+            })
+        })
+        .collect()
+}
+
 /// Distance from an ellipse's centre to its boundary in direction `theta_rad`.
 ///
 /// `axes` are full lengths (major, minor) and `angle_deg` the major axis's
@@ -407,6 +435,32 @@ pub fn tour(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_yolk_s_spare_aims_lie_inside_it_the_deeper_side_first() {
+        let yolk = vision::Ellipse {
+            center: (500.0, 400.0),
+            axes: (320.0, 280.0),
+            angle_deg: 30.0,
+        };
+        let axis = (1.0, 0.0);
+        let aims = yolk_aims(&yolk, axis);
+        assert_eq!(aims.len(), 10);
+        for p in &aims {
+            // Within half the radius: inside the yolk's ellipse shrunk by half.
+            let half = vision::Ellipse {
+                axes: (0.5 * yolk.axes.0 + 1e-6, 0.5 * yolk.axes.1 + 1e-6),
+                ..yolk
+            };
+            assert!(half.contains(*p), "{p:?}");
+            assert!(dist(*p, yolk.center) > 1.0, "{p:?} is the centre");
+        }
+        // The first goes away from the pipette's side (against the axis).
+        assert!(aims[0].0 < yolk.center.0 && (aims[0].1 - yolk.center.1).abs() < 1e-9);
+        // The nearer ring comes first.
+        let d: Vec<f64> = aims.iter().map(|p| dist(*p, yolk.center)).collect();
+        assert!(d[..5].iter().all(|a| d[5..].iter().all(|b| a < b)), "{d:?}");
+    }
 
     /// A seeded generator of numbers uniform in `lo..hi`, for random cases.
     fn uniform(seed: u64) -> impl FnMut(f64, f64) -> f64 {

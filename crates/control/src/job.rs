@@ -3,6 +3,7 @@
 //! manipulator (envelope checked before asking), tracking the tip and
 //! draining the devices' wire records into the sink.
 
+use std::collections::VecDeque;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
@@ -113,6 +114,13 @@ pub struct Job<'s, C, F, M, S, I, K> {
     /// The detection made on a focus check's first frame, for the field's
     /// detection step when the check confirms the plane.
     pub(crate) early_look: Option<Look>,
+    /// The stage map and the embryos seen in every field, once the map is measured.
+    pub(crate) dish: Option<crate::dish::DishMemory>,
+    /// Fields where the stage map was tried.
+    pub(crate) stage_probes: usize,
+    /// The embryos of other fields lying beyond this view: obstacles the
+    /// camera cannot see now.
+    pub(crate) beyond: Vec<crate::dish::Remembered>,
 }
 
 /// Embryos detected on one frame.
@@ -186,6 +194,9 @@ where
             neighbours: Vec::new(),
             partial: Vec::new(),
             early_look: None,
+            dish: None,
+            stage_probes: 0,
+            beyond: Vec::new(),
         })
     }
 
@@ -261,12 +272,14 @@ where
         self.prepare().map_err(|e| (State::Prepare, e))?;
         let fields = self.cfg.fields_um.clone();
         // A short stage path through the dish plan; each field keeps its
-        // index in the plan.
-        for field in field_order(&fields) {
+        // index in the plan. Once the stage map is known the fields left
+        // are reordered (see `Job::know_the_dish`).
+        let mut pending: VecDeque<usize> = field_order(&fields).into();
+        while let Some(field) = pending.pop_front() {
             if self.done_enough() {
                 break;
             }
-            self.field(field, fields[field])?;
+            self.field(field, fields[field], &mut pending)?;
         }
         Ok(())
     }

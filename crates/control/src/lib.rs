@@ -28,8 +28,10 @@
 #![warn(missing_docs)]
 
 pub mod autofocus;
+mod beyond;
 pub mod calibrate;
 mod config;
+pub mod dish;
 mod embryo;
 mod error;
 mod fault;

@@ -348,6 +348,11 @@ fn a_tip_lost_under_the_cell_after_a_sighting_is_placed_by_the_map_not_failed() 
     let mut sim = SimRig::new(3, &opts).expect("sim opens");
     let mut cfg = config(&sim);
     cfg.target = Target::Cell;
+    // The case is pinned on the plan's field order. The dish memory's order
+    // (the pipette's side first) focuses field 2 first, from field 0's
+    // plane, and there the cap's centroid falls in the yolk (see the vision
+    // test `yolk_and_cell_on_altsim_dishes`): another defect than this one.
+    cfg.dish_memory = false;
     let mut sink = MemorySink::default();
     let (report, _) = run_with(&mut sim, cfg, &mut sink, Cancel::new());
     assert!(

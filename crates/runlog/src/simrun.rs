@@ -33,9 +33,11 @@ pub fn job_config(sim: &SimRig, base: Option<JobConfig>) -> JobConfig {
     match base {
         // A rig file's focus range describes a real drive's travel (0-3 mm
         // by default); the simulated drive searches its own, where the dish is.
+        // The simulated stage is motorised whatever the file's [stage] says.
         Some(c) => JobConfig {
             fields_um: sim.fields_um(),
             focus_range_um: FOCUS_RANGE_UM,
+            dish_memory: true,
             ..c
         },
         None => JobConfig {
