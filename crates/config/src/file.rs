@@ -816,6 +816,15 @@ impl RigFile {
                 ),
             );
         }
+        if !(p.shank_taper.is_finite() && (0.0..=1.0).contains(&p.shank_taper)) {
+            return c.fail(
+                "pipette.shank_taper",
+                format!(
+                    "{} must be between 0 and 1 (um of radius per um up the shank)",
+                    numfmt::Num(p.shank_taper)
+                ),
+            );
+        }
         let ranges = [
             ("pipette.lift_um", Some(p.lift_um), 10.0, 5_000.0),
             (

@@ -286,6 +286,7 @@ impl RigConfig {
             approach_margin_px: p.approach_margin_um / um_per_px,
             penetrate_step_um: p.penetration_step_um,
             penetrate_speed_um_s: Some(self.manipulator.fine_speed_um_s),
+            shank_taper: p.shank_taper,
         };
         job.calibration = self.calibration.as_ref().map(CalibrationRecord::to_control);
         if let Some(s) = self.tip.as_ref().and_then(|t| t.min_score) {

@@ -27,6 +27,9 @@ pub struct PipetteSection {
     /// The step along the insertion line while penetrating, um; absent:
     /// one stroke from the approach point to the target.
     pub penetration_step_um: Option<f64>,
+    /// How fast the shank's radius grows up from the tip, um per um (the
+    /// clearance model's shaft widens by it).
+    pub shank_taper: f64,
 }
 
 impl Default for PipetteSection {
@@ -38,6 +41,7 @@ impl Default for PipetteSection {
             elevation_deg: 30.0,
             approach_margin_um: 60.0,
             penetration_step_um: None,
+            shank_taper: control::PipetteConfig::default().shank_taper,
         }
     }
 }

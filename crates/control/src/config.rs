@@ -373,6 +373,16 @@ pub struct PipetteConfig {
     /// Manipulator speed (um/s) from the approach point in through the
     /// chorion and back out; `None`: the travel speed.
     pub penetrate_speed_um_s: Option<f64>,
+    /// How fast the shank's radius grows up from the tip, um per um: the
+    /// clearance model widens the shaft by this, so glass a millimetre up
+    /// (tens of um thick) keeps clear of embryos the tip's clearance alone
+    /// would graze. 0.01 is a needle 40 um across 2 mm up from a 10 um tip.
+    #[serde(default = "default_shank_taper")]
+    pub shank_taper: f64,
+}
+
+fn default_shank_taper() -> f64 {
+    0.01
 }
 
 impl Default for PipetteConfig {
@@ -385,6 +395,7 @@ impl Default for PipetteConfig {
             approach_margin_px: 30.0,
             penetrate_step_um: None,
             penetrate_speed_um_s: None,
+            shank_taper: default_shank_taper(),
         }
     }
 }
@@ -394,6 +405,15 @@ impl PipetteConfig {
     pub fn axis(&self) -> (f64, f64) {
         let a = self.axis_deg.to_radians();
         (a.cos(), a.sin())
+    }
+
+    /// The pipette as the clearance model sees it.
+    pub fn shaft(&self) -> crate::geometry::Shaft {
+        crate::geometry::Shaft {
+            axis: self.axis(),
+            elevation_deg: self.elevation_deg,
+            taper: self.shank_taper,
+        }
     }
 
     /// Checks every setting.
@@ -415,6 +435,12 @@ impl PipetteConfig {
             if !v.is_finite() || v < 0.0 {
                 return bad(format!("{name} must be a finite number >= 0, got {}", Num(v)));
             }
+        }
+        if !(self.shank_taper.is_finite() && (0.0..=1.0).contains(&self.shank_taper)) {
+            return bad(format!(
+                "pipette.shank_taper must be between 0 and 1 (um of radius per um), got {}",
+                Num(self.shank_taper)
+            ));
         }
         if !(self.elevation_deg.is_finite() && self.elevation_deg > 0.0 && self.elevation_deg < 90.0) {
             return bad(format!(

@@ -262,7 +262,10 @@ where
         };
         // The descent onto the approach point keeps clear of the target too.
         self.neighbours = others;
-        self.neighbours.push(Body::of(e, s));
+        self.neighbours.push(match insertion {
+            Insertion::Level { approach } => Body::toward(e, approach, s),
+            Insertion::Axial { .. } => Body::of(e, s),
+        });
         self.sightings = Some(Sightings::default());
         let steps = self.embryo_steps(index, &mut row, insertion, target, t0);
         if let Some(seen) = self.sightings.take() {
@@ -512,7 +515,7 @@ where
             up_the_shaft(t, axis, elevation, s_in),
         );
         let end = [t.0, t.1, 0.0];
-        if path_meets(high, end, axis, elevation, others, CLEARANCE_UM, PATH_STEP_UM).is_some()
+        if path_meets(high, end, &pip.shaft(), others, CLEARANCE_UM, PATH_STEP_UM).is_some()
             || self.blind_below_top(high, low)
         {
             return Ok(None);
@@ -550,15 +553,7 @@ where
             [approach.0 * s, approach.1 * s, 0.0],
             [target.0 * s, target.1 * s, 0.0],
         );
-        path_meets(
-            a,
-            t,
-            pip.axis(),
-            pip.elevation_deg,
-            bodies,
-            CLEARANCE_UM,
-            PATH_STEP_UM,
-        )
+        path_meets(a, t, &pip.shaft(), bodies, CLEARANCE_UM, PATH_STEP_UM)
     }
 
     /// True when the whole template fits in the frame with the tip at `p`.
@@ -981,8 +976,7 @@ where
         let meets = path_meets(
             from,
             to,
-            pip.axis(),
-            pip.elevation_deg,
+            &pip.shaft(),
             &self.neighbours,
             CLEARANCE_UM,
             PATH_STEP_UM,

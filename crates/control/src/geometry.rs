@@ -206,6 +206,28 @@ impl Body {
         }
     }
 
+    /// The ball around the embryo being worked on, as the tip's way down to
+    /// its approach point `approach` (px) sees it: centred on the chorion,
+    /// as wide as the chorion reaches towards that point, at `um_per_px`.
+    /// The approach point lies the approach margin beyond that; a ball of
+    /// the major semi-axis would hold it whenever the embryo lies across
+    /// the pipette. (Zebrafish chorions are round within a few percent, so
+    /// the chorion's reach changes little about that direction.)
+    pub fn toward(embryo: &Embryo, approach: (f64, f64), um_per_px: f64) -> Body {
+        let (dx, dy) = (approach.0 - embryo.center.0, approach.1 - embryo.center.1);
+        let n = dx.hypot(dy);
+        let major = 0.5 * embryo.axes.0.max(embryo.axes.1);
+        let r = if n > 0.0 {
+            exit_distance(embryo, embryo.center, (dx / n, dy / n)).unwrap_or(major)
+        } else {
+            major
+        };
+        Body {
+            center: (embryo.center.0 * um_per_px, embryo.center.1 * um_per_px),
+            radius: r * um_per_px,
+        }
+    }
+
     /// The ball around an embryo cut by the frame's border: its conservative
     /// bound ([`PartialEmbryo::bound`]), which holds all that was seen of it and
     /// any chorion the detector accepts, at `um_per_px`.
@@ -218,17 +240,34 @@ impl Body {
     }
 }
 
-/// Whether the pipette with its tip at `tip` (x, y um in the image's axes,
-/// z um above the working plane) comes within `clearance` um of `body`:
-/// the tip a point, the shaft a ray from it along the image direction
-/// `axis` (unit, back up the pipette) rising at `elevation_deg`.
-pub fn pose_meets(tip: [f64; 3], axis: (f64, f64), elevation_deg: f64, body: &Body, clearance: f64) -> bool {
-    let e = elevation_deg.to_radians();
-    let u = [axis.0 * e.cos(), axis.1 * e.cos(), e.sin()];
+/// The pipette as the clearance model sees it: the tip a point, the shaft
+/// a ray from it along the image direction `axis` (unit, back up the
+/// pipette) rising at `elevation_deg`, its radius growing by `taper` um per
+/// um up from the tip (a pulled needle's shank widens away from its tip).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Shaft {
+    /// Image direction from the tip back up the pipette (unit).
+    pub axis: (f64, f64),
+    /// Elevation above the dish, degrees.
+    pub elevation_deg: f64,
+    /// Growth of the shank's radius per um up from the tip.
+    pub taper: f64,
+}
+
+/// Whether the pipette `shaft` with its tip at `tip` (x, y um in the
+/// image's axes, z um above the working plane) comes within `clearance` um
+/// of `body`. The shank's radius is taken where it is widest over the
+/// stretch of the shaft that could reach the body, so the test errs
+/// towards a contact.
+pub fn pose_meets(tip: [f64; 3], shaft: &Shaft, body: &Body, clearance: f64) -> bool {
+    let e = shaft.elevation_deg.to_radians();
+    let u = [shaft.axis.0 * e.cos(), shaft.axis.1 * e.cos(), e.sin()];
     let w = [body.center.0 - tip[0], body.center.1 - tip[1], -tip[2]];
     let t = (w[0] * u[0] + w[1] * u[1] + w[2] * u[2]).max(0.0);
     let d = [w[0] - t * u[0], w[1] - t * u[1], w[2] - t * u[2]];
-    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() < body.radius + clearance
+    let reach = body.radius + clearance;
+    let shank = shaft.taper.max(0.0) * (t + reach);
+    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() < reach + shank
 }
 
 /// The first of `bodies` that the pipette meets (within `clearance`) at any
@@ -237,8 +276,7 @@ pub fn pose_meets(tip: [f64; 3], axis: (f64, f64), elevation_deg: f64, body: &Bo
 pub fn path_meets(
     from: [f64; 3],
     to: [f64; 3],
-    axis: (f64, f64),
-    elevation_deg: f64,
+    shaft: &Shaft,
     bodies: &[Body],
     clearance: f64,
     step: f64,
@@ -252,9 +290,7 @@ pub fn path_meets(
     (0..=n).find_map(|k| {
         let f = k as f64 / n as f64;
         let p = [0, 1, 2].map(|i| from[i] + f * (to[i] - from[i]));
-        bodies
-            .iter()
-            .position(|b| pose_meets(p, axis, elevation_deg, b, clearance))
+        bodies.iter().position(|b| pose_meets(p, shaft, b, clearance))
     })
 }
 
@@ -437,6 +473,22 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_target_s_own_ball_reaches_its_chorion_towards_the_approach_point_not_beyond() {
+        // Lying across a pipette from +x: 300 px across it, 270 along it.
+        let e = embryo((500.0, 400.0), (600.0, 540.0), 90.0);
+        let approach = approach_through(&e, e.center, 0.0, 30.0);
+        assert!((approach.0 - 800.0).abs() < 1e-6, "{approach:?}");
+        let p = (approach.0 * 2.0, approach.1 * 2.0);
+        let inside = |b: &Body| dist(p, b.center) < b.radius + 20.0;
+        // The ball of the major semi-axis, with the clearance, holds it ...
+        assert!(inside(&Body::of(&e, 2.0)));
+        // ... the ball towards the approach point leaves it the margin.
+        let own = Body::toward(&e, approach, 2.0);
+        assert!((own.radius - 540.0).abs() < 1e-6, "{own:?}");
+        assert!(!inside(&own));
+    }
+
+    #[test]
     fn the_yolk_s_spare_aims_lie_inside_it_the_deeper_side_first() {
         let yolk = vision::Ellipse {
             center: (500.0, 400.0),
@@ -601,9 +653,14 @@ mod tests {
                 radius: r(300.0, 700.0),
             };
             let deg = r(15.0, 75.0);
-            let exact = pose_meets(tip, axis, deg, &b, 10.0);
+            let sh = Shaft {
+                axis,
+                elevation_deg: deg,
+                taper: 0.0,
+            };
+            let exact = pose_meets(tip, &sh, &b, 10.0);
             // Sampling every 0.5 um can miss a graze by a hair: compare away from it.
-            if pose_meets(tip, axis, deg, &b, 11.0) == pose_meets(tip, axis, deg, &b, 9.0) {
+            if pose_meets(tip, &sh, &b, 11.0) == pose_meets(tip, &sh, &b, 9.0) {
                 assert_eq!(
                     exact,
                     sampled(tip, axis, deg, &b, 10.0),
@@ -618,13 +675,23 @@ mod tests {
             center: (1100.0, 0.0),
             radius: 600.0,
         };
-        assert!(pose_meets([0.0, 0.0, 0.0], (1.0, 0.0), 30.0, &b, 0.0));
-        assert!(!pose_meets([0.0, 0.0, 0.0], (1.0, 0.0), 60.0, &b, 0.0));
+        let at = |deg: f64, taper: f64| Shaft {
+            axis: (1.0, 0.0),
+            elevation_deg: deg,
+            taper,
+        };
+        assert!(pose_meets([0.0, 0.0, 0.0], &at(30.0, 0.0), &b, 0.0));
+        assert!(!pose_meets([0.0, 0.0, 0.0], &at(60.0, 0.0), &b, 0.0));
+        // A shank that widens reaches a body a thin ray clears: 1100 um out
+        // at 55 degrees the ray passes 301 um from the surface.
+        let gap = |deg: f64| 1100.0 * deg.to_radians().sin() - 600.0;
+        assert!(gap(55.0) > 300.0 && gap(55.0) < 302.0);
+        assert!(!pose_meets([0.0, 0.0, 0.0], &at(55.0, 0.1), &b, 0.0));
+        assert!(pose_meets([0.0, 0.0, 0.0], &at(55.0, 0.3), &b, 0.0));
         let path = path_meets(
             [0.0, 0.0, 0.0],
             [0.0, 0.0, 900.0],
-            (1.0, 0.0),
-            30.0,
+            &at(30.0, 0.0),
             &[b],
             0.0,
             10.0,
@@ -854,9 +921,14 @@ mod tests {
                 center: (r(-1500.0, 1500.0), r(-1500.0, 1500.0)),
                 radius: r(300.0, 700.0),
             };
-            let end = pose_meets([target.0, target.1, 0.0], axis, elevation, &b, 20.0);
+            let shaft = Shaft {
+                axis,
+                elevation_deg: elevation,
+                taper: r(0.0, 0.03),
+            };
+            let end = pose_meets([target.0, target.1, 0.0], &shaft, &b, 20.0);
             let top = up_the_shaft(target, axis, elevation, 2000.0);
-            let path = path_meets(top, [target.0, target.1, 0.0], axis, elevation, &[b], 20.0, 5.0);
+            let path = path_meets(top, [target.0, target.1, 0.0], &shaft, &[b], 20.0, 5.0);
             assert_eq!(path.is_some(), end, "{axis:?} {elevation} {target:?} {b:?}");
         }
     }

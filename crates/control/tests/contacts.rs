@@ -172,7 +172,12 @@ fn down_the_line_the_job_accepts_the_referee_sees_no_contact() {
         }) {
             level_pressed += 1;
         }
-        if path_meets(top, end, axis, elevation, &[ball(&near)], 20.0, 10.0).is_some() {
+        let model = control::geometry::Shaft {
+            axis,
+            elevation_deg: elevation,
+            taper: control::PipetteConfig::default().shank_taper,
+        };
+        if path_meets(top, end, &model, &[ball(&near)], 20.0, 10.0).is_some() {
             continue;
         }
         accepted += 1;

@@ -400,9 +400,9 @@ fn the_tip_travels_out_of_view_while_a_field_s_focus_is_checked_and_comes_down_i
     // After such a trip the tip comes down along the shaft's line in one
     // move, where the check confirmed the plane it planned from (a check
     // that climbed away from it detects again), and where that line keeps
-    // clear of the embryo: the clearance model's ball (the chorion's major
-    // semi-axis) can hold an approach point beside an embryo lying across
-    // the axis, and then the tip comes down square (seed 4243's field 3).
+    // clear of the embryos (the target's own ball reaches only as far as
+    // its chorion does towards the approach point, so an embryo lying
+    // across the axis no longer holds its own approach point).
     let fine = control::JobConfig::default().fine_um;
     let planned = report
         .searched
