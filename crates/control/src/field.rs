@@ -17,6 +17,7 @@ use crate::geometry::{aim_point, approach_through, segment_meets_rect, visiting_
 use crate::job::{Job, Look};
 use crate::process::{detect_timed, entry_point};
 use crate::report::{EmbryoReport, FieldSearch, FocusSource, Outcome};
+use crate::shaft::ShaftFrames;
 use crate::sink::{Event, FocusAxis, Level};
 use crate::state::State;
 use crate::tip_focus::{judge, TipSample};
@@ -626,6 +627,18 @@ where
     /// Known moves around the current position, the tip found in each frame,
     /// and a least-squares affine fit; refused when the residual is too large.
     pub(crate) fn calibrate(&mut self) -> Result<(), StepError> {
+        // The frames of the tip at its calibration places also show its shaft.
+        self.shaft_frames = Some(ShaftFrames::default());
+        let done = self.calibrate_map();
+        if let Some(frames) = self.shaft_frames.take() {
+            if done.is_ok() {
+                self.measure_shaft(frames);
+            }
+        }
+        done
+    }
+
+    fn calibrate_map(&mut self) -> Result<(), StepError> {
         if let Some(prior) = self.loaded_calibration.take() {
             match self.check_loaded(&prior)? {
                 Ok(cal) => {
@@ -737,6 +750,9 @@ where
             self.move_manip([p[0], p[1], z])?;
             self.grab()?;
             let tip = self.find_tip(None, 0, min)?.map(|m| [m.tip.0, m.tip.1]);
+            if let (Some(keep), Some(t)) = (self.shaft_frames.as_mut(), tip) {
+                keep.offer(&self.frame, (t[0], t[1]), self.cfg.pipette.axis());
+            }
             if tip.is_none() {
                 self.log(
                     Level::Warn,

@@ -121,6 +121,8 @@ pub struct Job<'s, C, F, M, S, I, K> {
     /// The embryos of other fields lying beyond this view: obstacles the
     /// camera cannot see now.
     pub(crate) beyond: Vec<crate::dish::Remembered>,
+    /// While calibrating: the frames kept to measure the shaft's direction.
+    pub(crate) shaft_frames: Option<crate::shaft::ShaftFrames>,
 }
 
 /// Embryos detected on one frame.
@@ -197,6 +199,7 @@ where
             dish: None,
             stage_probes: 0,
             beyond: Vec::new(),
+            shaft_frames: None,
         })
     }
 

@@ -43,6 +43,7 @@ mod job;
 pub mod optics;
 pub mod process;
 mod report;
+mod shaft;
 pub mod sink;
 mod state;
 pub mod tip_focus;

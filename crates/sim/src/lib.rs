@@ -146,6 +146,13 @@ impl SimRig {
         lock(&self.world).fields().to_vec()
     }
 
+    /// The direction from the tip back up the pipette's shaft in the image,
+    /// degrees (ground truth: the job's configuration says 0, the
+    /// simulated pipette is drawn within 6 degrees of it).
+    pub fn pipette_angle_deg(&self) -> f64 {
+        lock(&self.world).pipette_angle_deg()
+    }
+
     /// The hidden image <-> manipulator mapping (ground truth).
     pub fn mapping(&self) -> Mapping {
         lock(&self.world).mapping().clone()

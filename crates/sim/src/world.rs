@@ -482,6 +482,11 @@ impl World {
         &self.mapping
     }
 
+    /// The pipette's true direction in the image, degrees.
+    pub(crate) fn pipette_angle_deg(&self) -> f64 {
+        self.pipette_angle_deg
+    }
+
     /// Dish embryos pierced by the tip that hold no sample.
     pub(crate) fn pierced_without_sample(&self) -> usize {
         self.embryos

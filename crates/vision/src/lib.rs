@@ -33,6 +33,7 @@ pub mod focus;
 mod focus_avx512;
 pub mod ncc;
 pub mod pyramid;
+pub mod shaft;
 #[cfg(test)]
 mod testutil;
 pub mod threshold;
@@ -51,6 +52,7 @@ pub use ellipse::{fit_ellipse, Ellipse, PreparedEllipse};
 pub use error::VisionError;
 pub use focus::{brenner, focus_score, laplacian_variance, normalized_variance, tenengrad, FocusMetric};
 pub use ncc::{match_map_size, match_template, match_template_into, match_template_zncc_into};
+pub use shaft::{shaft_direction, ShaftSearch};
 pub use threshold::{adaptive_threshold, adaptive_threshold_into, BoxSums, Thresholder};
 pub use tip::{Rival, TipFinder, TipMatch, TipTemplate};
 pub use view::{ImageView, Rect};
