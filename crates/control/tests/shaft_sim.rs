@@ -41,6 +41,9 @@ fn the_shaft_s_direction_is_measured_during_the_calibration() {
         off += usize::from((configured - truth).abs() > 2.0);
     }
     eprintln!("sim: worst shaft angle error {worst:.2} deg");
-    assert!(off >= 3, "the case this test is about: the configuration {off} times 2 degrees off");
+    assert!(
+        off >= 3,
+        "the case this test is about: the configuration {off} times 2 degrees off"
+    );
     assert!(worst < 2.0, "worst {worst:.2} deg");
 }
