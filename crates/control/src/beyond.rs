@@ -31,8 +31,9 @@ where
     I: Injector,
     K: Clock,
 {
-    /// After field `field`'s detection (stage at `pos`, `bodies` its embryos,
-    /// whole and cut, in um): measures the stage map if none is known yet,
+    /// After field `field`'s detection (stage at `pos`, `bodies` its embryos
+    /// in um, the first `whole` of them whole, then those cut by the
+    /// border): measures the stage map if none is known yet,
     /// keeps the field's embryos, and sets the embryos of other fields that
     /// lie beyond this view as obstacles. When the map was measured here,
     /// the fields still to visit (`pending`) are reordered so that each
@@ -42,11 +43,12 @@ where
         &mut self,
         field: usize,
         pos: [f64; 2],
-        centres_um: &[(f64, f64)],
-        bodies: &[Body],
+        (bodies, whole): (&[Body], usize),
         pending: &mut VecDeque<usize>,
     ) -> Result<bool, StepError> {
         let mut deferred = false;
+        // The whole embryos' centres are what the stage probe tracks.
+        let centres_um: Vec<(f64, f64)> = bodies[..whole].iter().map(|b| b.center).collect();
         // A dish of one field has nothing beyond the view to remember.
         if self.cfg.dish_memory
             && self.cfg.fields_um.len() > 1
@@ -55,7 +57,7 @@ where
             && !centres_um.is_empty()
         {
             self.stage_probes += 1;
-            match self.probe_stage(pos, centres_um)? {
+            match self.probe_stage(pos, &centres_um)? {
                 Ok(map) => {
                     self.log(
                         Level::Info,

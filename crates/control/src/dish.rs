@@ -79,11 +79,6 @@ impl StageMap {
         })
     }
 
-    /// How far off (um) a place carried over a stage move of 1 um may be.
-    pub fn error_per_um(&self) -> f64 {
-        self.error_per_um
-    }
-
     /// The map of a rig whose image axes are the stage's, reversed: moving
     /// the dish +x moves what the camera sees -x (the simulator's).
     pub fn reversed() -> StageMap {
@@ -157,17 +152,25 @@ pub fn matched_shift(
 
 /// An embryo seen in some field, kept where it lies in the dish.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Remembered {
+struct Remembered {
+    /// The field it was seen in (index into the dish plan).
+    field: usize,
+    /// Its ball as it would lie in the image's um with the stage at zero.
+    at_zero: Body,
+    /// The stage position it was seen from, um.
+    seen_from: [f64; 2],
+    /// The focus z of its field (its embryos' plane), um.
+    plane_z: f64,
+}
+
+/// An embryo of another field lying beyond the current view
+/// ([`DishMemory::beyond_view`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Unseen {
     /// The field it was seen in (index into the dish plan).
     pub field: usize,
-    /// Its ball as it would lie in the image's um with the stage at zero
-    /// (from [`DishMemory::beyond_view`]: in the view asked for, grown by
-    /// what is not known of it there).
-    pub at_zero: Body,
-    /// The stage position it was seen from, um.
-    pub seen_from: [f64; 2],
-    /// The focus z of its field (its embryos' plane), um.
-    pub plane_z: f64,
+    /// Its ball in the current view's um, grown by what is not known of it there.
+    pub body: Body,
 }
 
 /// The embryos seen so far, whole and cut by the border, in every field.
@@ -184,11 +187,6 @@ impl DishMemory {
             map,
             seen: Vec::new(),
         }
-    }
-
-    /// The stage map in use.
-    pub fn map(&self) -> &StageMap {
-        &self.map
     }
 
     /// Keeps `bodies` (um in the image's axes) seen in `field` with the
@@ -223,7 +221,7 @@ impl DishMemory {
         stage_um: [f64; 2],
         view_um: (f64, f64),
         plane_z: f64,
-    ) -> Vec<Remembered> {
+    ) -> Vec<Unseen> {
         let shift = self.map.image_shift(stage_um);
         self.seen
             .iter()
@@ -231,16 +229,16 @@ impl DishMemory {
             .map(|r| {
                 let moved = (stage_um[0] - r.seen_from[0]).hypot(stage_um[1] - r.seen_from[1]);
                 let unknown = self.map.error_per_um * moved + (r.plane_z - plane_z).abs();
-                Remembered {
-                    at_zero: Body {
+                Unseen {
+                    field: r.field,
+                    body: Body {
                         center: (r.at_zero.center.0 + shift[0], r.at_zero.center.1 + shift[1]),
                         radius: r.at_zero.radius + unknown,
                     },
-                    ..*r
                 }
             })
-            .filter(|r| {
-                let (x, y) = r.at_zero.center;
+            .filter(|u| {
+                let (x, y) = u.body.center;
                 !(0.0..=view_um.0).contains(&x) || !(0.0..=view_um.1).contains(&y)
             })
             .collect()
@@ -370,13 +368,13 @@ mod tests {
         let seen = dish.beyond_view(1, [3000.0, 0.0], view, 4000.0);
         assert_eq!(seen.len(), 1);
         assert_eq!(seen[0].field, 2);
-        let c = seen[0].at_zero.center;
+        let c = seen[0].body.center;
         assert!(
             (c.0 - 3700.0).abs() < 1e-9 && (c.1 - 1000.0).abs() < 1e-9,
             "{c:?}"
         );
         // Grown by the map's error over 3000 um and the 10 um between the planes.
-        let r = seen[0].at_zero.radius;
+        let r = seen[0].body.radius;
         assert!((r - (600.0 + 0.002 * 3000.0 + 10.0)).abs() < 1e-9, "{r}"); // In its own field, or from a stage position that has it in view, it is not returned.
         assert!(dish.beyond_view(2, [6000.0, 0.0], view, 4000.0).is_empty());
         assert!(dish.beyond_view(5, [5000.0, 0.0], view, 4000.0).is_empty());

@@ -188,7 +188,7 @@ where
         let whole = others.len();
         others.extend(self.partial.iter().map(|p| Body::around(p, s)));
         let seen = others.len();
-        others.extend(self.beyond.iter().map(|r| r.at_zero));
+        others.extend(self.beyond.iter().map(|u| u.body));
         let mut planned = self
             .plan_insertion(e, target, &others)
             .map_err(|err| (State::LocateTip, err))?;

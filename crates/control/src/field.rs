@@ -183,14 +183,13 @@ where
             ),
         );
         let s = self.cfg.um_per_px;
-        let centres: Vec<(f64, f64)> = embryos.iter().map(|e| (e.center.0 * s, e.center.1 * s)).collect();
         let bodies: Vec<Body> = embryos
             .iter()
             .map(|e| Body::of(e, s))
             .chain(self.partial.iter().map(|p| Body::around(p, s)))
             .collect();
         let waits = self
-            .know_the_dish(field, pos, &centres, &bodies, pending)
+            .know_the_dish(field, pos, (&bodies, embryos.len()), pending)
             .map_err(|e| (State::Detect, e))?;
         if waits {
             return Ok(());

@@ -120,7 +120,7 @@ pub struct Job<'s, C, F, M, S, I, K> {
     pub(crate) stage_probes: usize,
     /// The embryos of other fields lying beyond this view: obstacles the
     /// camera cannot see now.
-    pub(crate) beyond: Vec<crate::dish::Remembered>,
+    pub(crate) beyond: Vec<crate::dish::Unseen>,
     /// While calibrating: the frames kept to measure the shaft's direction.
     pub(crate) shaft_frames: Option<crate::shaft::ShaftFrames>,
 }

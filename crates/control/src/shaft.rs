@@ -92,10 +92,13 @@ where
             }
             _ => None,
         };
-        let mut cfg = self.cfg.pipette.clone();
+        let pipette = &self.cfg.pipette;
         let accepted = measured.filter(|&deg| {
-            cfg.axis_deg = deg;
-            cfg.validate().is_ok()
+            let with = crate::PipetteConfig {
+                axis_deg: deg,
+                ..pipette.clone()
+            };
+            with.validate().is_ok()
         });
         match accepted {
             Some(deg) => {

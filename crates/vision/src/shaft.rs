@@ -1,4 +1,4 @@
-//! The pipette's shaft direction in the image, measured from a frame: the
+//! The pipette's shaft direction in the image, measured from two frames: the
 //! configured angle is the operator's estimate, and a few degrees of error
 //! put the glass a millimetre up the shaft a hundred micrometres off to the
 //! side of where a clearance model would place it.
@@ -40,7 +40,9 @@ const MIN_CONTRAST: f64 = 6.0;
 /// ... plus this many grey levels.
 const MIN_STEP: f64 = 6.0;
 
-/// The centre of all that changed, then this many passes split at the line.
+/// Passes over the profiles: the first takes the centre of all that
+/// changed, each later one the midpoint of the two copies' own centres,
+/// split at the line the pass before fitted.
 const PASSES: usize = 2;
 
 /// Centres further than this (px, the median) from their line are no shaft.
@@ -57,9 +59,12 @@ const MAX_MEDIAN_RESIDUAL_PX: f64 = 3.0;
 /// everything that did not move (embryos, uneven light). The copies are
 /// symmetric about the line halfway between them, which runs along the
 /// shaft: across the guessed line through the tips' midpoint, every 8 px
-/// along it, the centre of the squared difference is taken, and a line is
-/// fitted through the centres, refitted on those near it (within 2.5
-/// median residuals) until it settles; it must hold half the centres.
+/// along it, a profile of the absolute difference above its median is
+/// kept where the copies stand out of the noise. The centre of each
+/// profile (in later passes, the midpoint of each copy's own centre, so
+/// that a copy over an embryo pulls no more than the other) is fitted by a
+/// line, refitted on the centres near it until it settles
+/// (`trimmed_line`); it must hold half the centres.
 pub fn shaft_direction(
     a: &ImageView<'_>,
     b: &ImageView<'_>,
