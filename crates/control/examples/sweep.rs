@@ -284,7 +284,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for r in report
             .rows
             .iter()
-            .filter(|r| r.outcome.is_failure() || r.outcome.reason().contains("dead"))
+            .filter(|r| r.outcome.is_failure() || r.outcome.word() == "skipped")
         {
             eprintln!(
                 "seed {seed}: embryo {}: {} {}",

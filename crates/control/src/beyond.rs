@@ -9,6 +9,7 @@ use clock::Clock;
 use rig::{Camera, FocusDrive, Injector, Manipulator, Stage};
 
 use crate::dish::{matched_shift, pipette_side_first, DishMemory, StageMap, MAX_SCALE_ERROR};
+use crate::embryo::CLEARANCE_UM;
 use crate::fault::{Device, StepError};
 use crate::geometry::Body;
 use crate::job::Job;
@@ -74,12 +75,15 @@ where
             }
         }
         let view = self.view_um();
-        self.beyond = match (&mut self.dish, self.focus_z) {
+        (self.beyond, self.seen_areas) = match (&mut self.dish, self.focus_z) {
             (Some(dish), Some(z)) => {
                 dish.remember(field, pos, z, bodies);
-                dish.beyond_view(field, pos, view, z)
+                (
+                    dish.beyond_view(field, pos, view, z),
+                    dish.views_beyond(field, pos, view, CLEARANCE_UM),
+                )
             }
-            _ => Vec::new(),
+            _ => (Vec::new(), Vec::new()),
         };
         Ok(deferred)
     }

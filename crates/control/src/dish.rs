@@ -173,11 +173,26 @@ pub struct Unseen {
     pub body: Body,
 }
 
-/// The embryos seen so far, whole and cut by the border, in every field.
+/// The part of the current view's plane that another field's view showed
+/// ([`DishMemory::views_beyond`]): a rectangle in the current view's um.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeenArea {
+    /// The field whose view it was (index into the dish plan).
+    pub field: usize,
+    /// Its corner of least x and y, um.
+    pub lo: (f64, f64),
+    /// Its corner of most x and y, um.
+    pub hi: (f64, f64),
+}
+
+/// The embryos seen so far, whole and cut by the border, in every field,
+/// and where each field's view lay.
 #[derive(Debug, Clone)]
 pub struct DishMemory {
     map: StageMap,
     seen: Vec<Remembered>,
+    /// Each field remembered and the stage position it was seen from.
+    views: Vec<(usize, [f64; 2])>,
 }
 
 impl DishMemory {
@@ -186,6 +201,7 @@ impl DishMemory {
         DishMemory {
             map,
             seen: Vec::new(),
+            views: Vec::new(),
         }
     }
 
@@ -194,6 +210,8 @@ impl DishMemory {
     /// kept for that field before.
     pub fn remember(&mut self, field: usize, stage_um: [f64; 2], plane_z: f64, bodies: &[Body]) {
         self.seen.retain(|r| r.field != field);
+        self.views.retain(|v| v.0 != field);
+        self.views.push((field, stage_um));
         let shift = self.map.image_shift(stage_um);
         self.seen.extend(bodies.iter().map(|b| Remembered {
             field,
@@ -243,6 +261,81 @@ impl DishMemory {
             })
             .collect()
     }
+
+    /// The views of the fields other than `field` (the one under way, with
+    /// the stage at `stage_um`) placed in this view's um, each shrunk on
+    /// every side by the stage map's error over the stage move between and
+    /// by `margin_um`, then this view itself: ground the detector has
+    /// looked at, so that every embryo showing there, whole or cut by that
+    /// view's border, is known. Views that shrink to nothing are left out.
+    pub fn views_beyond(
+        &self,
+        field: usize,
+        stage_um: [f64; 2],
+        view_um: (f64, f64),
+        margin_um: f64,
+    ) -> Vec<SeenArea> {
+        let now = self.map.image_shift(stage_um);
+        self.views
+            .iter()
+            .filter(|v| v.0 != field)
+            .filter_map(|&(f, from)| {
+                let then = self.map.image_shift(from);
+                let d = (now[0] - then[0], now[1] - then[1]);
+                let moved = (stage_um[0] - from[0]).hypot(stage_um[1] - from[1]);
+                let m = self.map.error_per_um * moved + margin_um;
+                let area = SeenArea {
+                    field: f,
+                    lo: (d.0 + m, d.1 + m),
+                    hi: (d.0 + view_um.0 - m, d.1 + view_um.1 - m),
+                };
+                (area.lo.0 < area.hi.0 && area.lo.1 < area.hi.1).then_some(area)
+            })
+            .chain(std::iter::once(SeenArea {
+                field,
+                lo: (0.0, 0.0),
+                hi: view_um,
+            }))
+            .collect()
+    }
+}
+
+/// Directions round a point, and rings out from it, at which [`unlooked`]
+/// places the centres of the chorions it tries.
+const HIDE_ANGLES: usize = 48;
+const HIDE_RINGS: usize = 8;
+
+/// Whether a chorion of radius `r_min` um or more could reach `p` (um in
+/// the current view's axes) and still show nowhere in `areas` (the ground
+/// the detector has looked at): no area holds `show` um or more of it, the
+/// depth a chorion cut by a view's border must reach into the view for the
+/// detector to report it. Centres are tried over the disc of radius
+/// `r_min` round `p` (a larger chorion reaching `p` holds one of that size
+/// that does), on [`HIDE_RINGS`] rings and [`HIDE_ANGLES`] directions; each
+/// must come within `r_min - show` of an area, less the farthest any
+/// centre lies from one tried, so that none in between can hide either.
+pub fn unlooked(areas: &[SeenArea], p: (f64, f64), r_min: f64, show: f64) -> bool {
+    let rings = HIDE_RINGS as f64;
+    let spacing = (0.5 / rings).hypot(std::f64::consts::PI / HIDE_ANGLES as f64) * r_min;
+    let reach = r_min - show - spacing;
+    if reach <= 0.0 {
+        return true;
+    }
+    let near = |c: (f64, f64)| {
+        areas.iter().any(|a| {
+            let dx = (a.lo.0 - c.0).max(c.0 - a.hi.0).max(0.0);
+            let dy = (a.lo.1 - c.1).max(c.1 - a.hi.1).max(0.0);
+            dx.hypot(dy) <= reach
+        })
+    };
+    !(0..=HIDE_RINGS).all(|k| {
+        let rho = k as f64 / rings * r_min;
+        let turns = if k == 0 { 1 } else { HIDE_ANGLES };
+        (0..turns).all(|j| {
+            let a = std::f64::consts::TAU * j as f64 / turns as f64;
+            near((p.0 + rho * a.cos(), p.1 + rho * a.sin()))
+        })
+    })
 }
 
 /// The fields in an order that visits, before each field, every field lying
@@ -381,6 +474,121 @@ mod tests {
         // Remembering a field again replaces what was kept for it.
         dish.remember(2, [6000.0, 0.0], 4010.0, &[]);
         assert!(dish.beyond_view(1, [3000.0, 0.0], view, 4000.0).is_empty());
+    }
+
+    #[test]
+    fn another_field_s_view_is_placed_in_this_one_shrunk_by_what_is_not_known_of_it() {
+        let mut dish = DishMemory::new(StageMap::reversed());
+        let view = (2560.0, 2048.0);
+        dish.remember(2, [6000.0, 0.0], 4010.0, &[]);
+        dish.remember(1, [3000.0, 0.0], 4000.0, &[]);
+        let areas = dish.views_beyond(1, [3000.0, 0.0], view, 20.0);
+        // Field 2's view begins 3000 um along +x, less the map's error over
+        // 3000 um and the margin on every side; this view comes last.
+        let m = 0.002 * 3000.0 + 20.0;
+        let want = [
+            SeenArea {
+                field: 2,
+                lo: (3000.0 + m, m),
+                hi: (3000.0 + 2560.0 - m, 2048.0 - m),
+            },
+            SeenArea {
+                field: 1,
+                lo: (0.0, 0.0),
+                hi: view,
+            },
+        ];
+        assert_eq!(areas.len(), 2, "{areas:?}");
+        for (got, want) in areas.iter().zip(&want) {
+            assert_eq!(got.field, want.field);
+            let err = [
+                got.lo.0 - want.lo.0,
+                got.lo.1 - want.lo.1,
+                got.hi.0 - want.hi.0,
+                got.hi.1 - want.hi.1,
+            ];
+            assert!(err.iter().all(|e| e.abs() < 1e-9), "{got:?} against {want:?}");
+        }
+        // A view whose place is known to less than half its height is left out.
+        let kept = dish.views_beyond(1, [6000.0, 400_000.0], view, 20.0);
+        assert_eq!(kept.len(), 2, "{kept:?}");
+        let far = dish.views_beyond(1, [6000.0, 520_000.0], view, 20.0);
+        assert_eq!(far.len(), 1, "{far:?}");
+        assert_eq!(far[0].field, 1);
+    }
+
+    fn area(x0: f64, y0: f64, x1: f64, y1: f64) -> SeenArea {
+        SeenArea {
+            field: 0,
+            lo: (x0, y0),
+            hi: (x1, y1),
+        }
+    }
+
+    #[test]
+    fn a_gap_between_views_narrower_than_a_chorion_hides_none_and_a_wide_one_does() {
+        let (r, show) = (500.0, 75.0);
+        let row = [area(0.0, 0.0, 2560.0, 2048.0), area(3000.0, 0.0, 5560.0, 2048.0)];
+        // 440 um between the views: a chorion there shows in one or both.
+        assert!(!unlooked(&row, (2780.0, 1000.0), r, show));
+        assert!(!unlooked(&row, (2600.0, 200.0), r, show));
+        // Above the row nothing was looked at.
+        assert!(unlooked(&row, (2780.0, -200.0), r, show));
+        assert!(unlooked(&row, (1000.0, 2300.0), r, show));
+        // 1200 um between them: a whole chorion fits there unseen.
+        let wide = [area(0.0, 0.0, 2560.0, 2048.0), area(3760.0, 0.0, 6320.0, 2048.0)];
+        assert!(unlooked(&wide, (3160.0, 1000.0), r, show));
+        assert!(unlooked(&[], (0.0, 0.0), r, show));
+    }
+
+    #[test]
+    fn no_chorion_reaching_a_point_called_looked_at_misses_every_view() {
+        // Grids of views with random gaps, and points among them; for each
+        // point `unlooked` calls looked at, chorions of random size reaching
+        // it are tried by brute force: each must show `show` deep in a view.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (r_min, show) = (500.0, 75.0);
+        let (mut looked, mut tried) = (0, 0);
+        for _ in 0..40 {
+            let gap = (200.0 + 900.0 * next(), 200.0 + 900.0 * next());
+            let areas: Vec<SeenArea> = (0..3)
+                .flat_map(|i| (0..3).map(move |j| (i, j)))
+                .map(|(i, j)| {
+                    let (x, y) = (f64::from(i) * (2560.0 + gap.0), f64::from(j) * (2048.0 + gap.1));
+                    area(x, y, x + 2560.0, y + 2048.0)
+                })
+                .collect();
+            for _ in 0..40 {
+                let p = (next() * 3.0 * (2560.0 + gap.0), next() * 3.0 * (2048.0 + gap.1));
+                tried += 1;
+                if unlooked(&areas, p, r_min, show) {
+                    continue;
+                }
+                looked += 1;
+                for _ in 0..400 {
+                    let r = r_min * (1.0 + 0.5 * next());
+                    let (rho, a) = (r * next().sqrt(), std::f64::consts::TAU * next());
+                    let c = (p.0 + rho * a.cos(), p.1 + rho * a.sin());
+                    let shows = areas.iter().any(|a| {
+                        let dx = (a.lo.0 - c.0).max(c.0 - a.hi.0).max(0.0);
+                        let dy = (a.lo.1 - c.1).max(c.1 - a.hi.1).max(0.0);
+                        dx.hypot(dy) <= r - show
+                    });
+                    assert!(
+                        shows,
+                        "a chorion of radius {r:.0} at {c:?} reaches {p:?} unseen in {areas:?}"
+                    );
+                }
+            }
+        }
+        // Most points lie in a view or a narrow gap: the test says something.
+        assert!(looked * 2 > tried, "{looked} of {tried} called looked at");
     }
 
     /// Whether every field's neighbour on the shaft's side (within `reach`

@@ -13,6 +13,7 @@ use vision::Embryo;
 
 use crate::calibrate::Calibration;
 use crate::config::Target;
+use crate::dish::unlooked;
 use crate::fault::{Device, StepError};
 use crate::field::FieldFocus;
 use crate::geometry::{
@@ -35,10 +36,32 @@ type Sighting = ((f64, f64), [f64; 3]);
 const MOVE_RAMP_S: f64 = 0.1;
 
 /// How far (um) the pipette keeps from an embryo it is not working on.
-const CLEARANCE_UM: f64 = 20.0;
+pub(crate) const CLEARANCE_UM: f64 = 20.0;
 
 /// Step (um) at which a planned path's poses are checked.
 const PATH_STEP_UM: f64 = 10.0;
+
+/// How deep (a fraction of its radius) a chorion cut by a view's border
+/// reaches into the view when the detector reports it: the detector needs
+/// 12 % of its perimeter in view, about 0.07 of the radius deep; twice
+/// that and more is taken (vision's `detect_partial` test holds every
+/// altsim chorion cut 0.15-0.3 of a radius deep).
+const HIDDEN_SHOWS: f64 = 0.15;
+
+/// The heights (fractions of the travel lift above the working plane) tried
+/// for a trip between two embryos of one field, lowest first; the full lift
+/// is the last resort.
+const LOW_TRAVEL: [f64; 7] = [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75];
+
+/// Where a trip below the lift ([`Job::low_way`]) ends.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Arrival {
+    /// Down onto this manipulator position in the working plane.
+    Above([f64; 3]),
+    /// Onto the pipette's line between `entry` and `top` (manipulator um),
+    /// at the crossing's height.
+    OnLine { entry: [f64; 3], top: [f64; 3] },
+}
 
 /// How the tip goes into an embryo.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -262,12 +285,21 @@ where
         };
         // The descent onto the approach point keeps clear of the target too.
         self.neighbours = others;
+        self.target_full = Some(Body::of(e, s));
         self.neighbours.push(match insertion {
             Insertion::Level { approach } => Body::toward(e, approach, s),
             Insertion::Axial { .. } => Body::of(e, s),
         });
         self.sightings = Some(Sightings::default());
+        self.yolk_inner = e
+            .yolk
+            .filter(|_| self.cfg.target == Target::Yolk)
+            .map(|y| vision::Ellipse {
+                axes: (0.5 * y.axes.0, 0.5 * y.axes.1),
+                ..y
+            });
         let steps = self.embryo_steps(index, &mut row, insertion, target, t0);
+        (self.yolk_inner, self.target_full) = (None, None);
         if let Some(seen) = self.sightings.take() {
             row.tip_start_px = seen.first;
             row.tip_px = seen.last;
@@ -425,9 +457,14 @@ where
         self.enter(State::Withdraw, Some(index));
         // The frame for the record (the bolus in the yolk) is taken as the
         // tip starts back out: the camera works while the pipette moves.
-        let back = self.start_back_out(insertion).map_err(|e| (State::Withdraw, e))?;
+        // The tip stays in the working plane beside the embryo: the next
+        // trip rises only as high as its path needs ([`Job::travel_to`]),
+        // and a stage move or the job's end raises it by the full lift.
+        self.start_back_out(insertion).map_err(|e| (State::Withdraw, e))?;
         self.grab().map_err(|e| (State::Withdraw, e))?;
-        self.raise_at(back).map_err(|e| (State::Withdraw, e))?;
+        self.set_speed(self.cfg.manipulator_speed_um_s)
+            .map_err(|e| (State::Withdraw, e))?;
+        self.wait_manip().map_err(|e| (State::Withdraw, e))?;
         Ok(())
     }
 
@@ -445,7 +482,8 @@ where
         t0: Nanos,
     ) -> Result<(), Fatal> {
         self.enter(State::LocateTip, Some(index));
-        self.travel_high_to(top).map_err(|e| (State::LocateTip, e))?;
+        self.travel_onto_line((entry, top), z)
+            .map_err(|e| (State::LocateTip, e))?;
         self.budget(t0).map_err(|e| (State::LocateTip, e))?;
 
         self.enter(State::Approach, Some(index));
@@ -526,6 +564,36 @@ where
             return Ok(None);
         }
         Ok(Some(Insertion::Axial { top, entry }))
+    }
+
+    /// The tip onto the pipette's line from `entry` up to `top` (manipulator
+    /// um) over the working plane at `z`: from a tip below the lift, as low
+    /// on the line as the way there allows ([`Job::low_way`]); else raised
+    /// travel to `top`.
+    fn travel_onto_line(&mut self, (entry, top): ([f64; 3], [f64; 3]), z: f64) -> Result<(), StepError> {
+        let pos = self.manip_position()?;
+        if self.low_trip(pos, Arrival::OnLine { entry, top }, z)? {
+            return Ok(());
+        }
+        self.travel_high_to(top)
+    }
+
+    /// From a tip at `pos` below the lift over the working plane at `z`
+    /// (by more than a micrometre: within it, the focus refined since the
+    /// tip rose, the tip counts as raised), the moves of [`Job::low_way`]
+    /// to `arrival`; false, with nothing moved, when the tip is raised or
+    /// only the full lift is clear.
+    fn low_trip(&mut self, pos: [f64; 3], arrival: Arrival, z: f64) -> Result<bool, StepError> {
+        if pos[2] >= z + self.cfg.pipette.lift_um - 1.0 {
+            return Ok(false);
+        }
+        let Some(legs) = self.low_way(pos, arrival, z)? else {
+            return Ok(false);
+        };
+        for leg in legs {
+            self.move_manip(leg)?;
+        }
+        Ok(true)
     }
 
     /// Raised travel to `top`: up (never down) to its height or the
@@ -665,14 +733,19 @@ where
         r.map(|_| ())
     }
 
-    /// Raised travel to above `p`, then down into plane `z`; from a tip
-    /// raised at least the lift, down along the shaft's line
-    /// ([`descent_start`]) where that is the quicker way.
+    /// The tip to pixel `p` in plane `z`: from a tip below the lift (beside
+    /// the embryo just injected), as low as the path allows ([`Job::low_way`]);
+    /// else raised travel to above `p` and down, from a tip raised at least
+    /// the lift down along the shaft's line ([`descent_start`]) where that
+    /// is the quicker way.
     pub(crate) fn travel_to(&mut self, p: (f64, f64), z: f64) -> Result<(), StepError> {
         let um = self.px_to_um(p, z)?;
         let pos = self.manip_position()?;
         let high = z + self.cfg.pipette.lift_um;
-        if pos[2] >= high - 1e-6 {
+        if self.low_trip(pos, Arrival::Above(um), z)? {
+            return Ok(());
+        }
+        if pos[2] >= high - 1.0 {
             let elevation = self.cfg.pipette.elevation_deg;
             if let Some(q) = descent_start(pos, um, self.axis_um()?, elevation) {
                 let ramp = MOVE_RAMP_S * self.cfg.manipulator_speed_um_s;
@@ -696,6 +769,84 @@ where
             self.move_manip([um[0], um[1], high])?;
         }
         self.move_manip(um)
+    }
+
+    /// The way below the travel lift from manipulator position `pos` to
+    /// `arrival`, the working plane at `z`: up, across and (onto a point of
+    /// the plane) down at the lowest of [`LOW_TRAVEL`] at which the pipette
+    /// keeps clear of every embryo known ([`Job::neighbours`]) at every pose,
+    /// the tip never out of view lower than an unseen embryo could reach.
+    /// The way up is straight up or, when that is not clear (the tip beside
+    /// the embryo just left), up the pipette's own line, which sweeps
+    /// nothing its pose there does not occupy. The moves, none of zero
+    /// length; `None` when only the full lift is clear.
+    fn low_way(&self, pos: [f64; 3], arrival: Arrival, z: f64) -> Result<Option<Vec<[f64; 3]>>, StepError> {
+        let cal = self.current_calibration()?;
+        let s = self.cfg.um_per_px;
+        let img = |m: [f64; 3]| {
+            let p = cal.map.to_px([m[0], m[1]]);
+            [p[0] * s, p[1] * s, m[2] - z]
+        };
+        let from = img(pos);
+        let lift = self.cfg.pipette.lift_um;
+        let shaft = self.cfg.pipette.shaft();
+        // Only the way down onto the approach point may come as near the
+        // embryo under way as its ball towards that point; up and across,
+        // the tip may pass over it, and its whole chorion counts.
+        let wide: Vec<Body> = match self.target_full {
+            Some(full) => self
+                .neighbours
+                .iter()
+                .map(|b| if b.center == full.center { full } else { *b })
+                .collect(),
+            None => self.neighbours.clone(),
+        };
+        let clear = |a: [f64; 3], b: [f64; 3], bodies: &[Body]| {
+            path_meets(a, b, &shaft, bodies, CLEARANCE_UM, PATH_STEP_UM).is_none()
+        };
+        let e = self.cfg.pipette.elevation_deg.to_radians();
+        for frac in LOW_TRAVEL {
+            let h = (frac * lift).max(from[2]);
+            if h >= lift - 1e-6 {
+                break;
+            }
+            // Where the crossing at height h ends, and where the tip goes from there.
+            let (over_um, end_um) = match arrival {
+                Arrival::Above(um) => ([um[0], um[1], z + h], Some(um)),
+                Arrival::OnLine { entry, top } => {
+                    let f = (z + h - entry[2]) / (top[2] - entry[2]);
+                    if !(0.0..=1.0).contains(&f) {
+                        continue;
+                    }
+                    ([0, 1, 2].map(|i| entry[i] + f * (top[i] - entry[i])), None)
+                }
+            };
+            let over = img(over_um);
+            let run = (h - from[2]) / e.tan();
+            let up_line = [from[0] + run * shaft.axis.0, from[1] + run * shaft.axis.1, h];
+            for (top, checked) in [([from[0], from[1], h], true), (up_line, false)] {
+                let mut legs = vec![(from, top), (top, over)];
+                legs.extend(end_um.map(|m| (over, img(m))));
+                let ok = (!checked || clear(from, top, &wide))
+                    && clear(top, over, &wide)
+                    && legs[2..].iter().all(|&(a, b)| clear(a, b, &self.neighbours))
+                    && legs.iter().all(|&(a, b)| !self.blind_below_top(a, b));
+                if !ok {
+                    continue;
+                }
+                let top_um = self.px_to_um((top[0] / s, top[1] / s), z + h)?;
+                let mut moves: Vec<[f64; 3]> = Vec::new();
+                let mut at = pos;
+                for m in [Some(top_um), Some(over_um), end_um].into_iter().flatten() {
+                    if dist3(at, m) > 1e-6 {
+                        moves.push(m);
+                        at = m;
+                    }
+                }
+                return Ok(Some(moves));
+            }
+        }
+        Ok(None)
     }
 
     /// Move, look, correct: the tip brought onto pixel `p` within tolerance.
@@ -792,6 +943,19 @@ where
             self.correct_offset(p, tip, servo_gain(last_dir, dir));
             last_dir = Some(dir);
             last_seen = Some((tip, um));
+        }
+        // The target is the yolk, not its pixel: a tip last seen well inside
+        // it is in it, however the servo hunted round the aim.
+        if let (Accuracy::ClosedOrMapped, Some((tip, _)), Some(inner)) = (acc, last_seen, self.yolk_inner) {
+            if inner.contains(tip) {
+                let msg = format!(
+                    "embryo {index}: the servo did not settle within {tol} px of the aim ({last_err:.1} px left \
+                     after {} corrections), but the tip was seen at ({:.1}, {:.1}) px, in the yolk's inner half",
+                    self.cfg.servo_max_iter, tip.0, tip.1
+                );
+                self.log(Level::Warn, &msg);
+                return Ok(Some(tip));
+            }
         }
         Err(StepError::NotConverged {
             iterations: self.cfg.servo_max_iter,
@@ -985,16 +1149,20 @@ where
     }
 
     /// Whether the tip, on the straight path `from` -> `to` (um in the
-    /// image's axes, z above the working plane), is ever outside the view
-    /// below the tallest chorion the detector accepts: there no embryo is
-    /// known, so none may be pressed.
+    /// image's axes, z above the working plane), is ever out of the view
+    /// below the tallest chorion the detector accepts where an embryo could
+    /// lie that neither this view nor another field's ([`Job::seen_areas`])
+    /// showed: there no embryo is known, so none may be pressed.
     fn blind_below_top(&self, from: [f64; 3], to: [f64; 3]) -> bool {
         let s = self.cfg.um_per_px;
         let size = (self.frame.width, self.frame.height);
+        let r_min = 0.5 * self.cfg.detect.diameter_um.0;
         (0..=50).any(|k| {
             let f = f64::from(k) / 50.0;
             let at = [0, 1, 2].map(|i| from[i] + f * (to[i] - from[i]));
-            !in_view((at[0] / s, at[1] / s), size, 0.0) && at[2] < self.unseen_top_um()
+            at[2] < self.unseen_top_um()
+                && !in_view((at[0] / s, at[1] / s), size, 0.0)
+                && unlooked(&self.seen_areas, (at[0], at[1]), r_min, HIDDEN_SHOWS * r_min)
         })
     }
 

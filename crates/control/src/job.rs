@@ -109,6 +109,13 @@ pub struct Job<'s, C, F, M, S, I, K> {
     /// The embryos of the field as solids, the one under way among them:
     /// what a planned path keeps clear of.
     pub(crate) neighbours: Vec<crate::geometry::Body>,
+    /// The embryo under way's whole ball (its chorion's major semi-axis):
+    /// what a trip passing over it keeps clear of ([`Job::low_way`]).
+    pub(crate) target_full: Option<crate::geometry::Body>,
+    /// The yolk of the embryo under way with its axes halved, when the yolk
+    /// is the target: a tip seen inside it is in the yolk, however far from
+    /// the aim's pixel.
+    pub(crate) yolk_inner: Option<vision::Ellipse>,
     /// The embryos of the field cut by the frame's border: obstacles, never targets.
     pub(crate) partial: Vec<vision::PartialEmbryo>,
     /// The detection made on a focus check's first frame, for the field's
@@ -121,6 +128,9 @@ pub struct Job<'s, C, F, M, S, I, K> {
     /// The embryos of other fields lying beyond this view: obstacles the
     /// camera cannot see now.
     pub(crate) beyond: Vec<crate::dish::Unseen>,
+    /// The ground the detector has looked at, in this view's um: the other
+    /// fields' views and this one ([`crate::dish::DishMemory::views_beyond`]).
+    pub(crate) seen_areas: Vec<crate::dish::SeenArea>,
     /// While calibrating: the frames kept to measure the shaft's direction.
     pub(crate) shaft_frames: Option<crate::shaft::ShaftFrames>,
 }
@@ -194,11 +204,14 @@ where
             manip_moving: None,
             speed_um_s: None,
             neighbours: Vec::new(),
+            target_full: None,
+            yolk_inner: None,
             partial: Vec::new(),
             early_look: None,
             dish: None,
             stage_probes: 0,
             beyond: Vec::new(),
+            seen_areas: Vec::new(),
             shaft_frames: None,
         })
     }
@@ -283,6 +296,11 @@ where
                 break;
             }
             self.field(field, fields[field], &mut pending)?;
+        }
+        // The last withdrawal left the tip beside its embryo: the job ends
+        // with the pipette raised clear of the dish.
+        if self.calibration.is_some() {
+            self.lift().map_err(|e| (State::Withdraw, e))?;
         }
         Ok(())
     }

@@ -39,22 +39,17 @@ impl ShaftFrames {
     /// Offers `frame` with the tip at `tip`; `axis` is the configured
     /// direction (unit) from the tip back up the shaft.
     pub(crate) fn offer(&mut self, frame: &Frame, tip: (f64, f64), axis: (f64, f64)) {
+        let kept = || Kept {
+            data: frame.data.clone(),
+            tip,
+        };
         let Some(first) = &self.first else {
-            self.first = Some(Kept {
-                data: frame.data.clone(),
-                tip,
-            });
+            self.first = Some(kept());
             return;
         };
         let side = ((tip.0 - first.tip.0) * -axis.1 + (tip.1 - first.tip.1) * axis.0).abs();
         if self.across.as_ref().is_none_or(|(_, s)| side > *s) {
-            self.across = Some((
-                Kept {
-                    data: frame.data.clone(),
-                    tip,
-                },
-                side,
-            ));
+            self.across = Some((kept(), side));
         }
     }
 }

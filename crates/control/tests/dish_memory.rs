@@ -95,8 +95,15 @@ fn embryos_beyond_the_frame_on_the_pipette_s_side_are_seen_first_and_never_press
         assert_eq!(truth.injections.len(), fired);
         // What is not injected is skipped, saying what it would press. The
         // memory changed something: an embryo only it knew of was kept
-        // clear of by a skip or by an aim off the yolk's centre.
-        let mut remembered = 0;
+        // clear of by a skip, by an aim off the yolk's centre, or by going
+        // in down the pipette's line, whose low end lies over ground
+        // another field's view showed.
+        let mut remembered = lines
+            .iter()
+            .filter(|l| {
+                l.contains("the embryo seen in field") && l.contains("down the pipette's own line instead")
+            })
+            .count();
         let off_centre = lines
             .iter()
             .filter(|l| l.contains("off the yolk's centre"))
@@ -106,6 +113,10 @@ fn embryos_beyond_the_frame_on_the_pipette_s_side_are_seen_first_and_never_press
                 panic!("seed {seed}: embryo {}: {:?}", r.index, r.outcome);
             };
             assert!(reason.contains("would touch"), "seed {seed}: {reason}");
+            assert!(
+                !reason.contains("the embryo seen in field"),
+                "seed {seed}: the way down the line over ground another field showed was not taken: {reason}"
+            );
             remembered += usize::from(reason.contains("the embryo seen in field"));
         }
         assert!(remembered + off_centre > 0, "seed {seed}: {:?}", report.rows);

@@ -98,6 +98,33 @@ fn clock_moves_only_when_a_device_waits() {
 }
 
 #[test]
+fn the_start_pose_s_shaft_lies_clear_of_every_embryo() {
+    // Seeds 40163 and 40429 (12 embryos) started with the shaft on a
+    // neighbour beyond the first field's right border; with partial
+    // neighbours on every field's pipette side more seeds put one there.
+    let edge = SimOptions {
+        embryos: 12,
+        partial_neighbours: 1.0,
+        partial_on_pipette_side: true,
+        ..SimOptions::default()
+    };
+    let plain = SimOptions {
+        embryos: 12,
+        ..SimOptions::default()
+    };
+    let cases = [(40163, &plain), (40429, &plain)]
+        .into_iter()
+        .chain((0..40).map(|s| (s, &edge)));
+    for (seed, opts) in cases {
+        let mut r = rig(seed, opts);
+        // A move to where it stands: the referee checks the pose.
+        let start = r.manipulator.position_um().unwrap_or([0.0; 3]);
+        assert!(r.manipulator.move_to_um(start).is_ok(), "seed {seed}");
+        assert_eq!(r.truth().contacts, [], "seed {seed}");
+    }
+}
+
+#[test]
 fn the_start_shows_a_whole_target_defocused_with_the_tip_on_the_right() {
     for seed in 0..8 {
         let r = rig(

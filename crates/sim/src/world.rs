@@ -19,7 +19,7 @@ use rig::Nanos;
 
 mod layout;
 mod referee;
-use layout::{clear_start, dish_extent, layout, plane_under};
+use layout::{clear_start, dish_extent, layout, plane_under, PIPETTE_SPREAD_DEG, START_HEIGHT_MIN_UM};
 use referee::Referee;
 
 /// Camera frame width in pixels.
@@ -421,6 +421,7 @@ impl World {
             &mut rng,
             &embryos,
             fields.first().map(|f| f.center_um).unwrap_or([0.0, 0.0]),
+            opts.pipette_elevation_deg,
         );
         let focal0 = fields.first().map(|f| f.focal_z_um).unwrap_or(z0);
         let mapping = hidden_mapping(&mut rng, manip_start, tip0, focal0, opts);
@@ -430,7 +431,7 @@ impl World {
             .map(|f| f.focal_z_um.min(FOCUS_RANGE_UM.1))
             .unwrap_or(z0)
             - rng.range(300.0, 700.0);
-        let pipette_angle_deg = rng.range(-6.0, 6.0);
+        let pipette_angle_deg = rng.range(-PIPETTE_SPREAD_DEG, PIPETTE_SPREAD_DEG);
         let shaft = Shaft::new(pipette_angle_deg, opts.pipette_elevation_deg);
         World {
             referee: Referee::new(moves, shaft, manip_start, stage_um),
@@ -809,7 +810,7 @@ fn hidden_mapping(
         tip0[0] - (matrix[0][0] * start[0] + matrix[0][1] * start[1]),
         tip0[1] - (matrix[1][0] * start[0] + matrix[1][1] * start[1]),
     ];
-    let tip_z0 = focal_z.min(FOCUS_RANGE_UM.1) + rng.range(250.0, 600.0);
+    let tip_z0 = focal_z.min(FOCUS_RANGE_UM.1) + rng.range(START_HEIGHT_MIN_UM, 600.0);
     let (backlash_um, warp) = if opts.faults.bad_calibration {
         (rng.range(25.0, 50.0), rng.range(2.0e-5, 4.0e-5))
     } else {

@@ -280,3 +280,62 @@ fn a_pipette_or_a_glass_edge_at_the_border_is_no_partial_embryo() {
         assert_eq!(found, [], "altsim pipette from {side:?}");
     }
 }
+
+#[test]
+fn altsim_slivers_as_shallow_as_the_dish_memory_assumes_are_reported() {
+    // Model: altsim, no pipette in view (the job parks it out of view for
+    // its detections). The dish memory (control's `dish::unlooked`) counts
+    // a chorion that reaches 0.15 of its radius into a view as one the
+    // detector reported there; here chorions cut 0.15-0.3 of a radius deep
+    // must each be held by a partial embryo's bound.
+    let (mut found, mut tried) = (0, 0);
+    for seed in 0..24u64 {
+        let mut scene = altsim::Scene::random(
+            950 + seed,
+            &altsim::SceneOptions {
+                embryos: 1,
+                ..altsim::SceneOptions::default()
+            },
+        );
+        let mut rng = altsim::rng::Stream::new(seed, 0x51EE);
+        let (w, h) = (scene.width as f64, scene.height as f64);
+        let mut e = altsim::random_embryo(&mut rng, (0.0, 0.0), scene.optics.um_per_px);
+        let r = 0.5 * e.chorion.axes.0;
+        let out = r - rng.range(0.15, 0.3) * r;
+        let along = rng.range(0.3, 0.7);
+        e.chorion.center = match seed % 4 {
+            0 => (w + out, along * h),
+            1 => (along * w, -out),
+            2 => (-out, along * h),
+            _ => (along * w, h + out),
+        };
+        let c = e.chorion.center;
+        let clear = scene.embryos.iter().all(|o| {
+            (o.chorion.center.0 - c.0).hypot(o.chorion.center.1 - c.1)
+                > 0.5 * (o.chorion.axes.0 + e.chorion.axes.0) + 4.0
+        });
+        if !clear {
+            continue;
+        }
+        scene.embryos.push(e);
+        scene.pipette = None;
+        let sliver = altsim_chorions(&scene)[scene.embryos.len() - 1];
+        let (sw, sh, um) = (scene.width, scene.height, scene.optics.um_per_px);
+        let px = altsim::Microscope::new(scene).render(0.0, seed);
+        let (_, partial) = partial_of(&px, sw, sh, um);
+        let seen = sliver.in_frame(sw, sh);
+        tried += 1;
+        let held = partial.iter().any(|p| {
+            let ((bx, by), br) = p.bound;
+            seen.iter().all(|q| (q.0 - bx).hypot(q.1 - by) <= br + 3.0)
+        });
+        assert!(
+            held,
+            "altsim seed {}: sliver {sliver:?} not held by {partial:?}",
+            950 + seed
+        );
+        found += 1;
+    }
+    assert!(tried >= 18, "only {tried} slivers placed");
+    assert_eq!(found, tried);
+}

@@ -6,6 +6,7 @@ use synth::rng::Rng;
 use synth::EmbryoSpec;
 
 use super::{DishEmbryo, Field, DISH_Z_UM, HEIGHT, MAX_EMBRYOS, UM_PER_PX, WIDTH};
+use crate::contact::SHAFT_MAX_RADIUS_UM;
 use crate::options::SimOptions;
 
 /// Focus-drive z of the dish's embryo plane under `p` (dish um): the focal
@@ -45,19 +46,43 @@ pub(super) fn dish_extent(fields: &[Field]) -> [f64; 4] {
 }
 
 /// A start for the tip on the right of the first field (x 800-1000 px), over
-/// clear medium so that lowering it to the focal plane touches nothing.
-pub(super) fn clear_start(rng: &mut Rng, embryos: &[DishEmbryo], field_um: [f64; 2]) -> [f64; 2] {
+/// clear medium so that lowering it to the focal plane touches nothing,
+/// with the shaft (rising at `elevation_deg` along +x, within the
+/// [`PIPETTE_SPREAD_DEG`] the pipette is drawn at, from the lowest start
+/// height) clear of every embryo too: an operator does not set the pipette
+/// down on one.
+pub(super) fn clear_start(
+    rng: &mut Rng,
+    embryos: &[DishEmbryo],
+    field_um: [f64; 2],
+    elevation_deg: f64,
+) -> [f64; 2] {
     let to_um = |p: [f64; 2]| {
         [
             field_um[0] + (p[0] - 0.5 * WIDTH as f64) * UM_PER_PX,
             field_um[1] + (p[1] - 0.5 * HEIGHT as f64) * UM_PER_PX,
         ]
     };
+    let el = elevation_deg.to_radians();
+    let shaft_clear = |q: [f64; 2], e: &DishEmbryo| {
+        let r = (e.spec.semi_axes_px().0 + e.spec.chorion_thickness_px) * UM_PER_PX
+            + SHAFT_MAX_RADIUS_UM
+            + START_MARGIN_UM;
+        let w = [e.center_um[0] - q[0], e.center_um[1] - q[1], -START_HEIGHT_MIN_UM];
+        (-6..=6).all(|k| {
+            let a = (f64::from(k) / 6.0 * PIPETTE_SPREAD_DEG).to_radians();
+            let u = [el.cos() * a.cos(), el.cos() * a.sin(), el.sin()];
+            let t = (w[0] * u[0] + w[1] * u[1] + w[2] * u[2]).max(0.0);
+            let d = [w[0] - t * u[0], w[1] - t * u[1], w[2] - t * u[2]];
+            (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() > r
+        })
+    };
     let clear = |p: [f64; 2]| {
         let q = to_um(p);
         embryos.iter().all(|e| {
             let d = ((e.center_um[0] - q[0]).powi(2) + (e.center_um[1] - q[1]).powi(2)).sqrt();
             d > (e.spec.semi_axes_px().0 + 2.0 * e.spec.chorion_thickness_px + 30.0) * UM_PER_PX
+                && shaft_clear(q, e)
         })
     };
     let mut p = [rng.range(800.0, 1000.0), rng.range(300.0, 700.0)];
@@ -70,6 +95,16 @@ pub(super) fn clear_start(rng: &mut Rng, embryos: &[DishEmbryo], field_um: [f64;
     // Nothing clear in that box: further right, where the first field has no embryo.
     [rng.range(1150.0, 1200.0), p[1]]
 }
+
+/// The lowest the tip starts above the first field's focal plane, um.
+pub(super) const START_HEIGHT_MIN_UM: f64 = 250.0;
+
+/// How far (degrees) the simulated pipette's direction is drawn from the
+/// configured one, either way.
+pub(super) const PIPETTE_SPREAD_DEG: f64 = 6.0;
+
+/// How far the start pose's shaft keeps from an embryo, um.
+const START_MARGIN_UM: f64 = 30.0;
 
 /// Lays the K target embryos out over fields of one or two, plus partial
 /// neighbours at field borders.
