@@ -53,6 +53,14 @@ const HIDDEN_SHOWS: f64 = 0.15;
 /// is the last resort.
 const LOW_TRAVEL: [f64; 7] = [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75];
 
+/// The heights (fractions of the yolk's radius above the working plane)
+/// tried for an aim at the yolk's centre when the pipette's line to it in
+/// the working plane meets a neighbour: a tip higher in the yolk has its
+/// shaft higher over what lies up the line. Half the radius leaves the
+/// yolk's section there 0.87 of its radius wide, the servo's tolerance and
+/// the focus's error well inside.
+const RAISED_AIMS: [f64; 4] = [0.125, 0.25, 0.375, 0.5];
+
 /// Where a trip below the lift ([`Job::low_way`]) ends.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Arrival {
@@ -69,8 +77,13 @@ enum Insertion {
     /// In the working plane, from the approach point (px) beside the chorion.
     Level { approach: (f64, f64) },
     /// Down the pipette's own line: from `top` (at the travel height) to
-    /// `entry` (just outside the chorion), then through it (manipulator um).
-    Axial { top: [f64; 3], entry: [f64; 3] },
+    /// `entry` (just outside the chorion), then through it (manipulator um)
+    /// to the target `rise_um` above the working plane.
+    Axial {
+        top: [f64; 3],
+        entry: [f64; 3],
+        rise_um: f64,
+    },
 }
 
 /// Distance between two points in space.
@@ -241,6 +254,23 @@ where
                 }
             }
         }
+        if let (Err(k), Some(yolk), Target::Yolk) = (planned, e.yolk, self.cfg.target) {
+            let r = 0.5 * yolk.axes.0.min(yolk.axes.1) * s;
+            for rise in RAISED_AIMS.map(|f| f * r) {
+                let a = self
+                    .axial_insertion(e, target, rise, &others)
+                    .map_err(|err| (State::LocateTip, err))?;
+                if let Some(a) = a {
+                    let msg = format!(
+                        "embryo {index}: aimed {rise:.0} um above the working plane in the yolk, where the \
+                         shaft down the pipette's line keeps clear above what the aim in the plane would touch"
+                    );
+                    self.log(Level::Warn, &msg);
+                    planned = Ok((a, Some(k)));
+                    break;
+                }
+            }
+        }
         let name = |k: usize| -> (String, (f64, f64)) {
             let at = (others[k].center.0 / s, others[k].center.1 / s);
             match (k.checked_sub(whole), k.checked_sub(seen)) {
@@ -365,8 +395,8 @@ where
         };
         let approach = match insertion {
             Insertion::Level { approach } => approach,
-            Insertion::Axial { top, entry } => {
-                return self.axial_steps(index, row, (top, entry), (target, z), t0)
+            Insertion::Axial { top, entry, rise_um } => {
+                return self.axial_steps(index, row, (top, entry), (target, z, rise_um), t0)
             }
         };
         self.enter(State::LocateTip, Some(index));
@@ -471,14 +501,16 @@ where
     /// The steps of an insertion down the pipette's own line: raised travel
     /// to `top` (the line at the travel height), down the line to `entry`
     /// (just outside the chorion) at the travel speed, through the chorion
-    /// to the target pixel in working plane `z` at the penetration speed
-    /// with visual correction there, inject, and back up the line.
+    /// to the target pixel `rise` um above working plane `z` at the
+    /// penetration speed with visual correction there, inject, and back up
+    /// the line. A raised target is seen with the objective raised alike
+    /// (the tip sharp where it works), and lowered back after.
     fn axial_steps(
         &mut self,
         index: usize,
         row: &mut EmbryoReport,
         (top, entry): ([f64; 3], [f64; 3]),
-        (target, z): ((f64, f64), f64),
+        (target, z, rise): ((f64, f64), f64, f64),
         t0: Nanos,
     ) -> Result<(), Fatal> {
         self.enter(State::LocateTip, Some(index));
@@ -488,8 +520,34 @@ where
 
         self.enter(State::Approach, Some(index));
         self.move_manip(entry).map_err(|e| (State::Approach, e))?;
-        self.budget(t0).map_err(|e| (State::Approach, e))?;
+        let focus0 = if rise > 0.0 {
+            let f = self.focus_position().map_err(|e| (State::Approach, e))?;
+            self.move_focus(f + rise).map_err(|e| (State::Approach, e))?;
+            Some(f)
+        } else {
+            None
+        };
+        let steps = self.axial_in_and_out(index, row, (top, entry), (target, z, rise), t0);
+        if let Some(f) = focus0 {
+            // Back in the working plane whether the insertion ended well or not.
+            let back = self.move_focus(f).map_err(|e| (State::Withdraw, e));
+            steps?;
+            back
+        } else {
+            steps
+        }
+    }
 
+    /// An axial insertion's part from the entry on ([`Job::axial_steps`]).
+    fn axial_in_and_out(
+        &mut self,
+        index: usize,
+        row: &mut EmbryoReport,
+        (top, entry): ([f64; 3], [f64; 3]),
+        (target, z, rise): ((f64, f64), f64, f64),
+        t0: Nanos,
+    ) -> Result<(), Fatal> {
+        self.budget(t0).map_err(|e| (State::Approach, e))?;
         self.enter(State::Penetrate, Some(index));
         let travel = self.cfg.manipulator_speed_um_s;
         self.set_speed(self.cfg.pipette.penetrate_speed_um_s.unwrap_or(travel))
@@ -497,10 +555,15 @@ where
         // The servo's first move goes from the entry to the target: down
         // the same line, through the chorion.
         let seen = self
-            .servo(index, target, z, Accuracy::ClosedOrMapped)
+            .servo(index, target, z + rise, Accuracy::ClosedOrMapped)
             .map_err(|e| (State::Penetrate, e))?;
         self.budget(t0).map_err(|e| (State::Penetrate, e))?;
-        self.fire_and_withdraw(index, row, seen, Insertion::Axial { top, entry })
+        let insertion = Insertion::Axial {
+            top,
+            entry,
+            rise_um: rise,
+        };
+        self.fire_and_withdraw(index, row, seen, insertion)
     }
 
     /// How the pipette goes into `embryo` to reach `target` past `others`:
@@ -519,14 +582,15 @@ where
         let Some(k) = self.shaft_path_meets(approach, target, others) else {
             return Ok(Ok((Insertion::Level { approach }, None)));
         };
-        Ok(match self.axial_insertion(embryo, target, others)? {
+        Ok(match self.axial_insertion(embryo, target, 0.0, others)? {
             Some(a) => Ok((a, Some(k))),
             None => Err(k),
         })
     }
 
     /// The insertion down the pipette's own line into `embryo` at pixel
-    /// `target`, when it keeps clear of `others`: the line from the travel
+    /// `target`, `rise` um above the working plane, when it keeps clear of
+    /// `others`: the line from the travel
     /// height to the target, where every pose has the shaft on the final
     /// pose's ray ([`up_the_shaft`]), so that pose decides; outside the view
     /// the tip keeps above the tallest chorion the detector accepts; both
@@ -535,6 +599,7 @@ where
         &self,
         embryo: &Embryo,
         target: (f64, f64),
+        rise: f64,
         others: &[Body],
     ) -> Result<Option<Insertion>, StepError> {
         let (Some(z), s) = (self.working_z(), self.cfg.um_per_px) else {
@@ -544,15 +609,16 @@ where
         let (axis, elevation) = (pip.axis(), pip.elevation_deg);
         let t = (target.0 * s, target.1 * s);
         let own = Body::of(embryo, s);
-        let Some(s_in) = leaves_body_at(t, axis, elevation, &own, CLEARANCE_UM) else {
+        let Some(s_in) = leaves_body_at([t.0, t.1, rise], axis, elevation, &own, CLEARANCE_UM) else {
             return Ok(None);
         };
-        let s_top = (pip.lift_um / elevation.to_radians().sin()).max(s_in);
-        let (high, low) = (
-            up_the_shaft(t, axis, elevation, s_top),
-            up_the_shaft(t, axis, elevation, s_in),
-        );
-        let end = [t.0, t.1, 0.0];
+        let s_top = ((pip.lift_um - rise) / elevation.to_radians().sin()).max(s_in);
+        let up = |s_up: f64| {
+            let p = up_the_shaft(t, axis, elevation, s_up);
+            [p[0], p[1], p[2] + rise]
+        };
+        let (high, low) = (up(s_top), up(s_in));
+        let end = [t.0, t.1, rise];
         if path_meets(high, end, &pip.shaft(), others, CLEARANCE_UM, PATH_STEP_UM).is_some()
             || self.blind_below_top(high, low)
         {
@@ -563,7 +629,11 @@ where
         if !(self.reachable(top) && self.reachable(entry)) {
             return Ok(None);
         }
-        Ok(Some(Insertion::Axial { top, entry }))
+        Ok(Some(Insertion::Axial {
+            top,
+            entry,
+            rise_um: rise,
+        }))
     }
 
     /// The tip onto the pipette's line from `entry` up to `top` (manipulator

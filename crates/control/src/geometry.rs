@@ -310,20 +310,21 @@ pub fn up_the_shaft(target: (f64, f64), axis: (f64, f64), elevation_deg: f64, s:
     ]
 }
 
-/// How far up the pipette's own line from `target` ([`up_the_shaft`]) it
-/// leaves `body` grown by `margin` um: the distance along the line, um;
-/// `None` when `target` lies outside the grown body.
+/// How far up the pipette's own line from `target` (x, y um in the
+/// image's axes, z um above the working plane; the line as in
+/// [`up_the_shaft`]) it leaves `body` grown by `margin` um: the distance
+/// along the line, um; `None` when `target` lies outside the grown body.
 pub fn leaves_body_at(
-    target: (f64, f64),
+    target: [f64; 3],
     axis: (f64, f64),
     elevation_deg: f64,
     body: &Body,
     margin: f64,
 ) -> Option<f64> {
     let u = up_the_shaft((0.0, 0.0), axis, elevation_deg, 1.0);
-    let w = [target.0 - body.center.0, target.1 - body.center.1, 0.0];
+    let w = [target[0] - body.center.0, target[1] - body.center.1, target[2]];
     let r = body.radius + margin;
-    let c = w[0] * w[0] + w[1] * w[1] - r * r;
+    let c = w[0] * w[0] + w[1] * w[1] + w[2] * w[2] - r * r;
     if c >= 0.0 {
         return None;
     }
@@ -896,14 +897,22 @@ mod tests {
             center: (100.0, -50.0),
             radius: 600.0,
         };
-        for target in [(100.0, -50.0), (350.0, 40.0), (-200.0, -300.0)] {
+        for target in [
+            [100.0, -50.0, 0.0],
+            [350.0, 40.0, 0.0],
+            [-200.0, -300.0, 0.0],
+            [350.0, 40.0, 150.0],
+        ] {
             let s = leaves_body_at(target, axis, 30.0, &b, 20.0).expect("inside");
-            let p = up_the_shaft(target, axis, 30.0, s);
-            let r = ((p[0] - b.center.0).powi(2) + (p[1] - b.center.1).powi(2) + p[2] * p[2]).sqrt();
+            let p = up_the_shaft((target[0], target[1]), axis, 30.0, s);
+            let z = p[2] + target[2];
+            let r = ((p[0] - b.center.0).powi(2) + (p[1] - b.center.1).powi(2) + z * z).sqrt();
             assert!((r - 620.0).abs() < 1e-6, "{target:?}: {r}");
             assert!(s > 0.0);
         }
-        assert_eq!(leaves_body_at((800.0, -50.0), axis, 30.0, &b, 20.0), None);
+        assert_eq!(leaves_body_at([800.0, -50.0, 0.0], axis, 30.0, &b, 20.0), None);
+        // Inside the ball's section through the working plane, outside the ball higher up.
+        assert_eq!(leaves_body_at([100.0, -50.0, 630.0], axis, 30.0, &b, 20.0), None);
     }
 
     /// The claim the axial insertion rests on, checked pose by pose: a

@@ -108,8 +108,9 @@ fn at_30_degrees_the_tip_touches_nothing() {
 /// (`geometry::path_meets` of its ray-and-balls model, 20 um clear),
 /// refereed by the simulator's own formulation (ellipsoid chorions, a cone
 /// shaft with a round tip): on random touching pairs along the pipette's
-/// axis, no pose from the travel height down to the far one's yolk
-/// touches the near one. In the working plane the referee does see the
+/// axis, no pose from the travel height down to the far one's yolk (in
+/// the working plane, or raised in it as the job aims when the plane's
+/// line is not clear) touches the near one. In the working plane the referee does see the
 /// level path's tip press the near one, which is why the job goes down
 /// the line there.
 #[test]
@@ -124,7 +125,9 @@ fn down_the_line_the_job_accepts_the_referee_sees_no_contact() {
         lo + (x >> 11) as f64 / (1u64 << 53) as f64 * (hi - lo)
     };
     let (mut accepted, mut level_pressed) = (0, 0);
-    for _ in 0..200 {
+    // Accepted with the aim in the working plane, and raised.
+    let mut by_rise = [0, 0];
+    for k in 0..200 {
         let angle = r(0.0, 360.0);
         let elevation = r(25.0, 60.0);
         let axis = (angle.to_radians().cos(), angle.to_radians().sin());
@@ -148,16 +151,21 @@ fn down_the_line_the_job_accepts_the_referee_sees_no_contact() {
             center: (b.center[0], b.center[1]),
             radius: b.semi[0].max(b.semi[2]),
         };
-        // The yolk's centre, somewhere in the middle of the far one.
+        // The yolk's centre, somewhere in the middle of the far one; every
+        // other pair aimed higher in the yolk, as the job tries when the
+        // aim in the working plane is not clear.
         let target = (r(-150.0, 150.0), r(-150.0, 150.0));
-        let s_in = leaves_body_at(target, axis, elevation, &ball(&far), 20.0).expect("inside");
+        let rise = if k % 2 == 1 { r(20.0, 150.0) } else { 0.0 };
+        let at = [target.0, target.1, rise];
+        let s_in = leaves_body_at(at, axis, elevation, &ball(&far), 20.0).expect("inside");
         let top = up_the_shaft(
             target,
             axis,
             elevation,
-            (800.0 / elevation.to_radians().sin()).max(s_in),
+            ((800.0 - rise) / elevation.to_radians().sin()).max(s_in),
         );
-        let end = [target.0, target.1, 0.0];
+        let top = [top[0], top[1], top[2] + rise];
+        let end = at;
         let shaft = Shaft::new(angle, elevation);
         let pose = |p: [f64; 3]| Pose {
             t_ns: 0,
@@ -165,6 +173,7 @@ fn down_the_line_the_job_accepts_the_referee_sees_no_contact() {
             tip: p,
         };
         let level_start = up_the_shaft(target, axis, 0.0, s_in);
+        let level_start = [level_start[0], level_start[1], rise];
         if (0..=100).any(|k| {
             let f = f64::from(k) / 100.0;
             let p = [0, 1, 2].map(|i| level_start[i] + f * (end[i] - level_start[i]));
@@ -181,6 +190,7 @@ fn down_the_line_the_job_accepts_the_referee_sees_no_contact() {
             continue;
         }
         accepted += 1;
+        by_rise[k % 2] += 1;
         for k in 0..=400 {
             let f = f64::from(k) / 400.0;
             let p = [0, 1, 2].map(|i| top[i] + f * (end[i] - top[i]));
@@ -192,9 +202,13 @@ fn down_the_line_the_job_accepts_the_referee_sees_no_contact() {
         }
     }
     println!(
-        "{accepted} of 200 accepted down the line; the level path pressed the near one in {level_pressed}"
+        "{accepted} of 200 accepted down the line ({} of 100 aimed in the working plane, {} of 100 raised); \
+         the level path pressed the near one in {level_pressed}",
+        by_rise[0], by_rise[1]
     );
-    assert!(accepted >= 40, "{accepted} accepted");
+    assert!(by_rise[0] >= 20, "{by_rise:?} accepted");
+    // Higher in the yolk, the shaft clears more of the near ones.
+    assert!(by_rise[1] > by_rise[0], "{by_rise:?} accepted");
     assert!(level_pressed >= 150, "{level_pressed} level paths pressed");
 }
 
