@@ -132,6 +132,9 @@ impl<M: Manipulator> Manipulator for GuardManipulator<M> {
     fn position_um(&mut self) -> Result<[f64; 3], Self::Error> {
         self.inner.position_um().map_err(Guarded::Device)
     }
+    fn recent_position_um(&self) -> Option<[f64; 3]> {
+        self.inner.recent_position_um()
+    }
     fn move_to_um(&mut self, target: [f64; 3]) -> Result<(), Self::Error> {
         if self.flags.halted() {
             return Err(Guarded::Halted);

@@ -519,23 +519,22 @@ where
         self.budget(t0).map_err(|e| (State::LocateTip, e))?;
 
         self.enter(State::Approach, Some(index));
-        self.move_manip(entry).map_err(|e| (State::Approach, e))?;
         let focus0 = if rise > 0.0 {
             let f = self.focus_position().map_err(|e| (State::Approach, e))?;
-            self.move_focus(f + rise).map_err(|e| (State::Approach, e))?;
+            // Raised while the pipette goes down to the entry.
+            self.defer_focus(f + rise);
             Some(f)
         } else {
             None
         };
+        self.move_manip(entry).map_err(|e| (State::Approach, e))?;
         let steps = self.axial_in_and_out(index, row, (top, entry), (target, z, rise), t0);
         if let Some(f) = focus0 {
-            // Back in the working plane whether the insertion ended well or not.
-            let back = self.move_focus(f).map_err(|e| (State::Withdraw, e));
-            steps?;
-            back
-        } else {
-            steps
+            // Back to the working plane with the next move, whether the
+            // insertion ended well or not.
+            self.defer_focus(f);
         }
+        steps
     }
 
     /// An axial insertion's part from the entry on ([`Job::axial_steps`]).
@@ -793,13 +792,15 @@ where
         let sightings = self.sightings.take();
         let um = self.px_to_um(p, high)?;
         let pos = self.manip_position()?;
+        let focus0 = self.focus_position()?;
+        // The objective rises while the pipette does, and comes back down
+        // while it goes on to the approach point.
+        self.defer_focus(focus0 + lift);
         self.move_manip([pos[0], pos[1], pos[2].max(high)])?;
         self.move_manip(um)?;
-        let focus0 = self.focus_position()?;
-        self.move_focus(focus0 + lift)?;
         let r = self.recheck_offset(high);
         self.sightings = sightings;
-        self.move_focus(focus0)?;
+        self.defer_focus(focus0);
         r.map(|_| ())
     }
 

@@ -351,7 +351,7 @@ where
 
     /// Runs `plan` on the objective's focus drive, scoring whole frames.
     fn drive_check<P: FocusPlan>(&mut self, plan: &mut P) -> Result<(), StepError> {
-        drive_plan(&mut self.focus_scope(), plan, None)
+        drive_plan(&mut self.focus_scope()?, plan, None)
     }
 
     /// The embryos in the current frame, the detector's time and the frame's number.
@@ -570,7 +570,7 @@ where
         };
         let roi = self.tip_roi(tip);
         drive_plan_scored(
-            &mut self.focus_scope(),
+            &mut self.focus_scope()?,
             &mut search,
             FocusAxis::Pipette,
             |_, frame| Ok(vision::brenner(&frame.view()?.clipped(roi)) as f64),
@@ -607,7 +607,7 @@ where
             reason: e.to_string(),
         })?;
         let mut samples = Vec::new();
-        let (mut scope, finder) = self.focus_scope_and_finder();
+        let (mut scope, finder) = self.focus_scope_and_finder()?;
         drive_plan_scored(&mut scope, &mut search, FocusAxis::Pipette, |z, frame| {
             let best = finder.find(&frame.view()?, -1.0)?;
             // (1 + NCC) / 2 stays positive, as a focus score does.

@@ -23,6 +23,11 @@ use crate::report::{EmbryoReport, FieldSearch, JobReport, Outcome};
 use crate::sink::{Event, Level, Sink};
 use crate::state::State;
 
+/// Manipulator positions this close (um, per axis) are one: a move there
+/// is not sent. The MP-285 resolves 0.04 um; a height computed again from
+/// the working plane differs from the one read back by rounding alone.
+const SAME_UM: f64 = 0.1;
+
 /// The devices of a rig, owned by the job while it runs.
 #[derive(Debug)]
 pub struct Rig<C, F, M, S, I, K> {
@@ -104,6 +109,9 @@ pub struct Job<'s, C, F, M, S, I, K> {
     pub(crate) tip_lost_in_a_row: usize,
     /// Where the manipulator's started move goes, until it is awaited.
     pub(crate) manip_moving: Option<[f64; 3]>,
+    /// A focus move owed ([`Job::defer_focus`]): made while the next
+    /// manipulator move runs, or before the next frame or focus use.
+    focus_due: Option<f64>,
     /// The manipulator speed last set, um/s.
     pub(crate) speed_um_s: Option<f64>,
     /// The embryos of the field as solids, the one under way among them:
@@ -202,6 +210,7 @@ where
             curves: Vec::new(),
             tip_lost_in_a_row: 0,
             manip_moving: None,
+            focus_due: None,
             speed_um_s: None,
             neighbours: Vec::new(),
             target_full: None,
@@ -249,11 +258,18 @@ where
     /// row and the job goes on; a fault that makes going on unsafe withdraws
     /// the pipette (if it can) and stops.
     pub fn run(&mut self) -> JobReport {
-        let stop = match self.run_fields() {
+        let mut run = self.run_fields();
+        if run.is_ok() {
+            // The objective back where the work left it owing.
+            run = self.settle_focus().map_err(|e| (State::Done, e));
+        }
+        let stop = match run {
             Ok(()) => None,
             Err((state, e)) => {
                 let reason = format!("{}: {e}", state.name());
                 self.log(Level::Error, &format!("safe stop: {reason}"));
+                // Only the pipette moves now: an owed focus move is dropped.
+                self.focus_due = None;
                 self.withdrawing = true;
                 self.retreat();
                 self.enter(State::SafeStop, None);
@@ -380,6 +396,7 @@ where
     /// Grabs a frame into the job's buffer and reports it.
     pub(crate) fn grab(&mut self) -> Result<(), StepError> {
         self.check_cancel()?;
+        self.settle_focus()?;
         self.rig
             .camera
             .grab(&mut self.frame)
@@ -410,6 +427,10 @@ where
 
     pub(crate) fn manip_position(&mut self) -> Result<[f64; 3], StepError> {
         self.wait_manip()?;
+        // Read back on the move's arrival a moment ago: no need to ask again.
+        if let Some(p) = self.rig.manipulator.recent_position_um() {
+            return Ok(p);
+        }
         let r = self.rig.manipulator.position_um();
         self.drain_manipulator();
         r.map_err(|e| StepError::device(Device::Manipulator, &e))
@@ -437,11 +458,19 @@ where
             }
         }
         self.check_cancel()?;
+        if let Some(p) = self.rig.manipulator.recent_position_um() {
+            if (0..3).all(|i| (p[i] - target[i]).abs() <= SAME_UM) {
+                // Already there, as read back a moment ago (a height
+                // computed again differs from the one read by rounding).
+                return Ok(());
+            }
+        }
         let r = self.rig.manipulator.start_move_to_um(target);
         self.drain_manipulator();
         r.map_err(|e| StepError::device(Device::Manipulator, &e))?;
         self.manip_moving = Some(target);
-        Ok(())
+        // The objective moves while the pipette does.
+        self.settle_focus()
     }
 
     /// Waits for the manipulator's started move to finish (at once when none is under way).
@@ -466,14 +495,31 @@ where
     }
 
     pub(crate) fn move_focus(&mut self, z: f64) -> Result<(), StepError> {
+        self.focus_due = None;
         self.check_cancel()?;
         let r = self.rig.focus.move_z_um(z);
         drain_focus(&mut self.rig.focus, self.sink);
         r.map_err(|e| StepError::device(Device::Focus, &e))
     }
 
+    /// Moves the objective to `z` with the next manipulator move, so the
+    /// two devices work at once; any frame or focus use before that makes
+    /// the move first ([`Job::settle_focus`]).
+    pub(crate) fn defer_focus(&mut self, z: f64) {
+        self.focus_due = Some(z);
+    }
+
+    /// Makes the focus move [`Job::defer_focus`] left owing, if any.
+    pub(crate) fn settle_focus(&mut self) -> Result<(), StepError> {
+        match self.focus_due {
+            Some(z) => self.move_focus(z),
+            None => Ok(()),
+        }
+    }
+
     /// Where the focus drive stands.
     pub(crate) fn focus_position(&mut self) -> Result<f64, StepError> {
+        self.settle_focus()?;
         let r = self.rig.focus.z_um();
         drain_focus(&mut self.rig.focus, self.sink);
         r.map_err(|e| StepError::device(Device::Focus, &e))
@@ -514,19 +560,20 @@ where
         cfg: AutofocusConfig,
         roi: Option<Rect>,
     ) -> Result<(AutofocusOutcome, Vec<(f64, f64)>), StepError> {
-        let run = autofocus_in(&mut self.focus_scope(), cfg, roi)?;
+        let run = autofocus_in(&mut self.focus_scope()?, cfg, roi)?;
         Ok((run.outcome, run.curve))
     }
 
     /// The camera, the objective's focus drive and the record a focus plan
     /// runs over, ended by the job's stop.
-    pub(crate) fn focus_scope(&mut self) -> Scope<'_, C, F> {
-        self.focus_scope_and_finder().0
+    pub(crate) fn focus_scope(&mut self) -> Result<Scope<'_, C, F>, StepError> {
+        Ok(self.focus_scope_and_finder()?.0)
     }
 
     /// [`Job::focus_scope`] and the tip finder beside it, for a plan that
     /// scores frames by the tip's match.
-    pub(crate) fn focus_scope_and_finder(&mut self) -> (Scope<'_, C, F>, &mut TipFinder) {
+    pub(crate) fn focus_scope_and_finder(&mut self) -> Result<(Scope<'_, C, F>, &mut TipFinder), StepError> {
+        self.settle_focus()?;
         let scope = Scope {
             camera: &mut self.rig.camera,
             focus: &mut self.rig.focus,
@@ -535,7 +582,7 @@ where
             sink: &mut *self.sink,
             cancel: Some(&self.cancel),
         };
-        (scope, &mut self.finder)
+        Ok((scope, &mut self.finder))
     }
 
     /// Moves the pipette to a safe place: straight back along its axis out

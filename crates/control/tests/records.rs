@@ -381,7 +381,8 @@ struct StopInCheck {
     state: State,
     cancel: Cancel,
     stop: std::sync::Arc<dyn rig::StopHandle>,
-    at_ns: Option<u64>,
+    /// When the stop was made and how many events came before it.
+    at: Option<(u64, usize)>,
 }
 
 impl Sink for StopInCheck {
@@ -390,14 +391,14 @@ impl Sink for StopInCheck {
             Event::State { state, .. } => self.state = *state,
             Event::Wire(w)
                 if self.state == State::Autofocus
-                    && self.at_ns.is_none()
+                    && self.at.is_none()
                     && w.device == "mp285"
                     && w.sent
                     && w.bytes.first() == Some(&b'm') =>
             {
                 self.stop.stop();
                 self.cancel.request();
-                self.at_ns = Some(t);
+                self.at = Some((t, self.inner.events.len()));
             }
             _ => {}
         }
@@ -421,13 +422,14 @@ fn a_stop_while_the_tip_travels_under_a_focus_check_interrupts_it_within_a_frame
         state: State::Prepare,
         cancel: cancel.clone(),
         stop: sim.manipulator.stop_handle(),
-        at_ns: None,
+        at: None,
     };
     let (report, _) = run_with(&mut sim, cfg, &mut sink, cancel);
-    let at = sink.at_ns.expect("a move started under a focus check");
+    let (at, before) = sink.at.expect("a move started under a focus check");
     assert!(report.safe_stopped, "{:?}", report.rows);
     let ev = &sink.inner.events;
-    let after = ev.iter().skip_while(|(t, _)| *t < at);
+    // In order, not by time: a sample may share the stop's clock reading.
+    let after = ev.iter().skip(before);
     let mut interrupt = None;
     for (t, e) in after {
         match e {

@@ -84,6 +84,10 @@ impl<T: Read + Write, C: Clock> Manipulator for Mp285Manipulator<T, C> {
         Ok(self.driver.position_um()?)
     }
 
+    fn recent_position_um(&self) -> Option<[f64; 3]> {
+        self.driver.recent_position_um()
+    }
+
     fn move_to_um(&mut self, target: [f64; 3]) -> Result<(), Self::Error> {
         Ok(self.driver.move_to_um(target)?)
     }

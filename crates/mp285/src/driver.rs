@@ -55,6 +55,9 @@ pub struct Config {
     pub verify_moves: bool,
     /// Largest accepted difference between target and position after a move, um.
     pub position_tolerance_um: f64,
+    /// How long a position read from the controller stands for the current
+    /// one while nothing has moved the pipette ([`Driver::recent_position_um`]).
+    pub position_fresh_ns: u64,
     /// The line counts as drained after this much silence.
     pub drain_quiet_ns: u64,
     /// Draining gives up (protocol error) after this long.
@@ -108,6 +111,7 @@ impl Default for Config {
             read_retries: 2,
             verify_moves: true,
             position_tolerance_um: 1.0,
+            position_fresh_ns: 1_000_000_000,
             drain_quiet_ns: 30_000_000,
             drain_max_ns: 1_000_000_000,
             wire_capacity: 4096,
@@ -169,6 +173,9 @@ pub struct Driver<T, C> {
     status: Option<Status>,
     velocity: Option<Velocity>,
     last_position: Option<[i32; 3]>,
+    /// The position last read from the controller and the clock's time
+    /// then, while no move or stop has been sent since.
+    position_read: Option<(u64, [i32; 3])>,
     /// Absolute mode confirmed by the controller (`a` answered).
     absolute: bool,
     stop: Interrupt,
@@ -213,6 +220,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
             status: None,
             velocity: None,
             last_position: None,
+            position_read: None,
             absolute: false,
             stop: Interrupt::default(),
             decoder: Decoder::new(),
@@ -278,6 +286,19 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
     pub fn position_um(&mut self) -> Result<[f64; 3], Error> {
         let p = self.position_steps()?;
         Ok(self.scale.to_um3(p))
+    }
+
+    /// The position (um) the controller reported at most
+    /// [`Config::position_fresh_ns`] ago, when no move or stop has been
+    /// sent since (a move verified on arrival leaves its reading here);
+    /// `None` otherwise. Sends nothing: a caller that needs the position
+    /// now and gets `None` asks with [`Driver::position_um`].
+    pub fn recent_position_um(&self) -> Option<[f64; 3]> {
+        let (t, p) = self.position_read?;
+        if self.pending.is_some() || self.clock.now_ns().saturating_sub(t) > self.cfg.position_fresh_ns {
+            return None;
+        }
+        Some(self.scale.to_um3(p))
     }
 
     /// Reads the status block and adopts its STEP_DIV and velocity.
@@ -413,6 +434,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         }
         let cmd = Command::Move(steps);
         self.last_position = None;
+        self.position_read = None;
         self.send(cmd)?;
         self.pending = Some(PendingMove {
             cmd,
@@ -592,6 +614,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
                         });
                     }
                     self.last_position = Some(p);
+                    self.position_read = Some((self.clock.now_ns(), p));
                 }
                 let note = describe(&r, self.scale);
                 self.log_received(cmd, &note);
@@ -635,6 +658,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
     /// line and reads the position; the result says which of these happened.
     fn stop_motion(&mut self, target: [f64; 3], take_ack: bool) -> Box<Resync> {
         self.last_position = None;
+        self.position_read = None;
         let mut r = Box::new(Resync {
             target_um: Some(target),
             ..Resync::default()
@@ -739,6 +763,10 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
         if cmd != Command::Interrupt {
             self.finish_move()?;
         }
+        if !cmd.is_read_only() && !matches!(cmd, Command::SetVelocity(_)) {
+            // It may move the pipette or what its coordinates mean.
+            self.position_read = None;
+        }
         // Bytes that came after the last reply are not this command's answer.
         let mut stale = false;
         while self.decoder.poll_reply().is_some() {
@@ -810,6 +838,7 @@ impl<T: Read + Write, C: Clock> Driver<T, C> {
 
     fn port_error(&mut self, command: Command, target_um: Option<[f64; 3]>, source: io::Error) -> Error {
         self.last_position = None;
+        self.position_read = None;
         if is_disconnect(&source) {
             Error::Disconnected {
                 command,

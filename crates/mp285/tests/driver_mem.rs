@@ -62,6 +62,37 @@ fn move_read_back_velocity_status() {
 }
 
 #[test]
+fn a_verified_move_leaves_its_reading_standing_for_a_moment() {
+    let (mut d, h, clock) = open();
+    assert_eq!(d.recent_position_um(), None, "nothing read yet");
+    ok(d.move_to_um([100.0, -50.0, 20.0]));
+    let reads = count(&h, b'c');
+    assert!(reads >= 1, "the move is verified by a read");
+    assert_eq!(d.recent_position_um(), Some([100.0, -50.0, 20.0]));
+    assert_eq!(count(&h, b'c'), reads, "asking the recent position sends nothing");
+    ok(d.start_move_um([200.0, -50.0, 20.0]));
+    assert_eq!(d.recent_position_um(), None, "a move under way has no position");
+    ok(d.finish_move());
+    assert_eq!(d.recent_position_um(), Some([200.0, -50.0, 20.0]));
+    ok(d.set_velocity_um_s(500.0));
+    assert!(d.recent_position_um().is_some(), "a speed change moves nothing");
+    clock.sleep_ns(d.config().position_fresh_ns + 1);
+    assert_eq!(d.recent_position_um(), None, "an old reading is not the position");
+    assert_eq!(ok(d.position_um()), [200.0, -50.0, 20.0]);
+    assert!(d.recent_position_um().is_some(), "a fresh read stands again");
+    ok(d.start_move_um([5000.0, -50.0, 20.0]));
+    d.interrupt_handle().trigger();
+    assert!(d.finish_move().is_err(), "the move was stopped");
+    if let Some(p) = d.recent_position_um() {
+        assert!(
+            close(p, h.position_um(), 0.05),
+            "a reading after a stop is where it stopped"
+        );
+    }
+    assert!(h.position_um()[0] < 5000.0, "stopped short");
+}
+
+#[test]
 fn step_div_comes_from_the_status_block() {
     let sim = SimConfig {
         status: Status {

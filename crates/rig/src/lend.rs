@@ -32,6 +32,9 @@ impl<T: Manipulator + ?Sized> Manipulator for &mut T {
     fn position_um(&mut self) -> Result<[f64; 3], Self::Error> {
         (**self).position_um()
     }
+    fn recent_position_um(&self) -> Option<[f64; 3]> {
+        (**self).recent_position_um()
+    }
     fn move_to_um(&mut self, target: [f64; 3]) -> Result<(), Self::Error> {
         (**self).move_to_um(target)
     }

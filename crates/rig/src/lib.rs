@@ -94,6 +94,14 @@ pub trait Manipulator {
     type Error: Error;
     /// The current position (x, y, z) in um.
     fn position_um(&mut self) -> Result<[f64; 3], Self::Error>;
+    /// The position (x, y, z) um the controller reported a moment ago, with
+    /// nothing sent since that could have moved the pipette (a move checked
+    /// on arrival leaves one), so the caller need not ask again; `None`
+    /// when there is none (the default), and the caller asks with
+    /// [`Manipulator::position_um`].
+    fn recent_position_um(&self) -> Option<[f64; 3]> {
+        None
+    }
     /// Moves to `target` (x, y, z) um and returns when the move has finished.
     fn move_to_um(&mut self, target: [f64; 3]) -> Result<(), Self::Error>;
     /// Starts a move to `target` (x, y, z) um, so other devices can work

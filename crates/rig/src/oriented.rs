@@ -42,6 +42,10 @@ impl<M: Manipulator> Manipulator for Oriented<M> {
         Ok(self.flip(p))
     }
 
+    fn recent_position_um(&self) -> Option<[f64; 3]> {
+        self.inner.recent_position_um().map(|p| self.flip(p))
+    }
+
     fn move_to_um(&mut self, target: [f64; 3]) -> Result<(), M::Error> {
         let t = self.flip(target);
         self.inner.move_to_um(t)
