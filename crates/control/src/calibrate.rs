@@ -70,22 +70,23 @@ pub struct Calibration {
 }
 
 /// The manipulator x, y positions of a calibration pattern around `centre`:
-/// the centre, then +-`span` on each axis and the four diagonals, so both
-/// axes and their cross terms are seen, and the centre again at the end,
-/// reached from another direction (10 points): with backlash or slip the
-/// two sightings of the centre disagree.
+/// the centre, then the eight points +-`span` on each axis and on the
+/// diagonals, so both axes and their cross terms are seen, walked round
+/// the square one span at a time (each axis moved both ways), and the
+/// centre again at the end, reached from another direction (10 points):
+/// with backlash or slip the two sightings of the centre disagree.
 pub fn calibration_pattern(centre: [f64; 2], span_um: f64) -> Vec<[f64; 2]> {
     let s = span_um;
     let offsets = [
         (0.0, 0.0),
         (s, 0.0),
-        (-s, 0.0),
-        (0.0, s),
-        (0.0, -s),
         (s, s),
-        (-s, -s),
-        (s, -s),
+        (0.0, s),
         (-s, s),
+        (-s, 0.0),
+        (-s, -s),
+        (0.0, -s),
+        (s, -s),
         (0.0, 0.0),
     ];
     offsets

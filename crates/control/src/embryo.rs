@@ -665,20 +665,17 @@ where
         Ok(true)
     }
 
-    /// Raised travel to `top`: up (never down) to its height or the
-    /// current one, across, then down to it if the tip was higher. Above
-    /// the travel height every move is clear of the dish.
+    /// Raised travel to `top`, at or above the travel height: up to its
+    /// height if the tip is lower, then straight there. Above the travel
+    /// height every move is clear of the dish, and a straight move between
+    /// two points there stays there: from higher up the tip comes down
+    /// while it crosses.
     fn travel_high_to(&mut self, top: [f64; 3]) -> Result<(), StepError> {
         let pos = self.manip_position()?;
-        let h = pos[2].max(top[2]);
-        if (h - pos[2]).abs() > 1e-6 {
-            self.move_manip([pos[0], pos[1], h])?;
+        if pos[2] < top[2] - 1e-6 {
+            self.move_manip([pos[0], pos[1], top[2]])?;
         }
-        self.move_manip([top[0], top[1], h])?;
-        if (h - top[2]).abs() > 1e-6 {
-            self.move_manip(top)?;
-        }
-        Ok(())
+        self.move_manip(top)
     }
 
     /// Which of `bodies` the pipette meets on its way in from `approach` to
@@ -833,8 +830,9 @@ where
             }
         }
         if self.reachable([pos[0], pos[1], high]) && self.reachable([um[0], um[1], high]) {
-            // Already raised (after parking): no need to ask for the same place again.
-            if (pos[2] - high).abs() > 1e-6 {
+            // Up to the travel height, unless already there or higher
+            // (parked): from higher up the tip comes down while it crosses.
+            if pos[2] < high - 1e-6 {
                 self.move_manip([pos[0], pos[1], high])?;
             }
             self.move_manip([um[0], um[1], high])?;
