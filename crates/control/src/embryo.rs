@@ -527,8 +527,10 @@ where
         } else {
             None
         };
-        self.move_manip(entry).map_err(|e| (State::Approach, e))?;
-        let steps = self.axial_in_and_out(index, row, (top, entry), (target, z, rise), t0);
+        let steps = self
+            .move_manip(entry)
+            .map_err(|e| (State::Approach, e))
+            .and_then(|()| self.axial_in_and_out(index, row, (top, entry), (target, z, rise), t0));
         if let Some(f) = focus0 {
             // Back to the working plane with the next move, whether the
             // insertion ended well or not.
@@ -793,9 +795,12 @@ where
         // The objective rises while the pipette does, and comes back down
         // while it goes on to the approach point.
         self.defer_focus(focus0 + lift);
-        self.move_manip([pos[0], pos[1], pos[2].max(high)])?;
-        self.move_manip(um)?;
-        let r = self.recheck_offset(high);
+        let r = self
+            .move_manip([pos[0], pos[1], pos[2].max(high)])
+            .and_then(|()| self.move_manip(um))
+            .and_then(|()| self.recheck_offset(high));
+        // Whatever happened, the servo's sightings and the working plane's
+        // focus come back.
         self.sightings = sightings;
         self.defer_focus(focus0);
         r.map(|_| ())
