@@ -38,6 +38,13 @@ const MOVE_RAMP_S: f64 = 0.1;
 /// How far (um) the pipette keeps from an embryo it is not working on.
 pub(crate) const CLEARANCE_UM: f64 = 20.0;
 
+/// How far (um) the servo's own moves about a planned path (a correction,
+/// a probe) keep from an embryo it is not working on: half the plan's
+/// [`CLEARANCE_UM`]. A correction of a few um, made once the map's offset
+/// is measured again on the tip, may use some of the margin the plan kept
+/// for that offset; a probe that lowers the shaft tens of um may not.
+pub(crate) const SERVO_CLEARANCE_UM: f64 = 0.5 * CLEARANCE_UM;
+
 /// Step (um) at which a planned path's poses are checked.
 const PATH_STEP_UM: f64 = 10.0;
 
@@ -1068,6 +1075,15 @@ where
             self.log(Level::Warn, &msg);
             return Ok(None);
         }
+        if let Some(at) = self.move_meets(um)? {
+            let msg = format!(
+                "embryo {index}: the way to probe point ({:.0}, {:.0}) px brings the pipette within \
+                 {SERVO_CLEARANCE_UM} um of the embryo at ({:.0}, {:.0}) px: no probe",
+                q.0, q.1, at.0, at.1
+            );
+            self.log(Level::Warn, &msg);
+            return Ok(None);
+        }
         self.move_manip(um)?;
         self.grab()?;
         let Some(m) = self.find_tip(Some(q), radius, self.cfg.tip_min_score)? else {
@@ -1191,6 +1207,9 @@ where
         z_um: f64,
     ) -> Result<Option<(f64, f64)>, StepError> {
         let um = self.px_to_um(target_px, z_um)?;
+        if let Some(at_px) = self.move_meets(um)? {
+            return Err(StepError::ShaftBlocked { at_px });
+        }
         self.move_manip(um)?;
         self.grab()?;
         let Some(m) = self.track_near(target_px)? else {
@@ -1198,6 +1217,42 @@ where
         };
         self.servo_report(embryo, iteration, target_px, m.tip);
         Ok(Some(m.tip))
+    }
+
+    /// The centre (px) of the first embryo of the field other than the one
+    /// under way ([`Job::neighbours`] but its last) that the pipette comes
+    /// within [`SERVO_CLEARANCE_UM`] of on the straight move from where it stands
+    /// to `to` (manipulator um), heights over the working plane; `None`
+    /// when the move keeps clear, or no embryo is under way. The insertion's
+    /// plan checked its path; this checks the servo's own moves about it: a
+    /// correction, a probe back along the axis. A probe in the working
+    /// plane from a tip that came down the pipette's line lowers the shaft
+    /// by its length times the elevation's tangent, a millimetre up the line
+    /// where a neighbour may lie just under it.
+    fn move_meets(&mut self, to: [f64; 3]) -> Result<Option<(f64, f64)>, StepError> {
+        let Some((_, others)) = self.neighbours.split_last() else {
+            return Ok(None);
+        };
+        let (Some(z), Some(cal)) = (self.working_z(), self.calibration) else {
+            return Ok(None);
+        };
+        let others = others.to_vec();
+        let from = self.manip_position()?;
+        let s = self.cfg.um_per_px;
+        let image = |p: [f64; 3]| {
+            let q = cal.map.to_px([p[0], p[1]]);
+            [q[0] * s, q[1] * s, p[2] - z]
+        };
+        let shaft = self.cfg.pipette.shaft();
+        let meets = path_meets(
+            image(from),
+            image(to),
+            &shaft,
+            &others,
+            SERVO_CLEARANCE_UM,
+            PATH_STEP_UM,
+        );
+        Ok(meets.map(|k| (others[k].center.0 / s, others[k].center.1 / s)))
     }
 
     /// Whether the straight descent from `q` to `um` (manipulator um), ending

@@ -109,6 +109,15 @@ pub enum StepError {
         /// The tolerance, px.
         tol_px: f64,
     },
+    /// A servo move would bring the pipette too near another embryo.
+    #[error(
+        "the servo's move would bring the pipette within {} um of the embryo at ({:.0}, {:.0}) px: not made",
+        crate::embryo::SERVO_CLEARANCE_UM, at_px.0, at_px.1
+    )]
+    ShaftBlocked {
+        /// That embryo's centre, px.
+        at_px: (f64, f64),
+    },
     /// The embryo's time budget ran out.
     #[error("over the time budget of {budget_s} s")]
     OverBudget {

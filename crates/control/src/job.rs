@@ -114,8 +114,8 @@ pub struct Job<'s, C, F, M, S, I, K> {
     focus_due: Option<f64>,
     /// The manipulator speed last set, um/s.
     pub(crate) speed_um_s: Option<f64>,
-    /// The embryos of the field as solids, the one under way among them:
-    /// what a planned path keeps clear of.
+    /// The embryos of the field as solids, the one under way last: what a
+    /// planned path keeps clear of.
     pub(crate) neighbours: Vec<crate::geometry::Body>,
     /// The embryo under way's whole ball (its chorion's major semi-axis):
     /// what a trip passing over it keeps clear of ([`Job::low_way`]).
