@@ -712,7 +712,9 @@ where
 
     /// Moves the tip, raised the travel lift above the working plane with
     /// the objective following it, to each offset of `offsets` (um) from
-    /// where it stands, and finds it there; back where it was afterwards.
+    /// where it stands, and finds it there; back over where it was
+    /// afterwards, still raised (the job's next trips start from the travel
+    /// height), the objective back where it was.
     /// Returns each manipulator x, y with the tip seen there (`None`: not
     /// found, logged); when the tip is not seen at the first offset, that
     /// one alone.
@@ -769,9 +771,6 @@ where
         self.move_manip([pos[0], pos[1], z])?;
         if (z + offset - focus0).abs() > 1e-6 {
             self.move_focus(focus0)?;
-        }
-        if z > pos[2] {
-            self.move_manip(pos)?;
         }
         Ok(seen)
     }
