@@ -1230,14 +1230,14 @@ where
     /// by its length times the elevation's tangent, a millimetre up the line
     /// where a neighbour may lie just under it.
     fn move_meets(&mut self, to: [f64; 3]) -> Result<Option<(f64, f64)>, StepError> {
-        let Some((_, others)) = self.neighbours.split_last() else {
-            return Ok(None);
-        };
         let (Some(z), Some(cal)) = (self.working_z(), self.calibration) else {
             return Ok(None);
         };
-        let others = others.to_vec();
+        if self.neighbours.is_empty() {
+            return Ok(None);
+        }
         let from = self.manip_position()?;
+        let others = &self.neighbours[..self.neighbours.len() - 1];
         let s = self.cfg.um_per_px;
         let image = |p: [f64; 3]| {
             let q = cal.map.to_px([p[0], p[1]]);
@@ -1248,7 +1248,7 @@ where
             image(from),
             image(to),
             &shaft,
-            &others,
+            others,
             SERVO_CLEARANCE_UM,
             PATH_STEP_UM,
         );
