@@ -212,6 +212,107 @@ fn down_the_line_the_job_accepts_the_referee_sees_no_contact() {
     assert!(level_pressed >= 150, "{level_pressed} level paths pressed");
 }
 
+/// The servo's own moves about an insertion down the pipette's line, as
+/// the job checks them (`geometry::path_meets`, 10 um clear: the job's
+/// `SERVO_CLEARANCE_UM`), refereed by the simulator's own formulation: on
+/// random dishes with a neighbour a millimetre or so up the line, every
+/// insertion the plan accepts (20 um clear), then from the tip at its
+/// target a probe back along the axis in the working plane (20-80 um) and
+/// a correction (up to 8 um each way). No move the check lets through
+/// touches the neighbour; some probes it refuses would have (the case of
+/// seed 40673).
+#[test]
+fn the_servo_moves_the_job_lets_through_touch_nothing() {
+    use control::geometry::{leaves_body_at, path_meets, up_the_shaft, Body};
+    use sim::contact::{touching, Pose, Shaft};
+    let mut x = 11u64;
+    let mut r = move |lo: f64, hi: f64| {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        lo + (x >> 11) as f64 / (1u64 << 53) as f64 * (hi - lo)
+    };
+    let (mut planned, mut moves, mut refused, mut refused_touching) = (0, 0, 0, 0);
+    for _ in 0..400 {
+        let angle = r(0.0, 360.0);
+        let elevation = r(25.0, 45.0);
+        let e = elevation.to_radians();
+        let axis = (angle.to_radians().cos(), angle.to_radians().sin());
+        let side = (-axis.1, axis.0);
+        let (a, b) = (r(500.0, 700.0), r(450.0, 700.0));
+        // Up the line where the shaft passes just over the neighbour.
+        let semi = [a.max(b), a.min(b), 0.5 * (a + b)];
+        let along = (semi[0] + r(20.0, 90.0)) / e.sin();
+        let off = r(-60.0, 60.0);
+        let near = sim::contact::Body {
+            id: 1,
+            center: [axis.0 * along + side.0 * off, axis.1 * along + side.1 * off, 0.0],
+            semi,
+            angle_rad: r(0.0, std::f64::consts::PI),
+        };
+        let ball = Body {
+            center: (near.center[0], near.center[1]),
+            radius: semi[0].max(semi[2]),
+        };
+        let own = Body {
+            center: (0.0, 0.0),
+            radius: 600.0,
+        };
+        let target = (r(-150.0, 150.0), r(-150.0, 150.0));
+        let end = [target.0, target.1, 0.0];
+        let s_in = leaves_body_at(end, axis, elevation, &own, 20.0).expect("inside");
+        let top = up_the_shaft(target, axis, elevation, (800.0 / e.sin()).max(s_in));
+        let model = control::geometry::Shaft {
+            axis,
+            elevation_deg: elevation,
+            taper: control::PipetteConfig::default().shank_taper,
+        };
+        if path_meets(top, end, &model, &[ball], 20.0, 10.0).is_some() {
+            continue;
+        }
+        planned += 1;
+        let shaft = Shaft::new(angle, elevation);
+        let touches = |from: [f64; 3], to: [f64; 3]| {
+            (0..=100).any(|k| {
+                let f = f64::from(k) / 100.0;
+                let p = [0, 1, 2].map(|i| from[i] + f * (to[i] - from[i]));
+                let pose = Pose {
+                    t_ns: 0,
+                    manipulator_um: p,
+                    tip: p,
+                };
+                touching(&near, &pose, &shaft).is_some()
+            })
+        };
+        let back = r(20.0, 80.0);
+        let probe = [end[0] + back * axis.0, end[1] + back * axis.1, 0.0];
+        let correction = [end[0] + r(-8.0, 8.0), end[1] + r(-8.0, 8.0), 0.0];
+        for (k, to) in [probe, correction].into_iter().enumerate() {
+            if path_meets(end, to, &model, &[ball], 10.0, 10.0).is_some() {
+                if k == 0 {
+                    refused += 1;
+                    refused_touching += usize::from(touches(end, to));
+                }
+                continue;
+            }
+            moves += 1;
+            assert!(
+                !touches(end, to),
+                "angle {angle:.1} elevation {elevation:.1} target {target:?} to {to:?} near {near:?}"
+            );
+        }
+    }
+    println!(
+        "{planned} insertions planned, {moves} servo moves let through, {refused} probes refused, \
+         {refused_touching} of them touching"
+    );
+    assert!(planned >= 100 && moves >= 150, "{planned} planned, {moves} moves");
+    assert!(
+        refused_touching >= 3,
+        "{refused} refused, {refused_touching} touching"
+    );
+}
+
 #[test]
 fn the_shaft_keeps_clear_of_embryos_the_frame_cuts_on_the_pipettes_side() {
     // A partial neighbour at a border of every field, the right one (the
