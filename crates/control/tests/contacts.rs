@@ -104,6 +104,18 @@ fn at_30_degrees_the_tip_touches_nothing() {
     }
 }
 
+/// Numbers uniform in `[lo, hi)` from a linear congruential generator
+/// seeded with `seed`: generated cases that are the same on every run.
+fn uniform(seed: u64) -> impl FnMut(f64, f64) -> f64 {
+    let mut x = seed;
+    move |lo, hi| {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        lo + (x >> 11) as f64 / (1u64 << 53) as f64 * (hi - lo)
+    }
+}
+
 /// The insertion down the pipette's own line, as the job accepts it
 /// (`geometry::path_meets` of its ray-and-balls model, 20 um clear),
 /// refereed by the simulator's own formulation (ellipsoid chorions, a cone
@@ -117,13 +129,7 @@ fn at_30_degrees_the_tip_touches_nothing() {
 fn down_the_line_the_job_accepts_the_referee_sees_no_contact() {
     use control::geometry::{leaves_body_at, path_meets, up_the_shaft, Body};
     use sim::contact::{touching, Pose, Shaft};
-    let mut x = 7u64;
-    let mut r = move |lo: f64, hi: f64| {
-        x = x
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        lo + (x >> 11) as f64 / (1u64 << 53) as f64 * (hi - lo)
-    };
+    let mut r = uniform(7);
     let (mut accepted, mut level_pressed) = (0, 0);
     // Accepted with the aim in the working plane, and raised.
     let mut by_rise = [0, 0];
@@ -225,13 +231,7 @@ fn down_the_line_the_job_accepts_the_referee_sees_no_contact() {
 fn the_servo_moves_the_job_lets_through_touch_nothing() {
     use control::geometry::{leaves_body_at, path_meets, up_the_shaft, Body};
     use sim::contact::{touching, Pose, Shaft};
-    let mut x = 11u64;
-    let mut r = move |lo: f64, hi: f64| {
-        x = x
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        lo + (x >> 11) as f64 / (1u64 << 53) as f64 * (hi - lo)
-    };
+    let mut r = uniform(11);
     let (mut planned, mut moves, mut refused, mut refused_touching) = (0, 0, 0, 0);
     for _ in 0..400 {
         let angle = r(0.0, 360.0);
