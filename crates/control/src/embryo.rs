@@ -864,10 +864,7 @@ where
     fn low_way(&self, pos: [f64; 3], arrival: Arrival, z: f64) -> Result<Option<Vec<[f64; 3]>>, StepError> {
         let cal = self.current_calibration()?;
         let s = self.cfg.um_per_px;
-        let img = |m: [f64; 3]| {
-            let p = cal.map.to_px([m[0], m[1]]);
-            [p[0] * s, p[1] * s, m[2] - z]
-        };
+        let img = |m: [f64; 3]| self.model_um(&cal, m, z);
         let from = img(pos);
         let lift = self.cfg.pipette.lift_um;
         let shaft = self.cfg.pipette.shaft();
@@ -1239,20 +1236,25 @@ where
         let from = self.manip_position()?;
         let others = &self.neighbours[..self.neighbours.len() - 1];
         let s = self.cfg.um_per_px;
-        let image = |p: [f64; 3]| {
-            let q = cal.map.to_px([p[0], p[1]]);
-            [q[0] * s, q[1] * s, p[2] - z]
-        };
         let shaft = self.cfg.pipette.shaft();
         let meets = path_meets(
-            image(from),
-            image(to),
+            self.model_um(&cal, from, z),
+            self.model_um(&cal, to, z),
             &shaft,
             others,
             SERVO_CLEARANCE_UM,
             PATH_STEP_UM,
         );
         Ok(meets.map(|k| (others[k].center.0 / s, others[k].center.1 / s)))
+    }
+
+    /// Manipulator position `m` (um) where the clearance model works: the
+    /// tip's place in the image's axes in um (by `cal`), its height over
+    /// the working plane at manipulator z `z`.
+    fn model_um(&self, cal: &Calibration, m: [f64; 3], z: f64) -> [f64; 3] {
+        let s = self.cfg.um_per_px;
+        let p = cal.map.to_px([m[0], m[1]]);
+        [p[0] * s, p[1] * s, m[2] - z]
     }
 
     /// Whether the straight descent from `q` to `um` (manipulator um), ending
@@ -1262,8 +1264,7 @@ where
     fn descent_clear(&self, q: [f64; 3], um: [f64; 3], p: (f64, f64)) -> Result<bool, StepError> {
         let cal = self.current_calibration()?;
         let s = self.cfg.um_per_px;
-        let start = cal.map.to_px([q[0], q[1]]);
-        let from = [start[0] * s, start[1] * s, q[2] - um[2]];
+        let from = self.model_um(&cal, q, um[2]);
         let to = [p.0 * s, p.1 * s, 0.0];
         let pip = &self.cfg.pipette;
         let meets = path_meets(
